@@ -1,0 +1,25 @@
+"""Lumina: a Whitted ray-tracing render engine for Blender, through Embree.
+
+bpy is imported inside register() so the tracer (engine/) stays importable and testable
+without Blender.
+"""
+
+
+def register():
+    import bpy
+
+    from . import ui
+    from .engine import render_engine
+
+    ui.register()
+    bpy.utils.register_class(render_engine.LuminaRenderEngine)
+
+
+def unregister():
+    import bpy
+
+    from . import ui
+    from .engine import render_engine
+
+    bpy.utils.unregister_class(render_engine.LuminaRenderEngine)
+    ui.unregister()

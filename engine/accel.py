@@ -1,0 +1,127 @@
+"""Ray queries against the scene's triangles through one Embree BVH (embreex).
+
+Facts about embreex that shape this module:
+- rays are float32 and tnear is fixed at 0; Embree accepts a hit at t = tnear, so the caller's
+  origin offset is all that keeps a ray off the surface it starts on;
+- `run()` overwrites the `dists` array it is given (it becomes tfar), so we pass a copy;
+- the BVH is built lazily on the first `run()`: we build it in the constructor so that two
+  threads never race to commit it;
+- `run()` releases the GIL, so two threads tracing two chunks use two cores.
+"""
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+try:
+    from embreex.mesh_construction import TriangleMesh
+    from embreex.rtcore_scene import EmbreeScene
+except ImportError as error:  # pragma: no cover - reported to the user by the engine
+    EmbreeScene = None
+    _EMBREE_IMPORT_ERROR = error
+else:
+    _EMBREE_IMPORT_ERROR = None
+
+# Embree's "no hit" tfar for a ray with no limit; float32 max would overflow Embree's t * dir.
+T_INFINITY = np.float32(1e30)
+
+
+@dataclass
+class Hits:
+    """The nearest hit of each ray. prim is -1 where the ray missed."""
+
+    t: np.ndarray  # (N,) float32 ray parameter (directions are unit, so a distance)
+    prim: np.ndarray  # (N,) int32 triangle index
+    u: np.ndarray  # (N,) float32 barycentric of vertex 1
+    v: np.ndarray  # (N,) float32 barycentric of vertex 2
+
+    @property
+    def hit(self):
+        return self.prim >= 0
+
+
+class RayStats:
+    """Rays traced by kind and the time spent inside Embree, safe to update from threads."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self.rays = {}
+        self.embree_seconds = 0.0
+
+    def add(self, kind, count, seconds):
+        with self._lock:
+            self.rays[kind] = self.rays.get(kind, 0) + int(count)
+            self.embree_seconds += seconds
+
+    @property
+    def total(self):
+        return sum(self.rays.values())
+
+
+class Accelerator:
+    """One Embree BVH over all triangles of a SceneData (robust mode: watertight edges)."""
+
+    def __init__(self, vertices, faces, record_rays=False):
+        if EmbreeScene is None:
+            raise RuntimeError(
+                "Lumina needs the embreex package; install the Lumina extension zip, which "
+                f"bundles it (import failed: {_EMBREE_IMPORT_ERROR})")
+        self.stats = RayStats()
+        self.recorded = [] if record_rays else None
+        self._scene = None
+        self.build_seconds = 0.0
+        if len(faces) == 0:
+            return
+        start = time.perf_counter()
+        self._scene = EmbreeScene(robust=True)
+        self._mesh = TriangleMesh(self._scene, np.ascontiguousarray(vertices, np.float32),
+                                  np.ascontiguousarray(faces, np.int32))
+        self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
+                        dists=np.full(1, 1e-30, np.float32))
+        self.build_seconds = time.perf_counter() - start
+
+    def intersect(self, origins, directions, t_max, kind="camera"):
+        """Nearest hit along each ray within (0, t_max]."""
+        n = len(origins)
+        if self._scene is None or n == 0:
+            return Hits(t=np.asarray(t_max, np.float32).copy(), prim=np.full(n, -1, np.int32),
+                        u=np.zeros(n, np.float32), v=np.zeros(n, np.float32))
+        o, d, dists = self._as_embree(origins, directions, t_max)
+        start = time.perf_counter()
+        out = self._scene.run(o, d, dists=dists, output=1)
+        self.stats.add(kind, n, time.perf_counter() - start)
+        if self.recorded is not None:
+            self.recorded.append(("INTERSECT", o, d, np.asarray(t_max, np.float32).copy()))
+        return Hits(t=out["tfar"], prim=out["primID"], u=out["u"], v=out["v"])
+
+    def occluded(self, origins, directions, t_max, kind="shadow"):
+        """True where anything lies along the ray within (0, t_max]."""
+        n = len(origins)
+        if self._scene is None or n == 0:
+            return np.zeros(n, bool)
+        o, d, dists = self._as_embree(origins, directions, t_max)
+        start = time.perf_counter()
+        geom = self._scene.run(o, d, dists=dists, query="OCCLUDED")
+        self.stats.add(kind, n, time.perf_counter() - start)
+        if self.recorded is not None:
+            self.recorded.append(("OCCLUDED", o, d, dists.copy()))
+        return geom >= 0
+
+    def replay_recorded(self):
+        """Seconds a bare `EmbreeScene.run` loop takes for the recorded rays: the floor."""
+        start = time.perf_counter()
+        for query, o, d, t in self.recorded or []:
+            if query == "INTERSECT":
+                self._scene.run(o, d, dists=t.copy(), output=1)
+            else:
+                self._scene.run(o, d, dists=t.copy(), query=query)
+        return time.perf_counter() - start
+
+    @staticmethod
+    def _as_embree(origins, directions, t_max):
+        o = np.ascontiguousarray(origins, np.float32)
+        d = np.ascontiguousarray(directions, np.float32)
+        dists = np.minimum(np.asarray(t_max, np.float64), T_INFINITY).astype(np.float32)
+        return o, d, np.array(np.broadcast_to(dists, (len(o),)), np.float32)

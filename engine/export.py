@@ -1,0 +1,304 @@
+"""Blender depsgraph -> SceneData: the only tracer-side module that reads Blender data.
+
+Meshes are read with bulk `foreach_get` into numpy (never a Python loop over vertices or
+faces), once per distinct evaluated mesh, and placed by each instance's world matrix.
+It uses only the objects it is handed, so it does not import bpy itself.
+"""
+
+import math
+import time
+
+import numpy as np
+
+from .camera import view_plane
+from .materials import DEFAULT_MATERIAL, material_parameters
+from .scene import (LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, Camera, Lights, Materials, SceneData,
+                    Settings)
+
+MESH_LIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
+
+
+class ExportReport:
+    """Warnings collected during export, each reported once to the user."""
+
+    def __init__(self):
+        self.warnings = []
+        self.seconds = 0.0
+
+    def warn(self, message):
+        if message not in self.warnings:
+            self.warnings.append(message)
+
+
+def export_scene(depsgraph, report=None):
+    """Read the evaluated depsgraph into a SceneData."""
+    report = report or ExportReport()
+    start = time.perf_counter()
+    scene = depsgraph.scene
+    camera = export_camera(scene, depsgraph)
+    geometry = MeshCollector(report)
+    light_rows = []
+    for instance in depsgraph.object_instances:
+        obj = instance.object
+        if obj.original.hide_render or not instance.show_self:
+            continue
+        matrix = np.array(instance.matrix_world, dtype=np.float64)
+        if obj.type in MESH_LIKE:
+            geometry.add(obj, matrix, instance.is_instance)
+        elif obj.type == "LIGHT":
+            row = export_light(obj.data, matrix, report)
+            if row is not None:
+                light_rows.append(row)
+    vertices, faces, face_material, corner_normals, face_object = geometry.arrays()
+    data = SceneData(
+        vertices=vertices, faces=faces, face_material=face_material,
+        materials=Materials.from_list(geometry.material_rows),
+        lights=Lights.from_list(light_rows), camera=camera,
+        world_color=export_world(scene.world, report), corner_normals=corner_normals,
+        face_object=face_object, object_names=geometry.object_names,
+        settings=export_settings(scene))
+    report.seconds = time.perf_counter() - start
+    return data
+
+
+def export_settings(scene):
+    props = getattr(scene, "lumina", None)
+    settings = Settings(film_transparent=bool(scene.render.film_transparent))
+    if props is not None:
+        settings.max_depth = int(props.max_depth)
+        settings.shadows = bool(props.shadows)
+        settings.threads = int(props.threads)
+        settings.seed = int(props.seed)
+    return settings
+
+
+def render_resolution(render):
+    scale = render.resolution_percentage / 100.0
+    return max(1, int(render.resolution_x * scale)), max(1, int(render.resolution_y * scale))
+
+
+def render_region(render, width, height):
+    """The render region (border) in pixels, y from the bottom, or the whole frame."""
+    if not render.use_border:
+        return (0, 0, width, height)
+    x0, x1 = int(round(render.border_min_x * width)), int(round(render.border_max_x * width))
+    y0, y1 = int(round(render.border_min_y * height)), int(round(render.border_max_y * height))
+    if x1 <= x0 or y1 <= y0:
+        return (0, 0, width, height)
+    return (x0, y0, x1, y1)
+
+
+def export_camera(scene, depsgraph):
+    if scene.camera is None:
+        raise ValueError("the scene has no active camera; add a camera and make it active "
+                         "(Scene Properties > Camera)")
+    cam_ob = scene.camera.evaluated_get(depsgraph)
+    cam = cam_ob.data
+    render = scene.render
+    width, height = render_resolution(render)
+    orthographic = cam.type == "ORTHO"
+    plane_min, plane_max = view_plane(
+        width, height, cam.sensor_width, cam.sensor_height, cam.sensor_fit,
+        lens=cam.lens, ortho_scale=cam.ortho_scale if orthographic else None,
+        shift=(cam.shift_x, cam.shift_y),
+        pixel_aspect=(render.pixel_aspect_x, render.pixel_aspect_y))
+    matrix = np.array(cam_ob.matrix_world, dtype=np.float64)
+    # Cycles ignores the camera object's scale (transform_clear_scale in blender/camera.cpp).
+    matrix[:3, :3] /= np.linalg.norm(matrix[:3, :3], axis=0, keepdims=True)
+    return Camera(cam_to_world=matrix, width=width, height=height, plane_min=plane_min,
+                  plane_max=plane_max, orthographic=orthographic, clip_start=cam.clip_start,
+                  clip_end=cam.clip_end, region=render_region(render, width, height))
+
+
+def export_light(light, matrix, report):
+    """One light row; Cycles' units: a point of power P has intensity P / (4 pi) W/sr."""
+    colour = np.array(light.color, dtype=np.float64) * light.energy
+    colour *= 2.0 ** getattr(light, "exposure", 0.0)
+    position = matrix[:3, 3]
+    direction = -matrix[:3, 2]
+    if light.type in ("POINT", "SPOT"):
+        row = {"kind": LIGHT_POINT, "position": position, "direction": direction,
+               "intensity": colour / (4.0 * math.pi), "name": light.name}
+        if light.type == "SPOT":
+            cos_half = math.cos(light.spot_size / 2.0)
+            row.update(kind=LIGHT_SPOT, spot_cos_half=cos_half,
+                       spot_smooth=(1.0 - cos_half) * light.spot_blend)
+        return row
+    if light.type == "SUN":
+        return {"kind": LIGHT_SUN, "position": position, "direction": direction,
+                "intensity": colour, "name": light.name}
+    report.warn(f"{light.type.title()} lights are not supported yet; light '{light.name}' "
+                "is not rendered (use a point, spot or sun light)")
+    return None
+
+
+def export_world(world, report):
+    """The uniform world colour: the Background node's colour x strength, or world.color."""
+    if world is None:
+        return np.zeros(3, np.float32)
+    tree = getattr(world, "node_tree", None)
+    if tree is not None and getattr(world, "use_nodes", True):
+        outputs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputWorld"]
+        active = [n for n in outputs if getattr(n, "is_active_output", False)] or outputs
+        surface = active[0].inputs.get("Surface") if active else None
+        if surface is not None and surface.is_linked:
+            node = surface.links[0].from_node
+            if node.bl_idname == "ShaderNodeBackground":
+                colour = node.inputs["Color"]
+                if colour.is_linked:
+                    report.warn("the world colour is driven by a texture; Lumina uses the "
+                                "Background node's own colour")
+                strength = float(node.inputs["Strength"].default_value)
+                return np.array(colour.default_value[:3], np.float32) * strength
+            report.warn(f"world shader '{node.name}' is not a Background node; Lumina uses "
+                        "the world's viewport colour")
+        elif surface is not None:
+            return np.zeros(3, np.float32)
+    return np.array(world.color[:3], np.float32)
+
+
+class MeshCollector:
+    """Gathers world-space triangles of every mesh instance, with a global material table."""
+
+    def __init__(self, report):
+        self.report = report
+        self.material_rows = [dict(DEFAULT_MATERIAL)]
+        self._material_index = {}
+        self._mesh_cache = {}
+        self._parts = []
+        self.object_names = []
+
+    def add(self, obj, matrix, is_instance):
+        mesh, temporary = self._mesh_of(obj)
+        if mesh is None:
+            return
+        try:
+            local = self._local_arrays(mesh, temporary)
+        finally:
+            if temporary:
+                obj.to_mesh_clear()
+        if local is None:
+            return
+        slots = self._slot_materials(obj, mesh)
+        self._parts.append((local, matrix, slots, len(self.object_names)))
+        self.object_names.append(obj.name)
+
+    def _mesh_of(self, obj):
+        if obj.type == "MESH":
+            return obj.data, False
+        try:
+            return obj.to_mesh(), True
+        except RuntimeError:
+            return None, False
+
+    def _local_arrays(self, mesh, temporary):
+        """Object-space triangles of a mesh, read once per distinct mesh datablock."""
+        key = None if temporary else mesh.as_pointer()
+        if key in self._mesh_cache:
+            return self._mesh_cache[key]
+        arrays = read_mesh_triangles(mesh)
+        if key is not None:
+            self._mesh_cache[key] = arrays
+        return arrays
+
+    def _slot_materials(self, obj, mesh):
+        """Global material rows of the object's slots (slot order = mesh material index)."""
+        materials = [slot.material for slot in obj.material_slots] or list(mesh.materials)
+        return np.array([self._material_row(m) for m in materials] or [0], np.int32)
+
+    def _material_row(self, material):
+        if material is None:
+            return 0
+        key = material.original.as_pointer()
+        if key not in self._material_index:
+            try:
+                params = material_parameters(material)
+            except ValueError as error:
+                self.report.warn(str(error))
+                params = dict(DEFAULT_MATERIAL, name=material.name)
+            self._material_index[key] = len(self.material_rows)
+            self.material_rows.append(params)
+        return self._material_index[key]
+
+    def arrays(self):
+        """Concatenate all instances into world space and drop degenerate triangles."""
+        if not self._parts:
+            return (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
+                    np.zeros(0, np.int32), None, np.zeros(0, np.int32))
+        any_smooth = any(local["smooth"].any() for local, *_ in self._parts)
+        verts, faces, mats, normals, objects = [], [], [], [], []
+        offset = 0
+        for local, matrix, slots, object_id in self._parts:
+            world = local["positions"] @ matrix[:3, :3].T + matrix[:3, 3]
+            verts.append(world.astype(np.float32))
+            faces.append(local["faces"] + offset)
+            offset += len(world)
+            mats.append(slots[np.minimum(local["material_index"], len(slots) - 1)])
+            objects.append(np.full(len(local["faces"]), object_id, np.int32))
+            if any_smooth:
+                normals.append(transform_normals(local["corner_normals"], matrix)
+                               if local["corner_normals"] is not None
+                               else flat_corner_normals(world, local["faces"]))
+        vertices = np.concatenate(verts)
+        faces = np.concatenate(faces).astype(np.int32)
+        keep = valid_triangles(vertices, faces)
+        dropped = int((~keep).sum())
+        if dropped:
+            self.report.warn(f"{dropped} degenerate triangles (zero area or non-finite "
+                             "vertices) were dropped")
+        normals = np.concatenate(normals)[keep] if any_smooth else None
+        return (vertices, faces[keep], np.concatenate(mats)[keep], normals,
+                np.concatenate(objects)[keep])
+
+
+def read_mesh_triangles(mesh):
+    """Positions, triangle indices, material indices and corner normals of a mesh, in object
+    space, by bulk foreach_get."""
+    tris = mesh.loop_triangles
+    nt = len(tris)
+    if nt == 0:
+        return None
+    positions = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("co", positions)
+    faces = np.empty(nt * 3, np.int32)
+    tris.foreach_get("vertices", faces)
+    material_index = np.empty(nt, np.int32)
+    tris.foreach_get("material_index", material_index)
+    smooth = np.empty(nt, bool)
+    tris.foreach_get("use_smooth", smooth)
+    corner_normals = None
+    if smooth.any():
+        loops = np.empty(nt * 3, np.int32)
+        tris.foreach_get("loops", loops)
+        per_loop = np.empty(len(mesh.loops) * 3, np.float32)
+        mesh.corner_normals.foreach_get("vector", per_loop)
+        corner_normals = per_loop.reshape(-1, 3)[loops].reshape(nt, 3, 3)
+    return {"positions": positions.reshape(-1, 3).astype(np.float64),
+            "faces": faces.reshape(nt, 3), "material_index": material_index,
+            "smooth": smooth, "corner_normals": corner_normals}
+
+
+def transform_normals(corner_normals, matrix):
+    """Normals by the inverse transpose of the matrix (pinv: a zero scale must not raise; its
+    triangles are degenerate and dropped anyway)."""
+    normal_matrix = np.linalg.pinv(matrix[:3, :3]).T
+    n = corner_normals.reshape(-1, 3).astype(np.float64) @ normal_matrix.T
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    return n.reshape(-1, 3, 3).astype(np.float32)
+
+
+def flat_corner_normals(world_positions, faces):
+    """Each corner gets its face's normal: flat faces in a scene that also has smooth ones."""
+    tri = world_positions[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return np.repeat(n[:, None, :], 3, axis=1).astype(np.float32)
+
+
+def valid_triangles(vertices, faces):
+    """False for triangles of zero area or with a non-finite vertex."""
+    tri = vertices[faces].astype(np.float64)
+    finite = np.isfinite(tri).all(axis=(1, 2))
+    tri = np.where(finite[:, None, None], tri, 0.0)
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return finite & (area2 > 0.0)

@@ -1,0 +1,47 @@
+"""The film: sample accumulation into pixels and the passes read from it.
+
+Samples are added in strata: one call adds at most one sample to each pixel, so plain fancy
+indexing accumulates without np.add.at. Colours are averaged in linear light; Blender's view
+transform runs afterwards, on the RenderResult.
+"""
+
+import numpy as np
+
+
+class Film:
+    """Pixel buffers of a rectangle (x0, y0, x1, y1) of the frame, rows bottom to top."""
+
+    def __init__(self, region):
+        self.region = tuple(int(c) for c in region)
+        x0, y0, x1, y1 = self.region
+        self.width, self.height = x1 - x0, y1 - y0
+        n = self.width * self.height
+        self.rgb_sum = np.zeros((n, 3), np.float64)
+        self.alpha_sum = np.zeros(n, np.float64)
+        self.count = np.zeros(n, np.float32)
+        self.depth = np.full(n, np.inf, np.float32)
+
+    def pixel_index(self, px, py):
+        """Row-major index of the pixel containing each film point."""
+        x0, y0 = self.region[:2]
+        ix = np.clip(np.floor(px).astype(np.int64) - x0, 0, self.width - 1)
+        iy = np.clip(np.floor(py).astype(np.int64) - y0, 0, self.height - 1)
+        return iy * self.width + ix
+
+    def add_stratum(self, pixels, samples):
+        """Add one sample to each pixel in `pixels` (which must not repeat)."""
+        self.rgb_sum[pixels] += samples.rgb
+        self.alpha_sum[pixels] += samples.alpha
+        self.count[pixels] += 1.0
+        # The depth of a pixel is its nearest sample: never a blend of a foreground and a
+        # background depth into a value that is neither.
+        self.depth[pixels] = np.minimum(self.depth[pixels], samples.depth)
+
+    def rgba(self, rows=None):
+        """Averaged RGBA as float32 (N, 4), of all pixels or of the rows [r0, r1)."""
+        sl = slice(None) if rows is None else slice(rows[0] * self.width, rows[1] * self.width)
+        count = np.maximum(self.count[sl], 1.0)[:, None]
+        out = np.empty((len(count), 4), np.float32)
+        out[:, :3] = self.rgb_sum[sl] / count
+        out[:, 3] = self.alpha_sum[sl] / count[:, 0]
+        return out

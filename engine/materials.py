@@ -1,0 +1,101 @@
+"""Blender materials to Blinn-Phong parameters (the mapping is documented in docs/materials.md).
+
+Reads a material's node tree without importing bpy: only node and socket attributes are used,
+so this module stays importable by the pure tracer tests.
+"""
+
+import math
+
+# Blender's surface for faces without a material: a grey diffuse of albedo 0.8.
+DEFAULT_MATERIAL = {"name": "(no material)", "diffuse": (0.8, 0.8, 0.8),
+                    "specular": (0.0, 0.0, 0.0), "shininess": 1.0, "ambient": 1.0,
+                    "emission": (0.0, 0.0, 0.0)}
+
+
+def roughness_to_shininess(roughness):
+    """Blinn-Phong exponent with the same highlight width as a microfacet lobe of roughness r:
+    alpha = r^2 (Disney / Principled), s = 2 / alpha^2 - 2 (Walter et al. 2007, "Microfacet
+    Models for Refraction through Rough Surfaces", eq. 30's Beckmann-Phong relation)."""
+    alpha = max(roughness * roughness, 1e-2)
+    return float(min(max(2.0 / (alpha * alpha) - 2.0, 1.0), 1e4))
+
+
+def dielectric_f0(ior):
+    """Normal-incidence Fresnel reflectance ((n - 1) / (n + 1))^2."""
+    return ((ior - 1.0) / (ior + 1.0)) ** 2
+
+
+def socket_value(node, name, default):
+    """A node input's unlinked value; linked inputs (textures) fall back to that value too."""
+    socket = node.inputs.get(name) if node is not None else None
+    if socket is None or not hasattr(socket, "default_value"):
+        return default
+    value = socket.default_value
+    try:
+        return tuple(value)
+    except TypeError:
+        return float(value)
+
+
+def rgb(value):
+    return tuple(float(c) for c in tuple(value)[:3])
+
+
+def surface_shader(node_tree):
+    """The shader node linked to the active material output's Surface input, or None."""
+    if node_tree is None:
+        return None
+    outputs = [n for n in node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]
+    active = [n for n in outputs if getattr(n, "is_active_output", False)] or outputs
+    if not active:
+        return None
+    surface = active[0].inputs.get("Surface")
+    if surface is None or not surface.is_linked:
+        return None
+    return surface.links[0].from_node
+
+
+def principled_parameters(node):
+    base = rgb(socket_value(node, "Base Color", (0.8, 0.8, 0.8, 1.0)))
+    metallic = float(socket_value(node, "Metallic", 0.0))
+    roughness = float(socket_value(node, "Roughness", 0.5))
+    ior = float(socket_value(node, "IOR", 1.5))
+    level = float(socket_value(node, "Specular IOR Level", 0.5))
+    tint = rgb(socket_value(node, "Specular Tint", (1.0, 1.0, 1.0, 1.0)))
+    transmission = float(socket_value(node, "Transmission Weight", 0.0))
+    emission = rgb(socket_value(node, "Emission Color", (0.0, 0.0, 0.0, 1.0)))
+    strength = float(socket_value(node, "Emission Strength", 0.0))
+    # Principled v2: F0 = ((ior-1)/(ior+1))^2 * 2 * specular_ior_level * tint for dielectrics,
+    # the base colour for metals (Blender manual, Principled BSDF).
+    f0 = dielectric_f0(ior) * 2.0 * level
+    specular = tuple((1 - metallic) * f0 * t + metallic * b for t, b in zip(tint, base))
+    diffuse_weight = (1.0 - metallic) * (1.0 - transmission)
+    return {"diffuse": tuple(diffuse_weight * b for b in base), "specular": specular,
+            "shininess": roughness_to_shininess(roughness),
+            "emission": tuple(strength * e for e in emission)}
+
+
+def material_parameters(material):
+    """Blinn-Phong parameters of a Blender material (a bpy Material, or None)."""
+    if material is None:
+        return dict(DEFAULT_MATERIAL)
+    params = dict(DEFAULT_MATERIAL, name=material.name)
+    shader = surface_shader(getattr(material, "node_tree", None))
+    kind = shader.bl_idname if shader is not None else None
+    if kind == "ShaderNodeBsdfPrincipled":
+        params.update(principled_parameters(shader))
+    elif kind == "ShaderNodeBsdfDiffuse":
+        params["diffuse"] = rgb(socket_value(shader, "Color", (0.8, 0.8, 0.8, 1.0)))
+    elif kind == "ShaderNodeEmission":
+        colour = rgb(socket_value(shader, "Color", (1.0, 1.0, 1.0, 1.0)))
+        strength = float(socket_value(shader, "Strength", 1.0))
+        params.update(diffuse=(0.0, 0.0, 0.0), emission=tuple(strength * c for c in colour))
+    else:
+        # No node tree, or a shader Lumina does not model: the viewport display colour.
+        params["diffuse"] = rgb(material.diffuse_color)
+        params["specular"] = (material.specular_intensity * 0.08,) * 3
+        params["shininess"] = roughness_to_shininess(material.roughness)
+    if not all(math.isfinite(c) for c in params["diffuse"] + params["specular"]):
+        raise ValueError(f"material '{material.name}' has a non-finite colour; set its colours "
+                         "to finite numbers")
+    return params

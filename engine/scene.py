@@ -1,0 +1,173 @@
+"""SceneData: everything the tracer needs, as plain numpy arrays and no bpy objects.
+
+The export module fills it from a Blender depsgraph; tests fill it by hand. Every array is
+world space. Rows of the film run bottom to top, as Blender's render passes do.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+LIGHT_POINT = 0
+LIGHT_SPOT = 1
+LIGHT_SUN = 2
+
+
+@dataclass
+class Camera:
+    """A pinhole (perspective) or orthographic camera.
+
+    The view plane is given at distance 1 in front of a perspective camera (in camera space,
+    looking down -Z with +Y up, as Blender's cameras do), or in world units for an orthographic
+    one: [plane_min, plane_max] spans the full render resolution, shift included.
+    """
+
+    cam_to_world: np.ndarray  # (4, 4) float64
+    width: int  # full render resolution in pixels, after resolution percentage
+    height: int
+    plane_min: tuple = (-0.5, -0.5)
+    plane_max: tuple = (0.5, 0.5)
+    orthographic: bool = False
+    clip_start: float = 0.1
+    clip_end: float = 1000.0
+    # Render region in pixels (x0, y0, x1, y1), y from the bottom; the whole frame by default.
+    region: tuple = None
+
+    def __post_init__(self):
+        self.cam_to_world = np.asarray(self.cam_to_world, dtype=np.float64)
+        if self.region is None:
+            self.region = (0, 0, self.width, self.height)
+
+    @property
+    def region_size(self):
+        x0, y0, x1, y1 = self.region
+        return x1 - x0, y1 - y0
+
+
+@dataclass
+class Materials:
+    """Blinn-Phong materials as a structure of arrays, one row per material."""
+
+    diffuse: np.ndarray  # (M, 3) albedo
+    specular: np.ndarray  # (M, 3) specular colour (normalised Blinn-Phong lobe weight)
+    shininess: np.ndarray  # (M,) Blinn-Phong exponent
+    ambient: np.ndarray  # (M,) scale of the world ambient on this material
+    emission: np.ndarray  # (M, 3) emitted radiance
+    names: list = field(default_factory=list)
+
+    @classmethod
+    def from_list(cls, rows, names=None):
+        """rows: dicts with any of diffuse, specular, shininess, ambient, emission."""
+        def column(key, default):
+            return np.array([r.get(key, default) for r in rows], dtype=np.float32)
+        return cls(
+            diffuse=column("diffuse", (0.8, 0.8, 0.8)).reshape(-1, 3),
+            specular=column("specular", (0.0, 0.0, 0.0)).reshape(-1, 3),
+            shininess=column("shininess", 50.0),
+            ambient=column("ambient", 1.0),
+            emission=column("emission", (0.0, 0.0, 0.0)).reshape(-1, 3),
+            names=list(names or [r.get("name", f"material{i}") for i, r in enumerate(rows)]),
+        )
+
+    def __len__(self):
+        return len(self.diffuse)
+
+
+@dataclass
+class Lights:
+    """Point, spot and sun lights, one row per light.
+
+    intensity is radiant intensity in W/sr per channel (point, spot: colour * power / (4 pi),
+    which is what makes a diffuse plane match Cycles) or irradiance in W/m^2 (sun: colour *
+    strength). direction is where a spot points, or where sunlight travels.
+    """
+
+    kind: np.ndarray  # (L,) int8: LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN
+    position: np.ndarray  # (L, 3) float64
+    direction: np.ndarray  # (L, 3) float64, unit
+    intensity: np.ndarray  # (L, 3) float32
+    spot_cos_half: np.ndarray  # (L,) cos of half the cone angle (spots; -1 otherwise)
+    spot_smooth: np.ndarray  # (L,) width of the blend zone in cosine units (Cycles' spot_smooth)
+    names: list = field(default_factory=list)
+
+    @classmethod
+    def empty(cls):
+        return cls.from_list([])
+
+    @classmethod
+    def from_list(cls, rows):
+        """rows: dicts with kind, position, direction, intensity, spot_cos_half, spot_smooth."""
+        def column(key, default, dtype):
+            return np.array([r.get(key, default) for r in rows], dtype=dtype)
+        direction = column("direction", (0.0, 0.0, -1.0), np.float64).reshape(-1, 3)
+        norms = np.linalg.norm(direction, axis=1, keepdims=True)
+        direction = direction / np.where(norms > 0, norms, 1.0)
+        return cls(
+            kind=column("kind", LIGHT_POINT, np.int8),
+            position=column("position", (0.0, 0.0, 0.0), np.float64).reshape(-1, 3),
+            direction=direction,
+            intensity=column("intensity", (1.0, 1.0, 1.0), np.float32).reshape(-1, 3),
+            spot_cos_half=column("spot_cos_half", -1.0, np.float64),
+            spot_smooth=column("spot_smooth", 0.0, np.float64),
+            names=[r.get("name", f"light{i}") for i, r in enumerate(rows)],
+        )
+
+    def __len__(self):
+        return len(self.kind)
+
+
+@dataclass
+class Settings:
+    """Render settings the tracer reads (scene.lumina, flattened)."""
+
+    max_depth: int = 8
+    shadows: bool = True
+    threads: int = 0  # 0: all cores
+    seed: int = 0
+    film_transparent: bool = False
+    chunk_rays: int = 1 << 15  # camera rays per chunk; bounds the memory of one work item
+
+
+@dataclass
+class SceneData:
+    """Triangles, materials, lights, camera, world and settings of one frame."""
+
+    vertices: np.ndarray  # (V, 3) float32 world space
+    faces: np.ndarray  # (F, 3) int32 indices into vertices
+    face_material: np.ndarray  # (F,) int32 row into materials
+    materials: Materials
+    lights: Lights
+    camera: Camera
+    world_color: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
+    # (F, 3, 3) float32 per-corner shading normals, or None when every face is flat.
+    corner_normals: np.ndarray = None
+    face_object: np.ndarray = None  # (F,) int32 object (instance) id, for masks and edges
+    object_names: list = field(default_factory=list)
+    settings: Settings = field(default_factory=Settings)
+
+    def __post_init__(self):
+        self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float32).reshape(-1, 3)
+        self.faces = np.ascontiguousarray(self.faces, dtype=np.int32).reshape(-1, 3)
+        self.face_material = np.ascontiguousarray(self.face_material, dtype=np.int32).reshape(-1)
+        self.world_color = np.asarray(self.world_color, dtype=np.float32).reshape(3)
+        if self.face_object is None:
+            self.face_object = np.zeros(len(self.faces), np.int32)
+        if self.corner_normals is not None:
+            self.corner_normals = np.ascontiguousarray(self.corner_normals, np.float32)
+        self.validate()
+
+    def validate(self):
+        """Raise ValueError with a sentence that says what to fix."""
+        nf = len(self.faces)
+        if len(self.face_material) != nf:
+            raise ValueError(f"face_material has {len(self.face_material)} entries for {nf} faces")
+        if nf and (self.faces.min() < 0 or self.faces.max() >= len(self.vertices)):
+            raise ValueError("a face refers to a vertex index outside the vertex array")
+        if nf and len(self.materials) == 0:
+            raise ValueError("faces need at least one material")
+        if nf and (self.face_material.min() < 0 or self.face_material.max() >= len(self.materials)):
+            raise ValueError("a face refers to a material index outside the material table")
+        if self.corner_normals is not None and self.corner_normals.shape != (nf, 3, 3):
+            raise ValueError(f"corner_normals must have shape ({nf}, 3, 3)")
+        if self.camera.width <= 0 or self.camera.height <= 0:
+            raise ValueError("the render resolution must be at least 1 x 1 pixel")

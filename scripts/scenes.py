@@ -1,0 +1,137 @@
+"""Scenes built in code with bpy (no downloaded .blend): the showcase, used by `make demo`,
+the benchmark and the end-to-end tests. Later features add their objects here."""
+
+import math
+
+import bpy
+
+
+def reset_scene():
+    """An empty scene: no objects, meshes, materials, lights or cameras left over."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    if scene.world is None:
+        scene.world = bpy.data.worlds.new("World")
+    return scene
+
+
+def diffuse_material(name, colour, roughness=0.5, specular=0.5):
+    """A Principled BSDF material with the given base colour."""
+    material = bpy.data.materials.new(name)
+    material.use_nodes = True
+    bsdf = material.node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Base Color"].default_value = (*colour, 1.0)
+    bsdf.inputs["Roughness"].default_value = roughness
+    bsdf.inputs["Specular IOR Level"].default_value = specular
+    return material
+
+
+def set_world_color(scene, colour, strength=1.0):
+    world = scene.world
+    world.use_nodes = True
+    background = world.node_tree.nodes["Background"]
+    background.inputs["Color"].default_value = (*colour, 1.0)
+    background.inputs["Strength"].default_value = strength
+
+
+def add_light(kind, name, location, energy, colour=(1.0, 1.0, 1.0), rotation=(0, 0, 0),
+              radius=0.0):
+    light = bpy.data.lights.new(name, kind)
+    light.energy = energy
+    light.color = colour
+    if kind != "SUN":
+        light.shadow_soft_size = radius
+    obj = bpy.data.objects.new(name, light)
+    obj.location = location
+    obj.rotation_euler = rotation
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def add_camera(location, target, lens=35.0, name="Camera"):
+    camera = bpy.data.objects.new(name, bpy.data.cameras.new(name))
+    camera.location = location
+    camera.data.lens = lens
+    bpy.context.scene.collection.objects.link(camera)
+    aim(camera, target)
+    bpy.context.scene.camera = camera
+    return camera
+
+
+def aim(obj, target):
+    """Point an object's -Z axis (cameras, lights) at a target."""
+    from mathutils import Vector
+
+    direction = Vector(target) - obj.location
+    obj.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
+
+
+def mesh_object(name, vertices, faces, material=None, location=(0, 0, 0)):
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(vertices, [], faces)
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    obj.location = location
+    if material is not None:
+        mesh.materials.append(material)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def build_showcase(width=1280, height=720):
+    """Ground, subdivided Suzanne, a box, a shared triangle (one mesh, two objects), a
+    collection instance, two coloured point lights and a sun, a world colour, a camera."""
+    scene = reset_scene()
+    scene.render.engine = "LUMINA"
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    set_world_color(scene, (0.05, 0.07, 0.10))
+
+    ground = mesh_object("Ground", [(-12, -12, 0), (12, -12, 0), (12, 12, 0), (-12, 12, 0)],
+                         [(0, 1, 2, 3)], diffuse_material("Ground", (0.8, 0.8, 0.8), 0.9))
+
+    bpy.ops.mesh.primitive_monkey_add(size=2.0, location=(0.0, 0.0, 1.2))
+    suzanne = bpy.context.active_object
+    suzanne.name = "Suzanne"
+    suzanne.rotation_euler = (math.radians(-15), 0.0, math.radians(20))
+    suzanne.modifiers.new("Subdivision", "SUBSURF").levels = 2
+    suzanne.modifiers["Subdivision"].render_levels = 2
+    bpy.ops.object.shade_smooth()
+    suzanne.data.materials.append(diffuse_material("Suzanne", (0.8, 0.35, 0.1), 0.3))
+
+    bpy.ops.mesh.primitive_cube_add(size=1.2, location=(2.6, 0.8, 0.6))
+    box = bpy.context.active_object
+    box.name = "Box"
+    box.rotation_euler = (0, 0, math.radians(30))
+    box.data.materials.append(diffuse_material("Box", (0.2, 0.5, 0.9), 0.6))
+
+    triangle_material = diffuse_material("Triangle", (0.3, 0.8, 0.3), 0.5)
+    tri = mesh_object("Triangle", [(-1, 0, 0), (1, 0, 0), (0, 0, 1.6)], [(0, 1, 2)],
+                      triangle_material, location=(-2.8, 1.0, 0.0))
+    tri.rotation_euler = (0, 0, math.radians(-25))
+    twin = bpy.data.objects.new("Triangle.shared", tri.data)  # the same mesh datablock
+    twin.location = (-3.6, 3.0, 0.0)
+    twin.rotation_euler = (0, 0, math.radians(10))
+    scene.collection.objects.link(twin)
+
+    pillars = bpy.data.collections.new("Pillars")
+    bpy.ops.mesh.primitive_cylinder_add(vertices=24, radius=0.25, depth=2.0,
+                                        location=(0, 0, 1.0))
+    pillar = bpy.context.active_object
+    pillar.name = "Pillar"
+    pillar.data.materials.append(diffuse_material("Pillar", (0.9, 0.85, 0.7), 0.4))
+    scene.collection.objects.unlink(pillar)
+    pillars.objects.link(pillar)
+    for i, x in enumerate((-5.0, 5.0)):
+        holder = bpy.data.objects.new(f"Pillars.{i}", None)
+        holder.instance_type = "COLLECTION"
+        holder.instance_collection = pillars
+        holder.location = (x, 4.0, 0.0)
+        scene.collection.objects.link(holder)
+
+    add_light("POINT", "Warm", (3.5, -3.0, 4.0), 900.0, (1.0, 0.75, 0.5))
+    add_light("POINT", "Cool", (-4.0, -1.5, 3.0), 600.0, (0.45, 0.6, 1.0))
+    add_light("SUN", "Sun", (0, 0, 10), 1.5, (1.0, 0.97, 0.9),
+              rotation=(math.radians(40), math.radians(15), math.radians(-30)))
+    add_camera((0.0, -9.0, 4.2), (0.0, 0.6, 1.0), lens=35.0)
+    return scene

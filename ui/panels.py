@@ -1,0 +1,119 @@
+"""Lumina's panels, laid out as Cycles lays out its own (use_property_split, one panel per
+concern), and the registration of Blender's built-in panels that apply to Lumina."""
+
+import bpy
+
+ENGINE = "LUMINA"
+
+# Blender's built-in panels that draw only what every engine has (output, dimensions, colour
+# management, world, camera, passes...) carry COMPAT_ENGINES; these ones draw EEVEE- or
+# Workbench-specific settings and stay hidden under Lumina.
+EXCLUDED_PANELS = {
+    "DATA_PT_light",  # draws only the light type for non-EEVEE engines: Lumina has its own
+    "DATA_PT_EEVEE_light", "DATA_PT_EEVEE_light_distance", "DATA_PT_EEVEE_shadow",
+    "RENDER_PT_eevee_next_sampling", "RENDER_PT_simplify", "VIEWLAYER_PT_eevee_next_layer_passes",
+}
+SOURCE_ENGINES = ("BLENDER_RENDER", "BLENDER_EEVEE", "BLENDER_EEVEE_NEXT")
+
+
+class LuminaRenderPanel:
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+
+class LUMINA_PT_sampling(LuminaRenderPanel, bpy.types.Panel):
+    bl_label = "Sampling"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.lumina, "seed")
+
+
+class LUMINA_PT_light_paths(LuminaRenderPanel, bpy.types.Panel):
+    bl_label = "Light Paths"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.lumina
+        layout.prop(settings, "max_depth")
+        layout.prop(settings, "shadows")
+
+
+class LUMINA_PT_performance(LuminaRenderPanel, bpy.types.Panel):
+    bl_label = "Performance"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.lumina, "threads")
+
+
+class LUMINA_PT_light(bpy.types.Panel):
+    """Light settings Lumina uses (Blender's DATA_PT_light draws only the type for us)."""
+
+    bl_label = "Light"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "data"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.light is not None and context.engine in cls.COMPAT_ENGINES
+
+    def draw(self, context):
+        light = context.light
+        layout = self.layout
+        layout.row().prop(light, "type", expand=True)
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(light, "color")
+        layout.prop(light, "energy", text="Strength" if light.type == "SUN" else "Power")
+        if light.type == "SPOT":
+            layout.prop(light, "spot_size", text="Spot Size")
+            layout.prop(light, "spot_blend", text="Blend")
+        if light.type == "AREA":
+            layout.label(text="Area lights are not supported by Lumina yet", icon="ERROR")
+
+
+CLASSES = (LUMINA_PT_sampling, LUMINA_PT_light_paths, LUMINA_PT_performance, LUMINA_PT_light)
+
+
+def compatible_panels():
+    """Built-in panels that other engines share and that apply to Lumina too."""
+    panels = []
+    for panel in bpy.types.Panel.__subclasses__():
+        engines = getattr(panel, "COMPAT_ENGINES", None)
+        if engines is None or panel.__name__ in EXCLUDED_PANELS or panel in CLASSES:
+            continue
+        if any(engine in engines for engine in SOURCE_ENGINES):
+            panels.append(panel)
+    return panels
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    for panel in compatible_panels():
+        panel.COMPAT_ENGINES.add(ENGINE)
+
+
+def unregister():
+    for panel in bpy.types.Panel.__subclasses__():
+        engines = getattr(panel, "COMPAT_ENGINES", None)
+        if engines is not None and panel not in CLASSES:
+            engines.discard(ENGINE)
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)
