@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .vec import aos, cross, normalize
+
 try:
     from embreex.mesh_construction import TriangleMesh
     from embreex.rtcore_scene import EmbreeScene
@@ -24,7 +26,7 @@ except ImportError as error:  # pragma: no cover - reported to the user by the e
 else:
     _EMBREE_IMPORT_ERROR = None
 
-# Embree's "no hit" tfar for a ray with no limit; float32 max would overflow Embree's t * dir.
+# The longest ray we hand Embree; float32 max would overflow Embree's t * dir.
 T_INFINITY = np.float32(1e30)
 
 
@@ -40,6 +42,23 @@ class Hits:
     @property
     def hit(self):
         return self.prim >= 0
+
+
+class TriangleTable:
+    """Per-triangle corners, unit normals and corner normals as rows of (k, F) arrays, so a
+    batch of hits gathers each with one fancy index."""
+
+    def __init__(self, vertices, faces, corner_normals=None):
+        # Rows 0-2: corner 0 xyz, 3-5: corner 1, 6-8: corner 2, so one gather per hit batch.
+        self.corners = np.ascontiguousarray(vertices[faces].reshape(-1, 9).T)
+        p0, p1, p2 = self.corners[0:3], self.corners[3:6], self.corners[6:9]
+        e1 = p1.astype(np.float64) - p0
+        e2 = p2.astype(np.float64) - p0
+        self.normal = normalize(cross(e1, e2)).astype(np.float32)
+        self.corner_normals = None
+        if corner_normals is not None:
+            self.corner_normals = np.ascontiguousarray(
+                np.asarray(corner_normals, np.float32).reshape(-1, 9).T)
 
 
 class RayStats:
@@ -63,7 +82,7 @@ class RayStats:
 class Accelerator:
     """One Embree BVH over all triangles of a SceneData (robust mode: watertight edges)."""
 
-    def __init__(self, vertices, faces, record_rays=False):
+    def __init__(self, scene, record_rays=False):
         if EmbreeScene is None:
             raise RuntimeError(
                 "Lumina needs the embreex package; install the Lumina extension zip, which "
@@ -71,57 +90,54 @@ class Accelerator:
         self.stats = RayStats()
         self.recorded = [] if record_rays else None
         self._scene = None
-        self.build_seconds = 0.0
-        if len(faces) == 0:
-            return
+        self.triangles = None
         start = time.perf_counter()
-        self._scene = EmbreeScene(robust=True)
-        self._mesh = TriangleMesh(self._scene, np.ascontiguousarray(vertices, np.float32),
-                                  np.ascontiguousarray(faces, np.int32))
-        self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
-                        dists=np.full(1, 1e-30, np.float32))
+        if len(scene.faces):
+            self.triangles = TriangleTable(scene.vertices, scene.faces, scene.corner_normals)
+            self._scene = EmbreeScene(robust=True)
+            self._mesh = TriangleMesh(self._scene, scene.vertices, scene.faces)
+            self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
+                            dists=np.full(1, 1e-30, np.float32))
         self.build_seconds = time.perf_counter() - start
 
     def intersect(self, origins, directions, t_max, kind="camera"):
-        """Nearest hit along each ray within (0, t_max]."""
-        n = len(origins)
+        """Nearest hit along each ray ((3, N) origins and unit directions) within t_max."""
+        n = origins.shape[1]
         if self._scene is None or n == 0:
-            return Hits(t=np.asarray(t_max, np.float32).copy(), prim=np.full(n, -1, np.int32),
+            return Hits(t=np.broadcast_to(np.float32(t_max), (n,)).copy(),
+                        prim=np.full(n, -1, np.int32),
                         u=np.zeros(n, np.float32), v=np.zeros(n, np.float32))
         o, d, dists = self._as_embree(origins, directions, t_max)
+        if self.recorded is not None:
+            self.recorded.append(("INTERSECT", o, d, dists.copy()))
         start = time.perf_counter()
         out = self._scene.run(o, d, dists=dists, output=1)
         self.stats.add(kind, n, time.perf_counter() - start)
-        if self.recorded is not None:
-            self.recorded.append(("INTERSECT", o, d, np.asarray(t_max, np.float32).copy()))
         return Hits(t=out["tfar"], prim=out["primID"], u=out["u"], v=out["v"])
 
     def occluded(self, origins, directions, t_max, kind="shadow"):
-        """True where anything lies along the ray within (0, t_max]."""
-        n = len(origins)
+        """True where anything lies along the ray within t_max."""
+        n = origins.shape[1]
         if self._scene is None or n == 0:
             return np.zeros(n, bool)
         o, d, dists = self._as_embree(origins, directions, t_max)
+        if self.recorded is not None:
+            self.recorded.append(("OCCLUDED", o, d, dists.copy()))
         start = time.perf_counter()
         geom = self._scene.run(o, d, dists=dists, query="OCCLUDED")
         self.stats.add(kind, n, time.perf_counter() - start)
-        if self.recorded is not None:
-            self.recorded.append(("OCCLUDED", o, d, dists.copy()))
         return geom >= 0
 
-    def replay_recorded(self):
-        """Seconds a bare `EmbreeScene.run` loop takes for the recorded rays: the floor."""
-        start = time.perf_counter()
-        for query, o, d, t in self.recorded or []:
-            if query == "INTERSECT":
-                self._scene.run(o, d, dists=t.copy(), output=1)
-            else:
-                self._scene.run(o, d, dists=t.copy(), query=query)
-        return time.perf_counter() - start
+    def replay(self, batch):
+        """One recorded batch through a bare EmbreeScene.run call (the benchmark's floor)."""
+        query, o, d, t = batch
+        if query == "INTERSECT":
+            self._scene.run(o, d, dists=t.copy(), output=1)
+        else:
+            self._scene.run(o, d, dists=t.copy(), query=query)
 
     @staticmethod
     def _as_embree(origins, directions, t_max):
-        o = np.ascontiguousarray(origins, np.float32)
-        d = np.ascontiguousarray(directions, np.float32)
+        n = origins.shape[1]
         dists = np.minimum(np.asarray(t_max, np.float64), T_INFINITY).astype(np.float32)
-        return o, d, np.array(np.broadcast_to(dists, (len(o),)), np.float32)
+        return aos(origins), aos(directions), np.array(np.broadcast_to(dists, (n,)))

@@ -41,7 +41,8 @@ def film_to_camera(camera, px, py):
 
 
 def generate_camera_rays(camera, px, py):
-    """World-space rays through film points: (origins, directions, t_max, cos_axis) in float64.
+    """World-space rays through film points, as (3, N) float64 origins and unit directions,
+    with t_max and cos_axis (N,).
 
     Rays start on the clip-start plane and end on the clip-end plane, as Cycles clips them
     (camera_sample_perspective: the near clip is a plane, so t scales with 1 / cos).
@@ -50,28 +51,26 @@ def generate_camera_rays(camera, px, py):
     """
     sx, sy = film_to_camera(camera, px, py)
     m = camera.cam_to_world
+    rot, eye = m[:3, :3], m[:3, 3]
     n = sx.shape[0]
-    axis = -m[:3, 2] / np.linalg.norm(m[:3, 2])
     if camera.orthographic:
-        local = np.stack([sx, sy, np.full(n, -camera.clip_start)], axis=1)
-        origins = local @ m[:3, :3].T + m[:3, 3]
-        directions = np.broadcast_to(axis, (n, 3)).copy()
+        z = -camera.clip_start
+        origins = rot[:, :1] * sx + rot[:, 1:2] * sy + (rot[:, 2] * z + eye)[:, None]
+        axis = -rot[:, 2] / np.linalg.norm(rot[:, 2])
+        directions = np.repeat(axis[:, None], n, axis=1)
         t_max = np.full(n, camera.clip_end - camera.clip_start)
         return origins, directions, t_max, np.ones(n)
-    local = np.stack([sx, sy, -np.ones(n)], axis=1)
-    directions = local @ m[:3, :3].T
-    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-    cos_axis = directions @ axis
-    origins = m[:3, 3] + directions * (camera.clip_start / cos_axis)[:, None]
+    directions = rot[:, :1] * sx + rot[:, 1:2] * sy - rot[:, 2:3]
+    inv_len = 1.0 / np.sqrt(sx * sx + sy * sy + 1.0)  # rot is orthonormal
+    directions *= inv_len
+    cos_axis = inv_len
+    origins = eye[:, None] + directions * (camera.clip_start / cos_axis)
     t_max = (camera.clip_end - camera.clip_start) / cos_axis
     return origins, directions, t_max, cos_axis
 
 
 def tile_pixel_centres(x0, y0, x1, y1):
-    """Pixel-centre film coordinates of a tile, rows bottom to top, and the pixel indices
-    inside the tile (row-major, row 0 at the bottom)."""
+    """Pixel-centre film coordinates of a tile, row-major with row 0 at the bottom."""
     xs = np.arange(x0, x1, dtype=np.float64) + 0.5
     ys = np.arange(y0, y1, dtype=np.float64) + 0.5
-    px = np.tile(xs, len(ys))
-    py = np.repeat(ys, len(xs))
-    return px, py
+    return np.tile(xs, len(ys)), np.repeat(ys, len(xs))

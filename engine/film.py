@@ -1,8 +1,8 @@
 """The film: sample accumulation into pixels and the passes read from it.
 
 Samples are added in strata: one call adds at most one sample to each pixel, so plain fancy
-indexing accumulates without np.add.at. Colours are averaged in linear light; Blender's view
-transform runs afterwards, on the RenderResult.
+indexing (or a slice, for a whole band) accumulates without np.add.at. Colours are averaged
+in linear light; Blender's view transform runs afterwards, on the RenderResult.
 """
 
 import numpy as np
@@ -16,8 +16,8 @@ class Film:
         x0, y0, x1, y1 = self.region
         self.width, self.height = x1 - x0, y1 - y0
         n = self.width * self.height
-        self.rgb_sum = np.zeros((n, 3), np.float64)
-        self.alpha_sum = np.zeros(n, np.float64)
+        self.rgb_sum = np.zeros((3, n), np.float32)
+        self.alpha_sum = np.zeros(n, np.float32)
         self.count = np.zeros(n, np.float32)
         self.depth = np.full(n, np.inf, np.float32)
 
@@ -28,20 +28,25 @@ class Film:
         iy = np.clip(np.floor(py).astype(np.int64) - y0, 0, self.height - 1)
         return iy * self.width + ix
 
+    def band(self, y0, y1):
+        """The pixels of frame rows [y0, y1) across the whole film width, as a slice."""
+        oy = self.region[1]
+        return slice((y0 - oy) * self.width, (y1 - oy) * self.width)
+
     def add_stratum(self, pixels, samples):
-        """Add one sample to each pixel in `pixels` (which must not repeat)."""
-        self.rgb_sum[pixels] += samples.rgb
+        """Add one sample to each pixel in `pixels` (an index array that does not repeat, or
+        a slice)."""
+        self.rgb_sum[:, pixels] += samples.rgb
         self.alpha_sum[pixels] += samples.alpha
         self.count[pixels] += 1.0
-        # The depth of a pixel is its nearest sample: never a blend of a foreground and a
+        # A pixel's depth is its nearest sample: never a blend of a foreground and a
         # background depth into a value that is neither.
         self.depth[pixels] = np.minimum(self.depth[pixels], samples.depth)
 
-    def rgba(self, rows=None):
-        """Averaged RGBA as float32 (N, 4), of all pixels or of the rows [r0, r1)."""
-        sl = slice(None) if rows is None else slice(rows[0] * self.width, rows[1] * self.width)
-        count = np.maximum(self.count[sl], 1.0)[:, None]
-        out = np.empty((len(count), 4), np.float32)
-        out[:, :3] = self.rgb_sum[sl] / count
-        out[:, 3] = self.alpha_sum[sl] / count[:, 0]
+    def rgba(self, pixels=slice(None)):
+        """Averaged RGBA as float32 (N, 4) of the given pixels (all by default)."""
+        inv = 1.0 / np.maximum(self.count[pixels], 1.0)
+        out = np.empty((len(inv), 4), np.float32)
+        out[:, :3] = (self.rgb_sum[:, pixels] * inv).T
+        out[:, 3] = self.alpha_sum[pixels] * inv
         return out

@@ -18,7 +18,7 @@ from .shading import direct_lighting
 class CameraSamples:
     """What one camera ray through each film position brought back."""
 
-    rgb: np.ndarray  # (N, 3) float32 linear radiance
+    rgb: np.ndarray  # (3, N) float32 linear radiance
     alpha: np.ndarray  # (N,) float32: 1 where a surface was hit, or everywhere when opaque
     depth: np.ndarray  # (N,) float32 distance along the camera axis; inf where nothing was hit
     prim: np.ndarray  # (N,) int32 triangle hit, -1 for none
@@ -29,28 +29,26 @@ def trace_camera_samples(scene, accel, px, py):
     origins, directions, t_max, cos_axis = generate_camera_rays(scene.camera, px, py)
     hits = accel.intersect(origins, directions, t_max, kind="camera")
     n = len(px)
-    rgb = np.empty((n, 3), np.float64)
-    rgb[:] = scene.world_color
     hit = hits.hit
+    background = 0.0 if scene.settings.film_transparent else scene.world_color[:, None]
+    rgb = np.empty((3, n), np.float32)
+    rgb[:] = background
+    depth = np.full(n, np.inf, np.float32)
     rows = np.flatnonzero(hit)
     if len(rows):
-        si = triangle_interaction(scene, hits.prim[rows], hits.u[rows], hits.v[rows],
-                                  directions[rows], hits.t[rows])
-        rgb[rows] = direct_lighting(scene, accel, si)
-    depth = np.full(n, np.inf, np.float32)
-    # Ray distance from the camera (clip start included) times the cosine to the axis.
-    start = scene.camera.clip_start / (1.0 if scene.camera.orthographic else cos_axis[rows])
-    depth[rows] = (hits.t[rows] + start) * cos_axis[rows]
-    if scene.settings.film_transparent:
-        alpha = hit.astype(np.float32)
-        rgb[~hit] = 0.0
-    else:
-        alpha = np.ones(n, np.float32)
+        si = triangle_interaction(accel.triangles, scene.face_material, hits.prim[rows],
+                                  hits.u[rows], hits.v[rows], directions[:, rows],
+                                  hits.t[rows])
+        rgb[:, rows] = direct_lighting(scene, accel, si)
+        # Ray distance from the camera (clip start included) times the cosine to the axis.
+        cos = cos_axis[rows]
+        start = scene.camera.clip_start / (1.0 if scene.camera.orthographic else cos)
+        depth[rows] = (hits.t[rows] + start) * cos
+    alpha = hit.astype(np.float32) if scene.settings.film_transparent else np.ones(n, np.float32)
     return CameraSamples(rgb=sanitize(rgb), alpha=alpha, depth=depth, prim=hits.prim)
 
 
 def sanitize(rgb):
-    """No NaN or Inf ever reaches the film: such a sample becomes black (and is counted by
-    the tests, which expect none), negative radiance is clipped."""
-    rgb = np.nan_to_num(rgb, nan=0.0, posinf=0.0, neginf=0.0)
-    return np.maximum(rgb, 0.0).astype(np.float32)
+    """No NaN or Inf ever reaches the film: such a sample becomes black, and negative
+    radiance is clipped (the tests expect neither to occur)."""
+    return np.maximum(np.nan_to_num(rgb, nan=0.0, posinf=0.0, neginf=0.0), np.float32(0.0))

@@ -5,85 +5,91 @@ Rendering", 4th ed., section 6.8: `Triangle::InteractionFromIntersection` and
 `OffsetRayOrigin` in ray.h). A fixed epsilon fails far from the origin and on thin objects,
 and an offset that scales only with |p| fails on triangles much larger than |p|; the bound
 below grows with the triangle's vertex magnitudes and never drops under one float32 ulp.
+All vectors are (3, N) rows (engine/vec.py).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-FLOAT32_EPS = np.float64(np.finfo(np.float32).eps) * 0.5  # unit roundoff, 2^-24
+from .vec import dot, normalize
+
+FLOAT32_UNIT_ROUNDOFF = 2.0 ** -24
 
 
 def gamma(n):
     """pbrt-v4's gamma(n) = n u / (1 - n u): the bound on n float32 roundings."""
-    return n * FLOAT32_EPS / (1.0 - n * FLOAT32_EPS)
+    return n * FLOAT32_UNIT_ROUNDOFF / (1.0 - n * FLOAT32_UNIT_ROUNDOFF)
 
 
 @dataclass
 class SurfaceInteraction:
-    """Where rays hit triangles, one row per hit ray, in float64."""
+    """Where rays hit triangles, one column per hit ray."""
 
-    p: np.ndarray  # (N, 3) hit point from the barycentrics
-    p_error: np.ndarray  # (N, 3) conservative absolute error bound of p
-    ng: np.ndarray  # (N, 3) unit geometric normal, facing the incoming ray
-    ns: np.ndarray  # (N, 3) unit shading normal, on the same side as ng
-    wo: np.ndarray  # (N, 3) unit direction back towards the ray origin
+    p: np.ndarray  # (3, N) float32 hit point from the barycentrics
+    p_error: np.ndarray  # (3, N) float32 conservative absolute error bound of p
+    ng: np.ndarray  # (3, N) float32 unit geometric normal, facing the incoming ray
+    ns: np.ndarray  # (3, N) float32 unit shading normal, on the same side as ng
+    wo: np.ndarray  # (3, N) float32 unit direction back towards the ray origin
     material: np.ndarray  # (N,) int32
     prim: np.ndarray  # (N,) int32
-    t: np.ndarray  # (N,) ray distance
+    t: np.ndarray  # (N,) float32 ray distance
+
+    def take(self, rows):
+        """The interactions at `rows` (index array or mask)."""
+        return SurfaceInteraction(*(_columns(getattr(self, f.name), rows)
+                                    for f in fields(self)))
 
 
-def triangle_interaction(scene, prim, u, v, directions, t):
-    """Build interactions for rays that hit triangles `prim` at barycentrics (u, v)."""
-    tri = scene.vertices[scene.faces[prim]].astype(np.float64)  # (N, 3 corners, 3)
-    b = np.stack([1.0 - u - v, u, v], axis=1).astype(np.float64)  # (N, 3)
-    bp = tri * b[:, :, None]
-    p = bp.sum(axis=1)
+def _columns(array, rows):
+    return array[:, rows] if array.ndim == 2 else array[rows]
+
+
+def triangle_interaction(triangles, face_material, prim, u, v, directions, t):
+    """Interactions for rays that hit triangles `prim` at barycentrics (u, v)."""
+    # Float32 throughout, as in pbrt-v4: the bound below covers float32 evaluation.
+    corners = triangles.corners[:, prim]
+    p0, p1, p2 = corners[0:3], corners[3:6], corners[6:9]
+    b0 = np.float32(1.0) - u - v
+    bp0, bp1, bp2 = b0 * p0, u * p1, v * p2
+    p = bp0 + bp1 + bp2
     # pbrt-v4: pAbsSum = |b0 p0| + |b1 p1| + |b2 p2|; pError = gamma(7) * pAbsSum.
-    p_error = gamma(7) * np.abs(bp).sum(axis=1)
-    ng = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
-    wo = -np.asarray(directions, np.float64)
-    flip = np.einsum("ij,ij->i", ng, wo) < 0.0
-    ng[flip] = -ng[flip]
-    ns = shading_normals(scene, prim, b, ng)
+    p_error = np.float32(gamma(7)) * (np.abs(bp0) + np.abs(bp1) + np.abs(bp2))
+    wo = (-directions).astype(np.float32)
+    ng = triangles.normal[:, prim]
+    ng *= np.where(dot(ng, wo) < 0.0, np.float32(-1.0), np.float32(1.0))
+    ns = shading_normals(triangles, prim, b0, u, v, ng)
     return SurfaceInteraction(p=p, p_error=p_error, ng=ng, ns=ns, wo=wo,
-                              material=scene.face_material[prim], prim=prim,
-                              t=np.asarray(t, np.float64))
+                              material=face_material[prim], prim=prim,
+                              t=np.asarray(t, np.float32))
 
 
-def shading_normals(scene, prim, b, ng):
-    """Interpolated corner normals (smooth faces) turned to ng's side; ng where flat."""
-    if scene.corner_normals is None:
+def shading_normals(triangles, prim, b0, b1, b2, ng):
+    """Interpolated corner normals turned to ng's side (the side the viewer sees: corner
+    normals of a mesh seen from behind point away); ng where the scene is flat."""
+    if triangles.corner_normals is None:
         return ng.copy()
-    corners = scene.corner_normals[prim].astype(np.float64)
-    ns = (corners * b[:, :, None]).sum(axis=1)
-    length = np.linalg.norm(ns, axis=1, keepdims=True)
-    ok = length[:, 0] > 1e-12
-    ns = np.where(ok[:, None], ns / np.where(length > 0, length, 1.0), ng)
-    # A shading normal is on the side the viewer sees; corner normals of a mesh seen from
-    # behind point away, so they are flipped with the geometric normal.
-    back = np.einsum("ij,ij->i", ns, ng) < 0.0
-    ns[back] = -ns[back]
+    n = triangles.corner_normals[:, prim]
+    ns = normalize(b0 * n[0:3] + b1 * n[3:6] + b2 * n[6:9])
+    ns *= np.where(dot(ns, ng) < 0.0, np.float32(-1.0), np.float32(1.0))
+    degenerate = dot(ns, ns) == 0.0
+    if degenerate.any():
+        ns[:, degenerate] = ng[:, degenerate]
     return ns
 
 
 def offset_ray_origin(p, p_error, n, w):
     """pbrt-v4 OffsetRayOrigin: move p along n, to w's side, past its error bound, then round
     away from the surface so the float32 origin Embree sees lies strictly outside the bound.
-    Returns float32 origins."""
-    d = np.einsum("ij,ij->i", np.abs(n), p_error)
-    # Floor of one float32 ulp of the point's largest coordinate: the rounding to float32
-    # alone can move p by half of that.
-    ulp = np.spacing(np.abs(p).max(axis=1).astype(np.float32)).astype(np.float64)
-    d = np.maximum(d, ulp)
-    offset = d[:, None] * n
-    side = np.einsum("ij,ij->i", w, n) < 0.0
-    offset[side] = -offset[side]
+    p, p_error, n, w are (3, N); returns float32 (3, N) origins."""
+    d = np.abs(n[0]) * p_error[0] + np.abs(n[1]) * p_error[1] + np.abs(n[2]) * p_error[2]
+    # Floor of one float32 ulp of the point's largest coordinate: rounding p to float32 alone
+    # moves it by up to half of that.
+    biggest = np.maximum(np.maximum(np.abs(p[0]), np.abs(p[1])), np.abs(p[2]))
+    d = np.maximum(d, np.spacing(biggest.astype(np.float32)))
+    d = np.where(dot(w, n) < 0.0, -d, d)
+    offset = d * n
     po = (p + offset).astype(np.float32)
-    # Round each component away from p, as pbrt-v4 does with NextFloatUp/Down.
-    up = offset > 0
-    down = offset < 0
-    po = np.where(up, np.nextafter(po, np.float32(np.inf)), po)
-    po = np.where(down, np.nextafter(po, np.float32(-np.inf)), po)
-    return po
+    # Round each component away from p, as pbrt-v4 does with NextFloatUp / NextFloatDown.
+    po = np.where(offset > 0, np.nextafter(po, np.float32(np.inf)), po)
+    return np.where(offset < 0, np.nextafter(po, np.float32(-np.inf)), po)

@@ -54,8 +54,7 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
         def write_tile(tile):
             w, h = tile.size
             result = self.begin_result(tile.x0 - ox, tile.y0 - oy, w, h, layer=layer)
-            rows = (tile.y0 - oy, tile.y1 - oy)
-            result.layers[0].passes["Combined"].rect = film.rgba(rows)
+            result.layers[0].passes["Combined"].rect = film.rgba(film.band(tile.y0, tile.y1))
             self.end_result(result)
             self.update_progress(renderer.progress)
             rays = renderer.accel.stats.total

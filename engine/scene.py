@@ -34,7 +34,9 @@ class Camera:
     region: tuple = None
 
     def __post_init__(self):
-        self.cam_to_world = np.asarray(self.cam_to_world, dtype=np.float64)
+        self.cam_to_world = np.array(self.cam_to_world, dtype=np.float64)
+        # Cameras ignore their object's scale (as Cycles does, transform_clear_scale).
+        self.cam_to_world[:3, :3] /= np.linalg.norm(self.cam_to_world[:3, :3], axis=0)
         if self.region is None:
             self.region = (0, 0, self.width, self.height)
 

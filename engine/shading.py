@@ -1,18 +1,20 @@
-"""Direct lighting: light sampling, shadow rays and the Blinn-Phong reflection model."""
+"""Direct lighting: light sampling, shadow rays and the Blinn-Phong reflection model.
+
+Vectors are (3, N) rows (engine/vec.py); colours are (3, N) float32 rows too.
+"""
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from .interaction import offset_ray_origin
 from .scene import LIGHT_SPOT, LIGHT_SUN
+from .vec import dot
 
 # A shadow ray ends this fraction short of the light, as pbrt-v4's SpawnRayTo does
 # (ShadowEpsilon), so geometry at the light's own position never occludes it.
 SHADOW_EPSILON = 1e-4
-INV_PI = 1.0 / np.pi
-
-
-def dot(a, b):
-    return np.einsum("ij,ij->i", a, b)
+INV_PI = np.float32(1.0 / np.pi)
 
 
 def smoothstep(x):
@@ -20,91 +22,109 @@ def smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
-def spot_attenuation(lights, index, to_light):
+def spot_attenuation(cos_angle, cos_half, smooth):
     """Cycles' spot cone (kernel/light/spot.h): smoothstep((cos - cos_half) / smooth), where
     smooth = (1 - cos_half) * blend; a hard cut when blend is 0."""
-    cos_angle = -(to_light @ lights.direction[index])
-    cos_half = lights.spot_cos_half[index]
-    width = lights.spot_smooth[index]
-    if width <= 0.0:
-        return (cos_angle > cos_half).astype(np.float64)
-    return smoothstep((cos_angle - cos_half) / width)
+    if smooth <= 0.0:
+        return (cos_angle > cos_half).astype(np.float32)
+    return smoothstep((cos_angle - cos_half) / smooth)
 
 
 def sample_light(lights, index, p):
-    """Direction to light `index`, the shadow ray's length, and the radiance scale it brings:
-    incident irradiance on a surface facing the light, per channel (N, 3)."""
-    n = len(p)
-    colour = lights.intensity[index].astype(np.float64)
+    """Unit direction to light `index` (3, N), the distance to it (N,; inf for a sun), and
+    the irradiance scale (N,) that multiplies the light's colour (3,) on a surface facing it.
+    """
+    n = p.shape[1]
+    direction = lights.direction[index].astype(np.float32)
     if lights.kind[index] == LIGHT_SUN:
-        to_light = np.broadcast_to(-lights.direction[index], (n, 3)).copy()
-        return to_light, np.full(n, np.inf), np.broadcast_to(colour, (n, 3))
-    delta = lights.position[index] - p
+        to_light = np.repeat(-direction[:, None], n, axis=1)
+        return to_light, np.full(n, np.inf, np.float32), np.ones(n, np.float32)
+    delta = lights.position[index].astype(np.float32)[:, None] - p
     dist2 = dot(delta, delta)
     dist = np.sqrt(dist2)
-    to_light = delta / np.maximum(dist, 1e-300)[:, None]
+    to_light = delta * (np.float32(1.0) / np.maximum(dist, np.float32(1e-30)))
     # Point and spot: intensity I (W/sr) gives irradiance I / d^2 (inverse-square law).
-    scale = 1.0 / np.maximum(dist2, 1e-300)
+    scale = np.float32(1.0) / np.maximum(dist2, np.float32(1e-30))
     if lights.kind[index] == LIGHT_SPOT:
-        scale = scale * spot_attenuation(lights, index, to_light)
-    return to_light, dist, colour[None, :] * scale[:, None]
+        cos_angle = -(direction @ to_light)
+        scale *= spot_attenuation(cos_angle, np.float32(lights.spot_cos_half[index]),
+                                  np.float32(lights.spot_smooth[index]))
+    return to_light, dist, scale
 
 
-def spawn_shadow_rays(si, to_light, dist):
-    """Origins offset off the surface towards the light, and where each ray must stop."""
-    origins = offset_ray_origin(si.p, si.p_error, si.ng, to_light)
-    t_max = np.where(np.isfinite(dist), dist * (1.0 - SHADOW_EPSILON), np.inf)
-    return origins, t_max
+@dataclass
+class SurfaceMaterial:
+    """Material parameters gathered for each interaction, as (3, N) / (N,) float32 rows."""
+
+    diffuse: np.ndarray
+    specular: np.ndarray
+    shininess: np.ndarray
+    ambient: np.ndarray
+    emission: np.ndarray
+    has_specular: bool
+
+    @classmethod
+    def gather(cls, materials, index):
+        specular = materials.specular.T[:, index]
+        return cls(diffuse=materials.diffuse.T[:, index], specular=specular,
+                   shininess=materials.shininess[index], ambient=materials.ambient[index],
+                   emission=materials.emission.T[:, index],
+                   has_specular=bool(materials.specular.any()))
 
 
-def blinn_phong(materials, si, to_light):
-    """Normalised Blinn-Phong BRDF times the cosine, per channel (N, 3).
+def blinn_phong_specular(mat, si, l):
+    """The specular lobe of the normalised Blinn-Phong BRDF, ks excluded: (s + 8) / (8 pi)
+    (n.h)^s (Akenine-Moeller et al., "Real-Time Rendering", 4th ed., eq. 9.59's
+    normalisation). The diffuse lobe is kd / pi, so kd is the albedo a diffuse Cycles
+    surface has."""
+    h = si.wo + l
+    h *= 1.0 / np.maximum(np.sqrt(dot(h, h)), np.float32(1e-20))
+    cos_h = np.maximum(dot(si.ns, h), np.float32(0.0))
+    s = mat.shininess
+    return (s + 8.0) * (INV_PI / 8.0) * cos_h ** s
 
-    f = kd / pi + ks (s + 8) / (8 pi) (n.h)^s (Akenine-Moeller et al., "Real-Time Rendering",
-    4th ed., eq. 9.59's normalisation), so kd is the albedo a diffuse Cycles surface has.
-    """
-    cos_l = np.maximum(dot(si.ns, to_light), 0.0)
-    m = si.material
-    kd = materials.diffuse[m].astype(np.float64)
-    f = kd * INV_PI
-    ks = materials.specular[m]
-    lobe = ks.any(axis=1)
-    if lobe.any():
-        h = si.wo[lobe] + to_light[lobe]
-        h /= np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-300)
-        s = materials.shininess[m[lobe]].astype(np.float64)
-        cos_h = np.maximum(dot(si.ns[lobe], h), 0.0)
-        spec = (s + 8.0) / (8.0 * np.pi) * cos_h ** s
-        f[lobe] += ks[lobe] * spec[:, None]
-    return f * cos_l[:, None]
+
+def spawn_shadow_origins(si):
+    """One origin per interaction, offset to the side of ng that the viewer (and every
+    light that can light the point) is on; shared by the shadow rays of all lights."""
+    return offset_ray_origin(si.p, si.p_error, si.ng, si.ng)
+
+
+def shadow_ray_t_max(dist):
+    return np.where(np.isfinite(dist), dist * np.float32(1.0 - SHADOW_EPSILON), np.inf)
 
 
 def direct_lighting(scene, accel, si):
-    """Sum over lights of Blinn-Phong times unoccluded irradiance, plus emission and ambient
-    (albedo x world colour: what a uniform world gives an unoccluded diffuse surface)."""
-    mats = scene.materials
-    m = si.material
-    radiance = mats.emission[m].astype(np.float64)
-    radiance += (mats.ambient[m, None] * mats.diffuse[m]) * scene.world_color
-    for index in range(len(scene.lights)):
-        to_light, dist, irradiance = sample_light(scene.lights, index, si.p)
+    """Emission, ambient (albedo x world colour: what a uniform world gives an unoccluded
+    diffuse surface) and, for every light, Blinn-Phong times unoccluded irradiance.
+
+    Per light only scalars per ray are accumulated (cosine x irradiance scale x visibility);
+    the light's colour and the material's colours multiply once per channel."""
+    mat = SurfaceMaterial.gather(scene.materials, si.material)
+    n = si.p.shape[1]
+    diffuse_irradiance = np.zeros((3, n), np.float32)
+    specular_irradiance = np.zeros((3, n), np.float32) if mat.has_specular else None
+    origins = spawn_shadow_origins(si) if scene.settings.shadows else None
+    lights = scene.lights
+    for index in range(len(lights)):
+        colour = lights.intensity[index]
+        if not colour.max() > 0.0:
+            continue
+        to_light, dist, scale = sample_light(lights, index, si.p)
         # Only lights in front of the geometric surface, with light to give, get a ray.
-        lit = (dot(si.ng, to_light) > 0.0) & (irradiance.max(axis=1) > 0.0)
-        if not lit.any():
-            continue
-        rows = np.flatnonzero(lit)
-        if scene.settings.shadows:
-            sub = _take(si, rows)
-            origins, t_max = spawn_shadow_rays(sub, to_light[rows], dist[rows])
-            blocked = accel.occluded(origins, to_light[rows], t_max)
-            rows = rows[~blocked]
-        if len(rows) == 0:
-            continue
-        sub = _take(si, rows)
-        radiance[rows] += blinn_phong(mats, sub, to_light[rows]) * irradiance[rows]
+        lit = (dot(si.ng, to_light) > 0.0) & (scale > 0.0)
+        if origins is not None:
+            rows = np.flatnonzero(lit)
+            blocked = accel.occluded(origins[:, rows], to_light[:, rows],
+                                     shadow_ray_t_max(dist[rows]))
+            lit[rows[blocked]] = False
+        l = to_light
+        weight = np.maximum(dot(si.ns, l), np.float32(0.0)) * scale * lit
+        diffuse_irradiance += colour[:, None] * weight
+        if specular_irradiance is not None:
+            specular_irradiance += colour[:, None] * (weight * blinn_phong_specular(mat, si, l))
+    radiance = mat.emission + (mat.ambient * mat.diffuse) * scene.world_color[:, None]
+    radiance += mat.diffuse * INV_PI * diffuse_irradiance
+    if specular_irradiance is not None:
+        radiance += mat.specular * specular_irradiance
     return radiance
-
-
-def _take(si, rows):
-    """The interactions at `rows` (a light's shadow rays are traced only where needed)."""
-    return type(si)(**{name: getattr(si, name)[rows] for name in si.__dataclass_fields__})

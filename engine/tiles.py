@@ -47,7 +47,7 @@ class TileRenderer:
     def __init__(self, scene, record_rays=False):
         self.scene = scene
         start = time.perf_counter()
-        self.accel = Accelerator(scene.vertices, scene.faces, record_rays=record_rays)
+        self.accel = Accelerator(scene, record_rays=record_rays)
         self.build_seconds = time.perf_counter() - start
         self.film = Film(scene.camera.region)
         self.tiles = split_into_bands(scene.camera.region, scene.settings.chunk_rays)
@@ -58,7 +58,7 @@ class TileRenderer:
     def render_tile(self, tile):
         px, py = tile_pixel_centres(tile.x0, tile.y0, tile.x1, tile.y1)
         samples = trace_camera_samples(self.scene, self.accel, px, py)
-        self.film.add_stratum(self.film.pixel_index(px, py), samples)
+        self.film.add_stratum(self.film.band(tile.y0, tile.y1), samples)
         return tile
 
     def run(self, on_tile=None, should_stop=None):

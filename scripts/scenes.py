@@ -135,3 +135,25 @@ def build_showcase(width=1280, height=720):
               rotation=(math.radians(40), math.radians(15), math.radians(-30)))
     add_camera((0.0, -9.0, 4.2), (0.0, 0.6, 1.0), lens=35.0)
     return scene
+
+
+def build_dense_suzanne(width=1920, height=1080, levels=5):
+    """Suzanne subdivided to about 1M triangles (levels=5: 968 * 4^5 = 991k) on a ground,
+    one point light and a sun."""
+    scene = reset_scene()
+    scene.render.engine = "LUMINA"
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    set_world_color(scene, (0.05, 0.05, 0.05))
+    mesh_object("Ground", [(-10, -10, 0), (10, -10, 0), (10, 10, 0), (-10, 10, 0)],
+                [(0, 1, 2, 3)], diffuse_material("Ground", (0.8, 0.8, 0.8), 0.9))
+    bpy.ops.mesh.primitive_monkey_add(size=2.5, location=(0.0, 0.0, 1.3))
+    suzanne = bpy.context.active_object
+    modifier = suzanne.modifiers.new("Subdivision", "SUBSURF")
+    modifier.levels = modifier.render_levels = levels
+    bpy.ops.object.shade_smooth()
+    suzanne.data.materials.append(diffuse_material("Suzanne", (0.8, 0.5, 0.3), 0.4))
+    add_light("POINT", "Key", (3.0, -4.0, 5.0), 1500.0)
+    add_light("SUN", "Sun", (0, 0, 10), 1.0, rotation=(math.radians(30), 0, math.radians(40)))
+    add_camera((0.0, -7.0, 2.5), (0.0, 0.0, 1.2), lens=40.0)
+    return scene
