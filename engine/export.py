@@ -221,70 +221,109 @@ class MeshCollector:
         return self._material_index[key]
 
     def arrays(self):
-        """Concatenate all instances into world space and drop degenerate triangles."""
+        """Concatenate all instances into world space, without degenerate triangles."""
         if not self._parts:
             return (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
                     np.zeros(0, np.int32), None, np.zeros(0, np.int32))
-        any_smooth = any(local["smooth"].any() for local, *_ in self._parts)
+        any_smooth = any(local["normals"] is not None for local, *_ in self._parts)
         verts, faces, mats, normals, objects = [], [], [], [], []
-        offset = 0
+        offset, dropped = 0, 0
         for local, matrix, slots, object_id in self._parts:
+            keep = local["valid"]
+            if not np.isfinite(matrix).all() or abs(np.linalg.det(matrix[:3, :3])) < 1e-300:
+                keep = np.zeros_like(keep)  # a zero scale flattens every triangle
+            dropped += int((~keep).sum())
             world = local["positions"] @ matrix[:3, :3].T + matrix[:3, 3]
+            local_faces = local["faces"][keep]
             verts.append(world.astype(np.float32))
-            faces.append(local["faces"] + offset)
+            faces.append(local_faces + offset)
             offset += len(world)
-            mats.append(slots[np.minimum(local["material_index"], len(slots) - 1)])
-            objects.append(np.full(len(local["faces"]), object_id, np.int32))
+            mats.append(slots[np.minimum(local["material_index"][keep], len(slots) - 1)])
+            objects.append(np.full(len(local_faces), object_id, np.int32))
             if any_smooth:
-                normals.append(transform_normals(local["corner_normals"], matrix)
-                               if local["corner_normals"] is not None
-                               else flat_corner_normals(world, local["faces"]))
-        vertices = np.concatenate(verts)
-        faces = np.concatenate(faces).astype(np.int32)
-        keep = valid_triangles(vertices, faces)
-        dropped = int((~keep).sum())
+                normals.append(world_corner_normals(local, keep, local_faces, world, matrix))
         if dropped:
             self.report.warn(f"{dropped} degenerate triangles (zero area or non-finite "
                              "vertices) were dropped")
-        normals = np.concatenate(normals)[keep] if any_smooth else None
-        return (vertices, faces[keep], np.concatenate(mats)[keep], normals,
-                np.concatenate(objects)[keep])
+        return (np.concatenate(verts), np.concatenate(faces).astype(np.int32),
+                np.concatenate(mats), np.concatenate(normals) if any_smooth else None,
+                np.concatenate(objects))
 
 
 def read_mesh_triangles(mesh):
-    """Positions, triangle indices, material indices and corner normals of a mesh, in object
-    space, by bulk foreach_get."""
-    tris = mesh.loop_triangles
-    nt = len(tris)
+    """Object-space positions, triangles, material indices, validity and shading normals of
+    an evaluated mesh, by bulk foreach_get.
+
+    The slow per-triangle foreach_get calls are avoided where an attribute holds the same
+    data (measured on a 1M-triangle mesh: loop_triangles 'vertices' 0.18 s, 'material_index'
+    0.11 s, 'use_smooth' 0.08 s; the face attributes through loop_triangle_polygons: 1 ms).
+    """
+    nt = len(mesh.loop_triangles)
     if nt == 0:
         return None
-    positions = np.empty(len(mesh.vertices) * 3, np.float32)
-    mesh.vertices.foreach_get("co", positions)
-    faces = np.empty(nt * 3, np.int32)
-    tris.foreach_get("vertices", faces)
-    material_index = np.empty(nt, np.int32)
-    tris.foreach_get("material_index", material_index)
-    smooth = np.empty(nt, bool)
-    tris.foreach_get("use_smooth", smooth)
-    corner_normals = None
-    if smooth.any():
-        loops = np.empty(nt * 3, np.int32)
-        tris.foreach_get("loops", loops)
-        per_loop = np.empty(len(mesh.loops) * 3, np.float32)
-        mesh.corner_normals.foreach_get("vector", per_loop)
-        corner_normals = per_loop.reshape(-1, 3)[loops].reshape(nt, 3, 3)
-    return {"positions": positions.reshape(-1, 3).astype(np.float64),
-            "faces": faces.reshape(nt, 3), "material_index": material_index,
-            "smooth": smooth, "corner_normals": corner_normals}
+    positions = read_attribute(mesh, "position", "vector", len(mesh.vertices), 3)
+    loops = np.empty(nt * 3, np.int32)
+    mesh.loop_triangles.foreach_get("loops", loops)
+    corner_vert = read_attribute(mesh, ".corner_vert", "value", len(mesh.loops), 1, np.int32)
+    if corner_vert is None:
+        corner_vert = np.empty(len(mesh.loops), np.int32)
+        mesh.loops.foreach_get("vertex_index", corner_vert)
+    faces = corner_vert[loops].reshape(nt, 3)
+    polygon = np.empty(nt, np.int32)
+    mesh.loop_triangle_polygons.foreach_get("value", polygon)
+    material_index = read_attribute(mesh, "material_index", "value", len(mesh.polygons), 1,
+                                    np.int32)
+    material_index = (material_index[polygon] if material_index is not None
+                      else np.zeros(nt, np.int32))
+    positions = positions.astype(np.float64)
+    return {"positions": positions, "faces": faces, "material_index": material_index,
+            "valid": valid_triangles(positions, faces),
+            "normals": read_shading_normals(mesh, loops, nt)}
 
 
-def transform_normals(corner_normals, matrix):
+def read_attribute(mesh, name, field, count, width, dtype=np.float32):
+    """A mesh attribute as a numpy array, or None where the mesh has no such attribute."""
+    attribute = mesh.attributes.get(name)
+    if attribute is None:
+        return None
+    values = np.empty(count * width, dtype)
+    attribute.data.foreach_get(field, values)
+    return values.reshape(count, width) if width > 1 else values
+
+
+def read_shading_normals(mesh, loops, nt):
+    """None for a flat mesh; ('vertex', (V, 3)) when smooth normals are per vertex; otherwise
+    ('corner', (T, 3, 3)) from the corner normals (sharp edges, custom normals, mixed)."""
+    domain = getattr(mesh, "normals_domain", "CORNER")
+    if domain == "FACE":
+        return None
+    if domain == "POINT":
+        normals = np.empty(len(mesh.vertices) * 3, np.float32)
+        mesh.vertex_normals.foreach_get("vector", normals)
+        return ("vertex", normals.reshape(-1, 3))
+    per_loop = np.empty(len(mesh.loops) * 3, np.float32)
+    mesh.corner_normals.foreach_get("vector", per_loop)
+    return ("corner", per_loop.reshape(-1, 3)[loops].reshape(nt, 3, 3))
+
+
+def world_corner_normals(local, keep, local_faces, world, matrix):
+    """(T, 3, 3) world-space corner normals of an instance's kept triangles."""
+    normals = local["normals"]
+    if normals is None:
+        return flat_corner_normals(world, local_faces)
+    kind, values = normals
+    if kind == "vertex":
+        return transform_normals(values, matrix)[local_faces]
+    return transform_normals(values[keep].reshape(-1, 3), matrix).reshape(-1, 3, 3)
+
+
+def transform_normals(normals, matrix):
     """Normals by the inverse transpose of the matrix (pinv: a zero scale must not raise; its
     triangles are degenerate and dropped anyway)."""
     normal_matrix = np.linalg.pinv(matrix[:3, :3]).T
-    n = corner_normals.reshape(-1, 3).astype(np.float64) @ normal_matrix.T
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
-    return n.reshape(-1, 3, 3).astype(np.float32)
+    n = normals @ normal_matrix.T.astype(np.float32)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), np.float32(1e-30))
+    return n
 
 
 def flat_corner_normals(world_positions, faces):
@@ -295,10 +334,15 @@ def flat_corner_normals(world_positions, faces):
     return np.repeat(n[:, None, :], 3, axis=1).astype(np.float32)
 
 
-def valid_triangles(vertices, faces):
-    """False for triangles of zero area or with a non-finite vertex."""
-    tri = vertices[faces].astype(np.float64)
-    finite = np.isfinite(tri).all(axis=(1, 2))
-    tri = np.where(finite[:, None, None], tri, 0.0)
-    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    return finite & (area2 > 0.0)
+def valid_triangles(positions, faces):
+    """False for triangles of zero area or with a non-finite vertex (float64 positions)."""
+    finite = np.isfinite(positions).all(axis=1)
+    p = np.where(finite[:, None], positions, 0.0).T
+    a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
+    e1 = [p[k][b] - p[k][a] for k in range(3)]
+    e2 = [p[k][c] - p[k][a] for k in range(3)]
+    nx = e1[1] * e2[2] - e1[2] * e2[1]
+    ny = e1[2] * e2[0] - e1[0] * e2[2]
+    nz = e1[0] * e2[1] - e1[1] * e2[0]
+    area2 = nx * nx + ny * ny + nz * nz
+    return finite[a] & finite[b] & finite[c] & (area2 > 0.0)

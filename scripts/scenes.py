@@ -88,7 +88,7 @@ def build_showcase(width=1280, height=720):
     set_world_color(scene, (0.05, 0.07, 0.10))
 
     ground = mesh_object("Ground", [(-12, -12, 0), (12, -12, 0), (12, 12, 0), (-12, 12, 0)],
-                         [(0, 1, 2, 3)], diffuse_material("Ground", (0.8, 0.8, 0.8), 0.9))
+                         [(0, 1, 2, 3)], diffuse_material("Ground", (0.6, 0.6, 0.6), 0.9))
 
     bpy.ops.mesh.primitive_monkey_add(size=2.0, location=(0.0, 0.0, 1.2))
     suzanne = bpy.context.active_object
@@ -129,9 +129,9 @@ def build_showcase(width=1280, height=720):
         holder.location = (x, 4.0, 0.0)
         scene.collection.objects.link(holder)
 
-    add_light("POINT", "Warm", (3.5, -3.0, 4.0), 900.0, (1.0, 0.75, 0.5))
-    add_light("POINT", "Cool", (-4.0, -1.5, 3.0), 600.0, (0.45, 0.6, 1.0))
-    add_light("SUN", "Sun", (0, 0, 10), 1.5, (1.0, 0.97, 0.9),
+    add_light("POINT", "Warm", (3.5, -3.0, 4.0), 700.0, (1.0, 0.55, 0.25))
+    add_light("POINT", "Cool", (-4.0, -1.5, 3.0), 500.0, (0.25, 0.45, 1.0))
+    add_light("SUN", "Sun", (0, 0, 10), 0.8, (1.0, 0.97, 0.9),
               rotation=(math.radians(40), math.radians(15), math.radians(-30)))
     add_camera((0.0, -9.0, 4.2), (0.0, 0.6, 1.0), lens=35.0)
     return scene
