@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from .camera import view_plane
-from .materials import DEFAULT_MATERIAL, material_parameters
+from .materials import DEFAULT_MATERIAL, material_parameters, uses_nodes
 from .scene import (LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, Camera, Lights, Materials, SceneData,
                     Settings)
 
@@ -137,7 +137,7 @@ def export_world(world, report):
     if world is None:
         return np.zeros(3, np.float32)
     tree = getattr(world, "node_tree", None)
-    if tree is not None and getattr(world, "use_nodes", True):
+    if tree is not None and uses_nodes(world):
         outputs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputWorld"]
         active = [n for n in outputs if getattr(n, "is_active_output", False)] or outputs
         surface = active[0].inputs.get("Surface") if active else None

@@ -5,6 +5,7 @@ so this module stays importable by the pure tracer tests.
 """
 
 import math
+import warnings
 
 # Blender's surface for faces without a material: a grey diffuse of albedo 0.8.
 DEFAULT_MATERIAL = {"name": "(no material)", "diffuse": (0.8, 0.8, 0.8),
@@ -23,6 +24,13 @@ def roughness_to_shininess(roughness):
 def dielectric_f0(ior):
     """Normal-incidence Fresnel reflectance ((n - 1) / (n + 1))^2."""
     return ((ior - 1.0) / (ior + 1.0)) ** 2
+
+
+def uses_nodes(datablock):
+    """use_nodes, which Blender 5.0 deprecates (always on there) and 4.x still honours."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return bool(getattr(datablock, "use_nodes", True))
 
 
 def socket_value(node, name, default):
@@ -80,7 +88,8 @@ def material_parameters(material):
     if material is None:
         return dict(DEFAULT_MATERIAL)
     params = dict(DEFAULT_MATERIAL, name=material.name)
-    shader = surface_shader(getattr(material, "node_tree", None))
+    tree = getattr(material, "node_tree", None)
+    shader = surface_shader(tree) if uses_nodes(material) else None
     kind = shader.bl_idname if shader is not None else None
     if kind == "ShaderNodeBsdfPrincipled":
         params.update(principled_parameters(shader))

@@ -15,10 +15,16 @@ def reset_scene():
     return scene
 
 
+def ensure_node_tree(datablock):
+    """Blender 5.0 gives new materials and worlds a node tree; 4.x needs use_nodes."""
+    if datablock.node_tree is None:
+        datablock.use_nodes = True
+
+
 def diffuse_material(name, colour, roughness=0.5, specular=0.5):
     """A Principled BSDF material with the given base colour."""
     material = bpy.data.materials.new(name)
-    material.use_nodes = True
+    ensure_node_tree(material)
     bsdf = material.node_tree.nodes["Principled BSDF"]
     bsdf.inputs["Base Color"].default_value = (*colour, 1.0)
     bsdf.inputs["Roughness"].default_value = roughness
@@ -28,7 +34,7 @@ def diffuse_material(name, colour, roughness=0.5, specular=0.5):
 
 def set_world_color(scene, colour, strength=1.0):
     world = scene.world
-    world.use_nodes = True
+    ensure_node_tree(world)
     background = world.node_tree.nodes["Background"]
     background.inputs["Color"].default_value = (*colour, 1.0)
     background.inputs["Strength"].default_value = strength
