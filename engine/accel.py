@@ -115,17 +115,21 @@ class Accelerator:
         self.stats.add(kind, n, time.perf_counter() - start)
         return Hits(t=out["tfar"], prim=out["primID"], u=out["u"], v=out["v"])
 
-    def occluded(self, origins, directions, t_max, kind="shadow"):
-        """True where anything lies along the ray within t_max."""
-        n = origins.shape[1]
+    def occluded(self, origins, directions, t_max, kind="shadow", live=None):
+        """True where anything lies along the ray within t_max. Origins and directions are
+        (N, 3) rows here (shadow rays are built in Embree's layout); a ray with t_max < 0 is
+        inactive and costs Embree almost nothing; `live` counts the active ones."""
+        n = len(origins)
         if self._scene is None or n == 0:
             return np.zeros(n, bool)
-        o, d, dists = self._as_embree(origins, directions, t_max)
+        o = np.ascontiguousarray(origins, np.float32)
+        d = np.ascontiguousarray(directions, np.float32)
+        dists = np.minimum(np.asarray(t_max, np.float64), T_INFINITY).astype(np.float32)
         if self.recorded is not None:
             self.recorded.append(("OCCLUDED", o, d, dists.copy()))
         start = time.perf_counter()
         geom = self._scene.run(o, d, dists=dists, query="OCCLUDED")
-        self.stats.add(kind, n, time.perf_counter() - start)
+        self.stats.add(kind, n if live is None else live, time.perf_counter() - start)
         return geom >= 0
 
     def replay(self, batch):

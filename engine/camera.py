@@ -60,12 +60,16 @@ def generate_camera_rays(camera, px, py):
         directions = np.repeat(axis[:, None], n, axis=1)
         t_max = np.full(n, camera.clip_end - camera.clip_start)
         return origins, directions, t_max, np.ones(n)
-    directions = rot[:, :1] * sx + rot[:, 1:2] * sy - rot[:, 2:3]
-    inv_len = 1.0 / np.sqrt(sx * sx + sy * sy + 1.0)  # rot is orthonormal
-    directions *= inv_len
+    # Float32 from here on: Embree takes float32 rays, and the view-plane point is already
+    # exact to well under a pixel.
+    sx, sy = sx.astype(np.float32), sy.astype(np.float32)
+    r = rot.astype(np.float32)
+    inv_len = np.float32(1.0) / np.sqrt(sx * sx + sy * sy + np.float32(1.0))  # rot orthonormal
+    directions = (r[:, :1] * sx + r[:, 1:2] * sy - r[:, 2:3]) * inv_len
     cos_axis = inv_len
-    origins = eye[:, None] + directions * (camera.clip_start / cos_axis)
-    t_max = (camera.clip_end - camera.clip_start) / cos_axis
+    origins = eye.astype(np.float32)[:, None] + directions * (np.float32(camera.clip_start)
+                                                              / cos_axis)
+    t_max = np.float32(camera.clip_end - camera.clip_start) / cos_axis
     return origins, directions, t_max, cos_axis
 
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from .camera import generate_camera_rays
 from .interaction import triangle_interaction
-from .shading import direct_lighting
+from .shading import ShadingPlan, direct_lighting
 
 
 @dataclass
@@ -24,8 +24,9 @@ class CameraSamples:
     prim: np.ndarray  # (N,) int32 triangle hit, -1 for none
 
 
-def trace_camera_samples(scene, accel, px, py):
+def trace_camera_samples(scene, accel, px, py, plan=None):
     """Radiance along camera rays through film points (px, py), in pixels from the bottom."""
+    plan = plan or ShadingPlan(scene)
     origins, directions, t_max, cos_axis = generate_camera_rays(scene.camera, px, py)
     hits = accel.intersect(origins, directions, t_max, kind="camera")
     n = len(px)
@@ -39,7 +40,7 @@ def trace_camera_samples(scene, accel, px, py):
         si = triangle_interaction(accel.triangles, scene.face_material, hits.prim[rows],
                                   hits.u[rows], hits.v[rows], directions[:, rows],
                                   hits.t[rows])
-        rgb[:, rows] = direct_lighting(scene, accel, si)
+        rgb[:, rows] = direct_lighting(scene, accel, si, plan)
         # Ray distance from the camera (clip start included) times the cosine to the axis.
         cos = cos_axis[rows]
         start = scene.camera.clip_start / (1.0 if scene.camera.orthographic else cos)

@@ -74,6 +74,17 @@ class Materials:
     def __len__(self):
         return len(self.diffuse)
 
+    # Rows of `table`: one fancy index gathers every parameter of a batch of hits.
+    TABLE_ROWS = {"diffuse": slice(0, 3), "specular": slice(3, 6), "shininess": 6,
+                  "ambient": 7, "emission": slice(8, 11)}
+
+    @property
+    def table(self):
+        """All parameters as one contiguous (11, M) float32 array (see TABLE_ROWS)."""
+        return np.ascontiguousarray(np.concatenate(
+            [self.diffuse.T, self.specular.T, self.shininess[None], self.ambient[None],
+             self.emission.T]), dtype=np.float32)
+
 
 @dataclass
 class Lights:

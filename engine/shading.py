@@ -54,22 +54,41 @@ def sample_light(lights, index, p):
 
 @dataclass
 class SurfaceMaterial:
-    """Material parameters gathered for each interaction, as (3, N) / (N,) float32 rows."""
+    """Material parameters gathered for each interaction, as (3, N) / (N,) float32 rows;
+    None for a term no material of the scene has."""
 
     diffuse: np.ndarray
     specular: np.ndarray
     shininess: np.ndarray
     ambient: np.ndarray
     emission: np.ndarray
-    has_specular: bool
 
     @classmethod
-    def gather(cls, materials, index):
-        specular = materials.specular.T[:, index]
-        return cls(diffuse=materials.diffuse.T[:, index], specular=specular,
-                   shininess=materials.shininess[index], ambient=materials.ambient[index],
-                   emission=materials.emission.T[:, index],
-                   has_specular=bool(materials.specular.any()))
+    def gather(cls, table, index, rows):
+        """table: Materials.table, rows: Materials.TABLE_ROWS, restricted to the terms the
+        scene needs (ShadingPlan)."""
+        values = table[:, index]
+        return cls(**{name: (values[r] if r is not None else None) for name, r in rows.items()})
+
+
+class ShadingPlan:
+    """What shading a scene needs, decided once per render: terms that are zero for every
+    material, light or the world are never computed."""
+
+    def __init__(self, scene):
+        mats = scene.materials
+        rows = dict(mats.TABLE_ROWS)
+        if not mats.specular.any():
+            rows["specular"] = rows["shininess"] = None
+        if not mats.emission.any():
+            rows["emission"] = None
+        self.ambient = bool(scene.world_color.any() and mats.ambient.any())
+        if not self.ambient:
+            rows["ambient"] = None
+        self.rows = rows
+        self.table = mats.table
+        self.lights = [i for i in range(len(scene.lights)) if scene.lights.intensity[i].max() > 0]
+        self.shadows = bool(scene.settings.shadows)
 
 
 def blinn_phong_specular(mat, si, l):
@@ -86,45 +105,65 @@ def blinn_phong_specular(mat, si, l):
 
 def spawn_shadow_origins(si):
     """One origin per interaction, offset to the side of ng that the viewer (and every
-    light that can light the point) is on; shared by the shadow rays of all lights."""
-    return offset_ray_origin(si.p, si.p_error, si.ng, si.ng)
+    light that can light the point) is on; shared by the shadow rays of all lights. Returned
+    as (N, 3) rows, the layout Embree reads."""
+    return np.ascontiguousarray(offset_ray_origin(si.p, si.p_error, si.ng, si.ng).T)
 
 
 def shadow_ray_t_max(dist):
     return np.where(np.isfinite(dist), dist * np.float32(1.0 - SHADOW_EPSILON), np.inf)
 
 
-def direct_lighting(scene, accel, si):
+# Below this fraction of rays that need a shadow ray, the live ones are gathered into a
+# compact batch; above it, the others are handed to Embree as inactive rays (tfar < tnear),
+# which costs Embree almost nothing and saves the gather and the scatter.
+COMPACT_BELOW = 0.5
+
+
+def trace_shadow_rays(accel, origins, to_light, dist, lit):
+    """Visibility of the light along each ray where `lit`; False elsewhere."""
+    live = np.count_nonzero(lit)
+    if live == 0:
+        return lit
+    if live < COMPACT_BELOW * len(lit):
+        rows = np.flatnonzero(lit)
+        blocked = accel.occluded(origins[rows], to_light[:, rows].T,
+                                 shadow_ray_t_max(dist[rows]), live=live)
+        visible = lit.copy()
+        visible[rows[blocked]] = False
+        return visible
+    t_max = np.where(lit, shadow_ray_t_max(dist), -1.0)
+    return lit & ~accel.occluded(origins, to_light.T, t_max, live=live)
+
+
+def direct_lighting(scene, accel, si, plan):
     """Emission, ambient (albedo x world colour: what a uniform world gives an unoccluded
     diffuse surface) and, for every light, Blinn-Phong times unoccluded irradiance.
 
     Per light only scalars per ray are accumulated (cosine x irradiance scale x visibility);
     the light's colour and the material's colours multiply once per channel."""
-    mat = SurfaceMaterial.gather(scene.materials, si.material)
+    mat = SurfaceMaterial.gather(plan.table, si.material, plan.rows)
     n = si.p.shape[1]
     diffuse_irradiance = np.zeros((3, n), np.float32)
-    specular_irradiance = np.zeros((3, n), np.float32) if mat.has_specular else None
-    origins = spawn_shadow_origins(si) if scene.settings.shadows else None
+    specular_irradiance = np.zeros((3, n), np.float32) if mat.specular is not None else None
+    origins = spawn_shadow_origins(si) if plan.shadows and plan.lights else None
     lights = scene.lights
-    for index in range(len(lights)):
-        colour = lights.intensity[index]
-        if not colour.max() > 0.0:
-            continue
+    for index in plan.lights:
+        colour = lights.intensity[index][:, None]
         to_light, dist, scale = sample_light(lights, index, si.p)
         # Only lights in front of the geometric surface, with light to give, get a ray.
         lit = (dot(si.ng, to_light) > 0.0) & (scale > 0.0)
         if origins is not None:
-            rows = np.flatnonzero(lit)
-            blocked = accel.occluded(origins[:, rows], to_light[:, rows],
-                                     shadow_ray_t_max(dist[rows]))
-            lit[rows[blocked]] = False
-        l = to_light
-        weight = np.maximum(dot(si.ns, l), np.float32(0.0)) * scale * lit
-        diffuse_irradiance += colour[:, None] * weight
+            lit = trace_shadow_rays(accel, origins, to_light, dist, lit)
+        weight = np.maximum(dot(si.ns, to_light), np.float32(0.0)) * scale * lit
+        diffuse_irradiance += colour * weight
         if specular_irradiance is not None:
-            specular_irradiance += colour[:, None] * (weight * blinn_phong_specular(mat, si, l))
-    radiance = mat.emission + (mat.ambient * mat.diffuse) * scene.world_color[:, None]
-    radiance += mat.diffuse * INV_PI * diffuse_irradiance
+            specular_irradiance += colour * (weight * blinn_phong_specular(mat, si, to_light))
+    radiance = mat.diffuse * INV_PI * diffuse_irradiance
     if specular_irradiance is not None:
         radiance += mat.specular * specular_irradiance
+    if mat.emission is not None:
+        radiance += mat.emission
+    if mat.ambient is not None:
+        radiance += (mat.ambient * mat.diffuse) * scene.world_color[:, None]
     return radiance

@@ -16,6 +16,7 @@ from .accel import Accelerator
 from .camera import tile_pixel_centres
 from .film import Film
 from .integrate import trace_camera_samples
+from .shading import ShadingPlan
 
 
 @dataclass
@@ -49,6 +50,7 @@ class TileRenderer:
         start = time.perf_counter()
         self.accel = Accelerator(scene, record_rays=record_rays)
         self.build_seconds = time.perf_counter() - start
+        self.plan = ShadingPlan(scene)
         self.film = Film(scene.camera.region)
         self.tiles = split_into_bands(scene.camera.region, scene.settings.chunk_rays)
         self.render_seconds = 0.0
@@ -57,7 +59,7 @@ class TileRenderer:
 
     def render_tile(self, tile):
         px, py = tile_pixel_centres(tile.x0, tile.y0, tile.x1, tile.y1)
-        samples = trace_camera_samples(self.scene, self.accel, px, py)
+        samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
         self.film.add_stratum(self.film.band(tile.y0, tile.y1), samples)
         return tile
 

@@ -23,8 +23,8 @@ def length(a):
 
 def normalize(a):
     """Unit vectors; zero vectors stay zero instead of becoming NaN."""
-    n = length(a)
-    return a / np.where(n > 0.0, n, 1.0)
+    tiny = np.finfo(a.dtype).tiny if a.dtype.kind == "f" else 1e-300
+    return a * (1.0 / np.sqrt(np.maximum(dot(a, a), tiny))).astype(a.dtype)
 
 
 def soa(rows):
