@@ -114,6 +114,8 @@ def export_light(light, matrix, report):
     """One light row; Cycles' units: a point of power P has intensity P / (4 pi) W/sr."""
     colour = np.array(light.color, dtype=np.float64) * light.energy
     colour *= 2.0 ** getattr(light, "exposure", 0.0)
+    if getattr(light, "use_temperature", False):  # Blender 4.5+: blackbody tint, as Cycles
+        colour *= np.array(light.temperature_color[:3], np.float64)
     position = matrix[:3, 3]
     direction = -matrix[:3, 2]
     if light.type in ("POINT", "SPOT"):
@@ -122,7 +124,8 @@ def export_light(light, matrix, report):
         if light.type == "SPOT":
             cos_half = math.cos(light.spot_size / 2.0)
             row.update(kind=LIGHT_SPOT, spot_cos_half=cos_half,
-                       spot_smooth=(1.0 - cos_half) * light.spot_blend)
+                       spot_smooth=(1.0 - cos_half) * light.spot_blend,
+                       spot_frame=spot_frame(matrix))
         return row
     if light.type == "SUN":
         return {"kind": LIGHT_SUN, "position": position, "direction": direction,
@@ -130,6 +133,13 @@ def export_light(light, matrix, report):
     report.warn(f"{light.type.title()} lights are not supported yet; light '{light.name}' "
                 "is not rendered (use a point, spot or sun light)")
     return None
+
+
+def spot_frame(matrix):
+    """Rows u/|u|^2, v/|v|^2, w/|w|^2 of the light's axes u, v (X, Y) and w (-Z), as Cycles
+    scales a spot's cone with its object (blender/light.cpp, kernel/light/spot.h)."""
+    axes = [matrix[:3, 0], matrix[:3, 1], -matrix[:3, 2]]
+    return np.array([a / max(a @ a, 1e-300) for a in axes])
 
 
 def export_world(world, report):

@@ -101,6 +101,10 @@ class Lights:
     intensity: np.ndarray  # (L, 3) float32
     spot_cos_half: np.ndarray  # (L,) cos of half the cone angle (spots; -1 otherwise)
     spot_smooth: np.ndarray  # (L,) width of the blend zone in cosine units (Cycles' spot_smooth)
+    # (L, 3, 3): rows u/|u|^2, v/|v|^2, w/|w|^2 of the light object's scaled axes (w = -Z,
+    # where the spot points); the cone is taken in this frame, so a non-uniformly scaled
+    # spot has an elliptical cone, as in Cycles (kernel/light/spot.h).
+    spot_frame: np.ndarray = None
     names: list = field(default_factory=list)
 
     @classmethod
@@ -115,6 +119,8 @@ class Lights:
         direction = column("direction", (0.0, 0.0, -1.0), np.float64).reshape(-1, 3)
         norms = np.linalg.norm(direction, axis=1, keepdims=True)
         direction = direction / np.where(norms > 0, norms, 1.0)
+        frames = [np.asarray(r["spot_frame"], np.float64) if "spot_frame" in r
+                  else orthonormal_frame(d) for r, d in zip(rows, direction)]
         return cls(
             kind=column("kind", LIGHT_POINT, np.int8),
             position=column("position", (0.0, 0.0, 0.0), np.float64).reshape(-1, 3),
@@ -122,11 +128,20 @@ class Lights:
             intensity=column("intensity", (1.0, 1.0, 1.0), np.float32).reshape(-1, 3),
             spot_cos_half=column("spot_cos_half", -1.0, np.float64),
             spot_smooth=column("spot_smooth", 0.0, np.float64),
+            spot_frame=np.array(frames, np.float64).reshape(-1, 3, 3),
             names=[r.get("name", f"light{i}") for i, r in enumerate(rows)],
         )
 
     def __len__(self):
         return len(self.kind)
+
+
+def orthonormal_frame(w):
+    """Rows u, v, w of a right-handed orthonormal frame around the unit vector w."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(helper, w)
+    u /= np.linalg.norm(u)
+    return np.array([u, np.cross(w, u), w])
 
 
 @dataclass

@@ -46,7 +46,8 @@ def sample_light(lights, index, p):
     # Point and spot: intensity I (W/sr) gives irradiance I / d^2 (inverse-square law).
     scale = np.float32(1.0) / np.maximum(dist2, np.float32(1e-30))
     if lights.kind[index] == LIGHT_SPOT:
-        cos_angle = -(direction @ to_light)
+        local = lights.spot_frame[index].astype(np.float32) @ -to_light
+        cos_angle = local[2] / np.maximum(np.sqrt(dot(local, local)), np.float32(1e-30))
         scale *= spot_attenuation(cos_angle, np.float32(lights.spot_cos_half[index]),
                                   np.float32(lights.spot_smooth[index]))
     return to_light, dist, scale

@@ -1,0 +1,243 @@
+"""Shared helpers of the Blender end-to-end and Cycles parity tests.
+
+Everything here drives real Blender (the bpy module): a fresh scene per test, Lumina
+registered (and re-registered if a factory reset or another test dropped it), linear float
+output (OpenEXR) or Blender's own image formats, and the masks and metrics the parity tests
+compare Lumina with Cycles by.
+
+Facts about Blender 5.0 these helpers rely on (checked with bpy 5.0.1):
+- `read_factory_settings(use_empty=True)` keeps add-ons registered from outside Blender's
+  add-on system: `bpy.types.Scene.lumina` survives and "LUMINA" stays a valid engine;
+  `ensure_lumina` still checks both, because another test may have unregistered Lumina;
+- `bpy.types.RenderEngine` methods (test_break, report) are RNA functions: assigning them on
+  the Python subclass does not override them, so tests intercept Lumina's own Python code;
+- image.pixels of a loaded EXR are the stored linear floats, of a PNG / JPEG the stored
+  (display-encoded) 8-bit values / 255.
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+TESTS = Path(__file__).resolve().parent
+ROOT = TESTS.parent
+for _path in (str(ROOT / "scripts"), str(TESTS)):
+    if _path not in sys.path:
+        sys.path.insert(0, _path)
+
+import bpy  # noqa: E402
+
+import blender_support  # noqa: E402
+import scenes  # noqa: E402
+
+
+# --- registration and scenes -------------------------------------------------------------
+
+def lumina_engine_available():
+    """True when "LUMINA" can be chosen as the render engine of a scene."""
+    scene = bpy.context.scene
+    previous = scene.render.engine
+    try:
+        scene.render.engine = "LUMINA"
+    except TypeError:
+        return False
+    finally:
+        try:
+            scene.render.engine = previous
+        except TypeError:
+            pass
+    return True
+
+
+def ensure_lumina():
+    """The add-on package `lumina`, registered (again, if something unregistered it)."""
+    addon = blender_support.load_addon()
+    if not hasattr(bpy.types.Scene, "lumina") or not lumina_engine_available():
+        # A half-registered add-on (properties without the engine or the reverse) is
+        # unregistered first, as far as it is registered, so that register() cannot fail
+        # on an already registered class.
+        try:
+            addon.unregister()
+        except (RuntimeError, AttributeError, ValueError):
+            pass
+        addon.register()
+    return addon
+
+
+def render_engine_module():
+    return ensure_lumina().engine.render_engine
+
+
+def fresh_scene(engine="LUMINA", width=160, height=120, world=(0.0, 0.0, 0.0)):
+    """scenes.reset_scene() (factory settings, empty), Lumina registered, the engine chosen,
+    the resolution set, linear colour management and a uniform world colour."""
+    scene = scenes.reset_scene()
+    ensure_lumina()
+    scene = bpy.context.scene
+    scene.render.engine = engine
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    linear_colour_management(scene)
+    scenes.set_world_color(scene, world)
+    return scene
+
+
+def linear_colour_management(scene):
+    """The view transform that leaves scene-linear values alone (in range), and no dither."""
+    view = scene.view_settings
+    view.view_transform = "Standard"
+    view.look = "None"
+    view.exposure = 0.0
+    view.gamma = 1.0
+    view.use_curve_mapping = False
+    scene.render.dither_intensity = 0.0
+
+
+def set_exr_output(scene):
+    settings = scene.render.image_settings
+    settings.file_format = "OPEN_EXR"
+    settings.color_depth = "32"
+    settings.color_mode = "RGBA"
+    settings.exr_codec = "ZIP"
+
+
+def set_cycles(scene, samples=4, filter_width=0.01, seed=0):
+    """Cycles as a direct-lighting-only reference: no bounces, no denoiser, no adaptive
+    sampling, no light threshold, CPU. A filter width of 0.01 px puts every sample at the
+    pixel centre, where Lumina's one camera ray per pixel goes."""
+    c = scene.cycles
+    c.device = "CPU"
+    c.samples = samples
+    c.use_adaptive_sampling = False
+    c.use_denoising = False
+    c.max_bounces = 0
+    c.diffuse_bounces = 0
+    c.glossy_bounces = 0
+    c.transmission_bounces = 0
+    c.volume_bounces = 0
+    c.transparent_max_bounces = 0
+    c.light_sampling_threshold = 0.0
+    c.filter_width = filter_width
+    c.seed = seed
+    scene.render.threads_mode = "AUTO"
+
+
+def render_to(scene, path):
+    """F12 (bpy.ops.render.render with write_still) into `path`; the image read back as
+    float RGBA (H, W, 4), rows top to bottom."""
+    scene.render.filepath = str(path)
+    scene.render.use_file_extension = False
+    bpy.ops.render.render(write_still=True)
+    return blender_support.read_image(path)
+
+
+def render_linear(scene, path, engine):
+    """Render `scene` with `engine` to a 32-bit EXR and return linear RGBA, top to bottom."""
+    scene.render.engine = engine
+    set_exr_output(scene)
+    return render_to(scene, path)
+
+
+# --- scene building ----------------------------------------------------------------------
+
+def diffuse_bsdf_material(name, colour):
+    """A material whose surface is a Diffuse BSDF (Lambert, roughness 0)."""
+    material = bpy.data.materials.new(name)
+    tree = material.node_tree
+    if tree is None:  # Blender before 5.0 creates the tree on use_nodes
+        material.use_nodes = True
+        tree = material.node_tree
+    for node in [n for n in tree.nodes if n.bl_idname != "ShaderNodeOutputMaterial"]:
+        tree.nodes.remove(node)
+    output = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    diffuse = tree.nodes.new("ShaderNodeBsdfDiffuse")
+    diffuse.inputs["Color"].default_value = (*colour, 1.0)
+    diffuse.inputs["Roughness"].default_value = 0.0
+    tree.links.new(diffuse.outputs["BSDF"], output.inputs["Surface"])
+    return material
+
+
+def plane(name, size, material=None, location=(0.0, 0.0, 0.0)):
+    h = size / 2.0
+    return scenes.mesh_object(name, [(-h, -h, 0), (h, -h, 0), (h, h, 0), (-h, h, 0)],
+                              [(0, 1, 2, 3)], material, location=location)
+
+
+# --- masks and metrics -------------------------------------------------------------------
+
+def erode(mask, pixels):
+    """Binary erosion by a (2 pixels + 1) square: a pixel stays when its whole neighbourhood
+    is in the mask (outside the image counts as outside the mask)."""
+    out = mask.copy()
+    h, w = mask.shape
+    padded = np.pad(mask, pixels, constant_values=False)
+    for dy in range(-pixels, pixels + 1):
+        for dx in range(-pixels, pixels + 1):
+            out &= padded[pixels + dy:pixels + dy + h, pixels + dx:pixels + dx + w]
+    return out
+
+
+def local_contrast(luma):
+    """max/min - 1 over each pixel's 3x3 neighbourhood (relative local gradient), clipped."""
+    h, w = luma.shape
+    padded = np.pad(luma, 1, mode="edge")
+    stack = np.stack([padded[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+                      for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+    lo, hi = stack.min(axis=0), stack.max(axis=0)
+    return (hi - lo) / np.maximum(hi, 1e-6)
+
+
+def luminance(rgb):
+    return rgb[..., :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+
+
+def comparison_mask(lumina, cycles, erosion=2, contrast=0.25, black=1e-3):
+    """Pixels 'away from edges': covered in both renders (alpha > 0.5), eroded by `erosion`
+    pixels, not within a pixel of a strong local gradient in either image (shadow edges,
+    silhouettes against other surfaces, creases), and not near-black (< `black`) in Cycles."""
+    covered = (lumina[..., 3] > 0.5) & (cycles[..., 3] > 0.5)
+    mask = erode(covered, erosion)
+    for image in (lumina, cycles):
+        steep = local_contrast(luminance(image)) > contrast
+        mask &= ~dilate(steep, 1)
+    mask &= luminance(cycles) >= black
+    return mask
+
+
+def dilate(mask, pixels):
+    return ~erode(~mask, pixels)
+
+
+def relative_difference(lumina, cycles, mask):
+    """Mean relative difference sum|L - C| / sum C over the masked pixels and RGB channels
+    (the mean absolute difference relative to the mean Cycles radiance), and the signed
+    ratio sum L / sum C - 1 (a bias of units or formula shows there)."""
+    l = lumina[..., :3][mask].astype(np.float64)
+    c = cycles[..., :3][mask].astype(np.float64)
+    return float(np.abs(l - c).sum() / c.sum()), float(l.sum() / c.sum() - 1.0)
+
+
+def per_pixel_relative_difference(lumina, cycles, mask):
+    """mean(|L - C| / C) over masked pixels (luminance), the other common definition."""
+    l = luminance(lumina)[mask].astype(np.float64)
+    c = luminance(cycles)[mask].astype(np.float64)
+    return float(np.mean(np.abs(l - c) / c))
+
+
+def alpha_mask(image):
+    return image[..., 3] > 0.5
+
+
+def srgb_encode(linear):
+    """The sRGB transfer function (what the Standard view transform on an sRGB display does
+    to in-range values)."""
+    linear = np.clip(np.asarray(linear, np.float64), 0.0, 1.0)
+    return np.where(linear <= 0.0031308, 12.92 * linear,
+                    1.055 * np.power(linear, 1.0 / 2.4) - 0.055)
+
+
+def assert_finite(image):
+    bad = int((~np.isfinite(image)).sum())
+    assert bad == 0, f"{bad} NaN or Inf values in the rendered image"
+
