@@ -41,8 +41,8 @@ def film_to_camera(camera, px, py):
 
 
 def generate_camera_rays(camera, px, py):
-    """World-space rays through film points, as (3, N) float64 origins and unit directions,
-    with t_max and cos_axis (N,).
+    """World-space rays through film points, as (3, N) float32 origins and unit directions,
+    with t_max and cos_axis (N,), float32.
 
     Rays start on the clip-start plane and end on the clip-end plane, as Cycles clips them
     (camera_sample_perspective: the near clip is a plane, so t scales with 1 / cos).
@@ -57,9 +57,9 @@ def generate_camera_rays(camera, px, py):
         z = -camera.clip_start
         origins = rot[:, :1] * sx + rot[:, 1:2] * sy + (rot[:, 2] * z + eye)[:, None]
         axis = -rot[:, 2] / np.linalg.norm(rot[:, 2])
-        directions = np.repeat(axis[:, None], n, axis=1)
-        t_max = np.full(n, camera.clip_end - camera.clip_start)
-        return origins, directions, t_max, np.ones(n)
+        directions = np.repeat(axis[:, None].astype(np.float32), n, axis=1)
+        t_max = np.full(n, camera.clip_end - camera.clip_start, np.float32)
+        return origins.astype(np.float32), directions, t_max, np.ones(n, np.float32)
     # Float32 from here on: Embree takes float32 rays, and the view-plane point is already
     # exact to well under a pixel.
     sx, sy = sx.astype(np.float32), sy.astype(np.float32)

@@ -86,7 +86,10 @@ def offset_ray_origin(p, p_error, n, w):
     # Floor of one float32 ulp of the point's largest coordinate: rounding p to float32 alone
     # moves it by up to half of that.
     biggest = np.maximum(np.maximum(np.abs(p[0]), np.abs(p[1])), np.abs(p[2]))
-    d = np.maximum(d, np.spacing(biggest.astype(np.float32)))
+    # (At p = 0 the ulp is subnormal; the floor of the smallest normal float32 keeps the
+    # offset alive where flush-to-zero is on.)
+    d = np.maximum(d, np.maximum(np.spacing(biggest.astype(np.float32)),
+                                 np.finfo(np.float32).tiny))
     d = np.where(dot(w, n) < 0.0, -d, d)
     offset = d * n
     po = (p + offset).astype(np.float32)

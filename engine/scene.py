@@ -132,6 +132,11 @@ class Lights:
             names=[r.get("name", f"light{i}") for i, r in enumerate(rows)],
         )
 
+    def __post_init__(self):
+        if self.spot_frame is None:
+            self.spot_frame = np.array([orthonormal_frame(d) for d in self.direction],
+                                       np.float64).reshape(-1, 3, 3)
+
     def __len__(self):
         return len(self.kind)
 

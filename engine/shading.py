@@ -68,7 +68,10 @@ class SurfaceMaterial:
     def gather(cls, table, index, rows):
         """table: Materials.table, rows: Materials.TABLE_ROWS, restricted to the terms the
         scene needs (ShadingPlan)."""
-        values = table[:, index]
+        # np.take gives contiguous rows; a strided view (table[:, index]) sends numpy's
+        # float32 power down a second code path that differs in the last bit, and only
+        # for some allocations, which made renders differ from run to run.
+        values = np.take(table, index, axis=1)
         return cls(**{name: (values[r] if r is not None else None) for name, r in rows.items()})
 
 
