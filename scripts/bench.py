@@ -27,27 +27,39 @@ def replay_floor(accel, threads):
     return time.perf_counter() - start
 
 
-def bench_scene(name, scene, threads):
+REPEATS = 3  # best of three: these machines are shared and noisy
+
+
+def bench_scene(name, scene, thread_counts=(1, 0)):
+    """Export once; per thread count, the best of REPEATS renders and of REPEATS floors."""
     addon = sys.modules["lumina"]
-    export = addon.engine.export
-    tiles = addon.engine.tiles
-    scene.lumina.threads = threads
+    export, tiles = addon.engine.export, addon.engine.tiles
     depsgraph = bpy.context.evaluated_depsgraph_get()
     report = export.ExportReport()
     data = export.export_scene(depsgraph, report)
-    renderer = tiles.TileRenderer(data, record_rays=True)
-    renderer.run()
-    floor = replay_floor(renderer.accel, tiles.thread_count(threads))
-    rays = renderer.accel.stats.rays
-    total = sum(rays.values())
-    return {
-        "scene": name, "triangles": len(data.faces),
-        "pixels": f"{data.camera.width}x{data.camera.height}", "threads": threads,
-        "export_s": report.seconds, "bvh_s": renderer.build_seconds,
-        "render_s": renderer.render_seconds, "rays": rays, "total_rays": total,
-        "mrays_s": total / renderer.render_seconds / 1e6, "floor_s": floor,
-        "ratio": renderer.render_seconds / floor,
-    }
+    rows = []
+    for threads in thread_counts:
+        data.settings.threads = threads
+        runs = []
+        for _ in range(REPEATS):
+            renderer = tiles.TileRenderer(data, record_rays=True)
+            renderer.run()
+            runs.append(renderer)
+        best = min(runs, key=lambda r: r.render_seconds)
+        count = tiles.thread_count(threads)
+        floor = min(replay_floor(best.accel, count) for _ in range(REPEATS))
+        rays = best.accel.stats.rays
+        total = sum(rays.values())
+        rows.append({
+            "scene": name, "triangles": len(data.faces),
+            "pixels": f"{data.camera.width}x{data.camera.height}", "threads": count,
+            "export_s": report.seconds, "bvh_s": min(r.build_seconds for r in runs),
+            "render_s": best.render_seconds, "rays": rays, "total_rays": total,
+            "mrays_s": total / best.render_seconds / 1e6, "floor_s": floor,
+            "ratio": best.render_seconds / floor,
+        })
+        del runs, best
+    return rows
 
 
 def print_table(rows):
@@ -81,15 +93,13 @@ def main():
     args = parser.parse_args()
     register_addon()
     scale = 0.25 if args.quick else 1.0
-    rows = []
-    for threads in (1, 0):
-        scene = build_showcase(int(1280 * scale), int(720 * scale))
-        rows.append(bench_scene("showcase", scene, threads))
-        scene = build_dense_suzanne(int(1920 * scale), int(1080 * scale),
-                                    levels=3 if args.quick else 5)
-        rows.append(bench_scene("suzanne-1M", scene, threads))
+    rows = bench_scene("showcase", build_showcase(int(1280 * scale), int(720 * scale)))
+    scene = build_dense_suzanne(int(1920 * scale), int(1080 * scale),
+                                levels=3 if args.quick else 5)
+    rows += bench_scene("suzanne-1M", scene)
     print(f"Machine: {machine_line()}")
-    print("threads 0 = all cores; floor = the same rays through bare EmbreeScene.run, same threads")
+    print(f"Best of {REPEATS} runs each; floor = the same rays through bare EmbreeScene.run "
+          "calls on the same number of threads")
     print(print_table(rows))
 
 
