@@ -65,11 +65,16 @@ def export_settings(scene):
     props = getattr(scene, "lumina", None)
     settings = Settings(film_transparent=bool(scene.render.film_transparent))
     if props is not None:
-        settings.max_depth = int(props.max_depth)
-        settings.shadows = bool(props.shadows)
-        settings.threads = int(props.threads)
-        settings.seed = int(props.seed)
+        for name, kind in SETTINGS_FIELDS.items():
+            setattr(settings, name, kind(getattr(props, name)))
     return settings
+
+
+# scene.lumina properties copied into Settings, with their types.
+SETTINGS_FIELDS = {"max_depth": int, "shadows": bool, "threads": int, "seed": int,
+                   "fresnel": str, "min_throughput": float, "output": str,
+                   "depth_encoding": str, "depth_auto": bool, "depth_near": float,
+                   "depth_far": float, "depth_invert": bool}
 
 
 def render_resolution(render):

@@ -36,17 +36,23 @@ def trace_camera_samples(scene, accel, px, py, plan=None):
     rgb[:] = background
     depth = np.full(n, np.inf, np.float32)
     rows = np.flatnonzero(hit)
-    if len(rows):
+    if len(rows) and scene.settings.output == "DEPTH":
+        depth[rows] = camera_depth(scene.camera, hits.t[rows], cos_axis[rows])
+    elif len(rows):
         si = triangle_interaction(accel.triangles, scene.face_material, hits.prim[rows],
                                   hits.u[rows], hits.v[rows], directions[:, rows],
                                   hits.t[rows])
         rgb[:, rows] = direct_lighting(scene, accel, si, plan)
-        # Ray distance from the camera (clip start included) times the cosine to the axis.
-        cos = cos_axis[rows]
-        start = scene.camera.clip_start / (1.0 if scene.camera.orthographic else cos)
-        depth[rows] = (hits.t[rows] + start) * cos
+        depth[rows] = camera_depth(scene.camera, hits.t[rows], cos_axis[rows])
     alpha = hit.astype(np.float32) if scene.settings.film_transparent else np.ones(n, np.float32)
     return CameraSamples(rgb=sanitize(rgb), alpha=alpha, depth=depth, prim=hits.prim)
+
+
+def camera_depth(camera, t, cos_axis):
+    """Distance along the camera's viewing axis (Cycles' Depth): the ray distance from the
+    camera, clip start included, times the cosine to the axis."""
+    start = camera.clip_start / (1.0 if camera.orthographic else cos_axis)
+    return (t + start) * cos_axis
 
 
 def sanitize(rgb):

@@ -159,6 +159,16 @@ class Settings:
     seed: int = 0
     film_transparent: bool = False
     chunk_rays: int = 1 << 15  # camera rays per chunk; bounds the memory of one work item
+    fresnel: str = "SCHLICK"  # or "EXACT": the dielectric Fresnel equations
+    min_throughput: float = 1.0 / 512.0  # rays that cannot change an 8-bit pixel stop
+    # What the Combined pass holds: "COLOR" (shaded image) or "DEPTH" (the 8-bit depth map;
+    # only camera rays are traced).
+    output: str = "COLOR"
+    depth_encoding: str = "LINEAR"  # or "INVERSE": normalise 1/z
+    depth_auto: bool = True  # near and far from the visible geometry
+    depth_near: float = 0.1
+    depth_far: float = 100.0
+    depth_invert: bool = False  # False: near is white, far is black
 
 
 @dataclass
