@@ -101,7 +101,9 @@ class Accelerator:
         self.build_seconds = time.perf_counter() - start
 
     def intersect(self, origins, directions, t_max, kind="camera"):
-        """Nearest hit along each ray ((3, N) origins and unit directions) within t_max."""
+        """Nearest hit along each ray ((3, N) origins and unit directions) within t_max.
+        kind names the rays for the statistics, or is a {kind: count} dict for a mixed
+        batch."""
         n = origins.shape[1]
         if self._scene is None or n == 0:
             return Hits(t=np.broadcast_to(np.float32(t_max), (n,)).copy(),
@@ -112,7 +114,9 @@ class Accelerator:
             self.recorded.append(("INTERSECT", o, d, dists.copy()))
         start = time.perf_counter()
         out = self._scene.run(o, d, dists=dists, output=1)
-        self.stats.add(kind, n, time.perf_counter() - start)
+        seconds = time.perf_counter() - start
+        for name, count in (kind.items() if isinstance(kind, dict) else [(kind, n)]):
+            self.stats.add(name, count, seconds * count / n)
         return Hits(t=out["tfar"], prim=out["primID"], u=out["u"], v=out["v"])
 
     def occluded(self, origins, directions, t_max, kind="shadow", live=None):

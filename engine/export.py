@@ -250,13 +250,17 @@ class MeshCollector:
             dropped += int((~keep).sum())
             world = local["positions"] @ matrix[:3, :3].T + matrix[:3, 3]
             local_faces = local["faces"][keep]
+            mirrored = np.linalg.det(matrix[:3, :3]) < 0.0
+            if mirrored:  # keep the winding (so the geometric normal) outward in world space
+                local_faces = local_faces[:, ::-1]
             verts.append(world.astype(np.float32))
             faces.append(local_faces + offset)
             offset += len(world)
             mats.append(slots[np.minimum(local["material_index"][keep], len(slots) - 1)])
             objects.append(np.full(len(local_faces), object_id, np.int32))
             if any_smooth:
-                normals.append(world_corner_normals(local, keep, local_faces, world, matrix))
+                normals.append(world_corner_normals(local, keep, local_faces, world, matrix,
+                                                    mirrored))
         if dropped:
             self.report.warn(f"{dropped} degenerate triangles (zero area or non-finite "
                              "vertices) were dropped")
@@ -321,15 +325,17 @@ def read_shading_normals(mesh, loops, nt):
     return ("corner", per_loop.reshape(-1, 3)[loops].reshape(nt, 3, 3))
 
 
-def world_corner_normals(local, keep, local_faces, world, matrix):
-    """(T, 3, 3) world-space corner normals of an instance's kept triangles."""
+def world_corner_normals(local, keep, local_faces, world, matrix, mirrored):
+    """(T, 3, 3) world-space corner normals of an instance's kept triangles, in the corner
+    order of local_faces (reversed for mirrored instances)."""
     normals = local["normals"]
     if normals is None:
         return flat_corner_normals(world, local_faces)
     kind, values = normals
     if kind == "vertex":
         return transform_normals(values, matrix)[local_faces]
-    return transform_normals(values[keep].reshape(-1, 3), matrix).reshape(-1, 3, 3)
+    corners = transform_normals(values[keep].reshape(-1, 3), matrix).reshape(-1, 3, 3)
+    return corners[:, ::-1] if mirrored else corners
 
 
 def transform_normals(normals, matrix):

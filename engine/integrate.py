@@ -1,8 +1,9 @@
-"""The wavefront Whitted integrator: camera rays -> hits -> direct light with shadow rays.
+"""The wavefront Whitted integrator.
 
-All rays of a batch live in structure-of-arrays numpy arrays; Python loops run over lights
-(in shading) and over batches, never over rays. Only rays that are still alive are carried
-from one stage to the next.
+Camera rays -> hits -> direct light with shadow rays -> mirror, reflection and refraction
+rays with their weights -> the next batch, until `max_depth` or until no ray's weight can
+change an 8-bit pixel. All rays of a batch live in structure-of-arrays numpy arrays; Python
+loops run over bounces and lights, never over rays, and only live rays are carried on.
 """
 
 from dataclasses import dataclass
@@ -10,8 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import generate_camera_rays
-from .interaction import triangle_interaction
-from .shading import ShadingPlan, direct_lighting
+from .interaction import offset_ray_origin, triangle_interaction
+from .optics import beer_transmittance, fresnel_dielectric, fresnel_schlick, reflect, refract
+from .shading import ShadingPlan, SurfaceMaterial, direct_lighting
+from .vec import dot
 
 
 @dataclass
@@ -24,28 +27,178 @@ class CameraSamples:
     prim: np.ndarray  # (N,) int32 triangle hit, -1 for none
 
 
+@dataclass
+class RayBatch:
+    """Rays of one bounce. pixel: the camera sample each ray adds to; medium: the material
+    whose interior the ray travels through (-1: outside every object)."""
+
+    origins: np.ndarray  # (3, N) float32
+    directions: np.ndarray  # (3, N) float32, unit
+    t_max: np.ndarray  # (N,)
+    weight: np.ndarray  # (3, N) float32 throughput
+    pixel: np.ndarray  # (N,) int64
+    medium: np.ndarray  # (N,) int32
+    refracted: np.ndarray  # (N,) bool: a refraction ray (else a reflection), for the stats
+
+    def __len__(self):
+        return len(self.pixel)
+
+    def take(self, rows):
+        return RayBatch(*(a[:, rows] if a.ndim == 2 else a[rows] for a in
+                          (self.origins, self.directions, self.t_max, self.weight,
+                           self.pixel, self.medium, self.refracted)))
+
+
 def trace_camera_samples(scene, accel, px, py, plan=None):
     """Radiance along camera rays through film points (px, py), in pixels from the bottom."""
     plan = plan or ShadingPlan(scene)
     origins, directions, t_max, cos_axis = generate_camera_rays(scene.camera, px, py)
-    hits = accel.intersect(origins, directions, t_max, kind="camera")
     n = len(px)
+    hits = accel.intersect(origins, directions, t_max, kind="camera")
     hit = hits.hit
-    background = 0.0 if scene.settings.film_transparent else scene.world_color[:, None]
-    rgb = np.empty((3, n), np.float32)
-    rgb[:] = background
     depth = np.full(n, np.inf, np.float32)
-    rows = np.flatnonzero(hit)
-    if len(rows) and scene.settings.output == "DEPTH":
-        depth[rows] = camera_depth(scene.camera, hits.t[rows], cos_axis[rows])
-    elif len(rows):
-        si = triangle_interaction(accel.triangles, scene.face_material, hits.prim[rows],
-                                  hits.u[rows], hits.v[rows], directions[:, rows],
-                                  hits.t[rows])
-        rgb[:, rows] = direct_lighting(scene, accel, si, plan)
-        depth[rows] = camera_depth(scene.camera, hits.t[rows], cos_axis[rows])
-    alpha = hit.astype(np.float32) if scene.settings.film_transparent else np.ones(n, np.float32)
+    depth[hit] = camera_depth(scene.camera, hits.t[hit], cos_axis[hit])
+    transparent = scene.settings.film_transparent
+    alpha = hit.astype(np.float32) if transparent else np.ones(n, np.float32)
+    rgb = np.zeros((3, n), np.float32)
+    if scene.settings.output != "DEPTH":
+        camera = RayBatch(origins, directions, t_max, np.ones((3, n), np.float32),
+                          np.arange(n), np.full(n, -1, np.int32), np.zeros(n, bool))
+        trace_paths(scene, accel, plan, camera, hits, rgb, primary_background=not transparent)
     return CameraSamples(rgb=sanitize(rgb), alpha=alpha, depth=depth, prim=hits.prim)
+
+
+def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
+    """Add to rgb (3, N camera samples) the radiance the batch's rays and all their
+    reflected and refracted descendants bring back."""
+    settings = scene.settings
+    background = scene.world_color[:, None]
+    for bounce in range(settings.max_depth + 1):
+        if bounce:
+            hits = accel.intersect(batch.origins, batch.directions, batch.t_max,
+                                   kind=ray_kind_counts(batch))
+        attenuate_inside_media(plan, batch, hits)
+        miss = ~hits.hit
+        unique = bounce == 0  # camera rays: one per sample, so a plain indexed add
+        if (bounce or primary_background) and miss.any():
+            splat(rgb, batch.pixel[miss], batch.weight[:, miss] * background, unique)
+        rows = np.flatnonzero(hits.hit)
+        if len(rows) == 0:
+            return
+        si = triangle_interaction(accel.triangles, scene.face_material, hits.prim[rows],
+                                  hits.u[rows], hits.v[rows], batch.directions[:, rows],
+                                  hits.t[rows])
+        arriving = batch.take(rows)
+        splat(rgb, arriving.pixel, arriving.weight * direct_lighting(scene, accel, si, plan),
+              unique)
+        if not plan.bounces:
+            return
+        batch = spawn_secondary_rays(si, arriving, plan, settings)
+        batch = batch.take(batch.weight.max(axis=0) >= settings.min_throughput)
+        if len(batch) == 0:
+            return
+        if bounce == settings.max_depth:
+            # Rays past the depth limit return the background (documented in
+            # docs/materials.md; the assignment's black is the world colour set to black).
+            splat(rgb, batch.pixel, batch.weight * background)
+
+
+def attenuate_inside_media(plan, batch, hits):
+    """Beer's law over the distance travelled inside a medium (to the hit, or to t_max)."""
+    if not plan.bounces:
+        return
+    inside = np.flatnonzero(batch.medium >= 0)
+    if len(inside) == 0:
+        return
+    sigma = plan.absorption[:, batch.medium[inside]]
+    batch.weight[:, inside] *= beer_transmittance(sigma, hits.t[inside]).astype(np.float32)
+
+
+def spawn_secondary_rays(si, arriving, plan, settings):
+    """Mirror reflections (weight km) and dielectric reflection and refraction (weights R and
+    1 - R) of the rays that arrived at si, as the next batch."""
+    mat = SurfaceMaterial.gather(plan.table, si.material, plan.rows)
+    d = -si.wo
+    glass = mat.transmission > 0.5
+    mirror = ~glass & (mat.mirror.max(axis=0) > 0.0)
+    parts = []
+    if mirror.any():
+        rows = np.flatnonzero(mirror)
+        sub = si.take(rows)
+        parts.append(reflection_rays(sub, d[:, rows], arriving.take(rows),
+                                     mat.mirror[:, rows]))
+    if glass.any():
+        rows = np.flatnonzero(glass)
+        parts += dielectric_rays(si.take(rows), d[:, rows], arriving.take(rows),
+                                 mat.ior[rows], si.material[rows], settings.fresnel)
+    return concatenate_batches(parts)
+
+
+def reflection_rays(si, d, arriving, weight, medium=None):
+    """Mirror rays about the shading normal (the geometric one where the shading normal
+    would send the ray below the surface)."""
+    r = reflect(d, si.ns)
+    below = dot(r, si.ng) <= 0.0
+    if below.any():
+        r[:, below] = reflect(d[:, below], si.ng[:, below])
+    origins = offset_ray_origin(si.p, si.p_error, si.ng, r)
+    return RayBatch(origins, r, np.full(len(si.t), np.inf, np.float32),
+                    arriving.weight * weight, arriving.pixel,
+                    arriving.medium if medium is None else medium,
+                    np.zeros(len(si.t), bool))
+
+
+def dielectric_rays(si, d, arriving, ior, material, fresnel):
+    """Snell refraction and Fresnel-weighted reflection at a dielectric. Entering or leaving
+    is decided from the geometry (si.front), never from the ray's history."""
+    entering = si.front
+    eta_i = np.where(entering, np.float32(1.0), ior)
+    eta_t = np.where(entering, ior, np.float32(1.0))
+    n = si.ns
+    t_dir, cos_t, tir = refract(d, n, eta_i / eta_t)
+    wrong_side = ~tir & (dot(t_dir, si.ng) >= 0.0)
+    if wrong_side.any():  # the shading normal bent the ray back out: refract about ng
+        n = np.where(wrong_side, si.ng, n)
+        t_dir, cos_t, tir = refract(d, n, eta_i / eta_t)
+    cos_i = -dot(d, n)
+    fresnel_equation = fresnel_dielectric if fresnel == "EXACT" else fresnel_schlick
+    reflectance = fresnel_equation(cos_i, cos_t, eta_i, eta_t, tir).astype(np.float32)
+    # Reflected light stays in the medium the ray came from; refracted light crosses over.
+    inside = np.where(entering, arriving.medium, material)
+    reflected = reflection_rays(si, d, arriving, reflectance, medium=inside)
+    rows = np.flatnonzero(~tir)
+    crossed = np.where(entering, material, -1)[rows].astype(np.int32)
+    sub = si.take(rows)
+    origins = offset_ray_origin(sub.p, sub.p_error, sub.ng, t_dir[:, rows])
+    refracted = RayBatch(origins, t_dir[:, rows], np.full(len(rows), np.inf, np.float32),
+                         arriving.weight[:, rows] * (1.0 - reflectance[rows]),
+                         arriving.pixel[rows], crossed, np.ones(len(rows), bool))
+    return [reflected, refracted]
+
+
+def concatenate_batches(parts):
+    fields = ("origins", "directions", "t_max", "weight", "pixel", "medium", "refracted")
+    if not parts:
+        return RayBatch(np.zeros((3, 0), np.float32), np.zeros((3, 0), np.float32),
+                        np.zeros(0, np.float32), np.zeros((3, 0), np.float32),
+                        np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros(0, bool))
+    return RayBatch(*(np.concatenate([getattr(p, f) for p in parts], axis=-1)
+                      for f in fields))
+
+
+def ray_kind_counts(batch):
+    refracted = int(np.count_nonzero(batch.refracted))
+    return {"reflection": len(batch) - refracted, "refraction": refracted}
+
+
+def splat(rgb, pixel, radiance, unique=False):
+    """rgb[:, pixel] += radiance; pixels may repeat (a split ray adds twice) unless unique."""
+    if unique:
+        rgb[:, pixel] += radiance
+        return
+    n = rgb.shape[1]
+    for c in range(3):
+        rgb[c] += np.bincount(pixel, weights=radiance[c], minlength=n).astype(np.float32)
 
 
 def camera_depth(camera, t, cos_axis):

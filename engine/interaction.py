@@ -34,6 +34,10 @@ class SurfaceInteraction:
     material: np.ndarray  # (N,) int32
     prim: np.ndarray  # (N,) int32
     t: np.ndarray  # (N,) float32 ray distance
+    # (N,) bool: the ray arrived on the outward side of the surface (entering a closed
+    # object). Export keeps triangle winding outward for mirrored instances, so this holds
+    # for negative-scale objects too.
+    front: np.ndarray = None
 
     def take(self, rows):
         """The interactions at `rows` (index array or mask)."""
@@ -57,11 +61,12 @@ def triangle_interaction(triangles, face_material, prim, u, v, directions, t):
     p_error = np.float32(gamma(7)) * (np.abs(bp0) + np.abs(bp1) + np.abs(bp2))
     wo = (-directions).astype(np.float32)
     ng = triangles.normal[:, prim]
-    ng *= np.where(dot(ng, wo) < 0.0, np.float32(-1.0), np.float32(1.0))
+    front = dot(ng, wo) >= 0.0
+    ng *= np.where(front, np.float32(1.0), np.float32(-1.0))
     ns = shading_normals(triangles, prim, b0, u, v, ng)
     return SurfaceInteraction(p=p, p_error=p_error, ng=ng, ns=ns, wo=wo,
                               material=face_material[prim], prim=prim,
-                              t=np.asarray(t, np.float32))
+                              t=np.asarray(t, np.float32), front=front)
 
 
 def shading_normals(triangles, prim, b0, b1, b2, ng):

@@ -10,7 +10,12 @@ import warnings
 # Blender's surface for faces without a material: a grey diffuse of albedo 0.8.
 DEFAULT_MATERIAL = {"name": "(no material)", "diffuse": (0.8, 0.8, 0.8),
                     "specular": (0.0, 0.0, 0.0), "shininess": 1.0, "ambient": 1.0,
-                    "emission": (0.0, 0.0, 0.0)}
+                    "emission": (0.0, 0.0, 0.0), "mirror": (0.0, 0.0, 0.0),
+                    "transmission": False, "ior": 1.5,
+                    "absorption_color": (1.0, 1.0, 1.0), "absorption_distance": 1.0}
+
+# A Principled BSDF is a dielectric for Lumina above this Transmission Weight.
+TRANSMISSION_THRESHOLD = 0.5
 
 
 def roughness_to_shininess(roughness):
@@ -49,18 +54,22 @@ def rgb(value):
     return tuple(float(c) for c in tuple(value)[:3])
 
 
-def surface_shader(node_tree):
-    """The shader node linked to the active material output's Surface input, or None."""
+def output_shader(node_tree, socket="Surface"):
+    """The node linked to the active material output's `socket` input, or None."""
     if node_tree is None:
         return None
     outputs = [n for n in node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]
     active = [n for n in outputs if getattr(n, "is_active_output", False)] or outputs
     if not active:
         return None
-    surface = active[0].inputs.get("Surface")
+    surface = active[0].inputs.get(socket)
     if surface is None or not surface.is_linked:
         return None
     return surface.links[0].from_node
+
+
+def surface_shader(node_tree):
+    return output_shader(node_tree, "Surface")
 
 
 def principled_parameters(node):
@@ -77,22 +86,76 @@ def principled_parameters(node):
     # the base colour for metals (Blender manual, Principled BSDF).
     f0 = dielectric_f0(ior) * 2.0 * level
     specular = tuple((1 - metallic) * f0 * t + metallic * b for t, b in zip(tint, base))
-    diffuse_weight = (1.0 - metallic) * (1.0 - transmission)
+    glass = transmission > TRANSMISSION_THRESHOLD
+    diffuse_weight = 0.0 if glass else (1.0 - metallic) * (1.0 - transmission)
     return {"diffuse": tuple(diffuse_weight * b for b in base), "specular": specular,
             "shininess": roughness_to_shininess(roughness),
-            "emission": tuple(strength * e for e in emission)}
+            "emission": tuple(strength * e for e in emission),
+            # Metals mirror their base colour (km = base x metallic); glass mirrors by Fresnel.
+            "mirror": (0.0,) * 3 if glass else tuple(metallic * b for b in base),
+            "transmission": glass, "ior": ior}
+
+
+def glass_parameters(node):
+    """Cycles' Glass BSDF: a dielectric of its IOR; its colour tints nothing in Lumina."""
+    return {"diffuse": (0.0, 0.0, 0.0), "specular": (0.0, 0.0, 0.0),
+            "transmission": True, "ior": float(socket_value(node, "IOR", 1.5))}
+
+
+def volume_absorption(node_tree):
+    """A Volume Absorption node on the Volume output, as Cycles reads it: absorption
+    coefficient sigma = density x (1 - colour) per unit length (svm_node_closure_volume), so
+    the light left after one unit is exp(-sigma): absorption_color at distance 1."""
+    node = output_shader(node_tree, "Volume")
+    if node is None or node.bl_idname != "ShaderNodeVolumeAbsorption":
+        return {}
+    colour = rgb(socket_value(node, "Color", (0.8, 0.8, 0.8, 1.0)))
+    density = float(socket_value(node, "Density", 1.0))
+    sigma = [max(density * (1.0 - c), 0.0) for c in colour]
+    return {"absorption_color": tuple(math.exp(-x) for x in sigma),
+            "absorption_distance": 1.0}
+
+
+# material.lumina fields used when its source is 'CUSTOM', and their SceneData names.
+CUSTOM_FIELDS = {"diffuse_color": "diffuse", "specular_color": "specular",
+                 "shininess": "shininess", "ambient": "ambient", "mirror_color": "mirror",
+                 "transmission": "transmission", "ior": "ior",
+                 "absorption_color": "absorption_color",
+                 "absorption_distance": "absorption_distance"}
+
+
+def custom_parameters(settings):
+    """Parameters from material.lumina (source 'CUSTOM')."""
+    params = {}
+    for prop, key in CUSTOM_FIELDS.items():
+        value = getattr(settings, prop)
+        params[key] = rgb(value) if hasattr(value, "__len__") else value
+    params["transmission"] = bool(params["transmission"])
+    return params
 
 
 def material_parameters(material):
-    """Blinn-Phong parameters of a Blender material (a bpy Material, or None)."""
+    """Lumina's parameters of a Blender material (a bpy Material, or None): from
+    material.lumina when its source is 'CUSTOM', else from the node tree."""
     if material is None:
         return dict(DEFAULT_MATERIAL)
+    settings = getattr(material, "lumina", None)
+    if settings is not None and settings.source == "CUSTOM":
+        return checked(dict(DEFAULT_MATERIAL, name=material.name,
+                            **custom_parameters(settings)), material)
+    return checked(node_parameters(material), material)
+
+
+def node_parameters(material):
+    """Parameters derived from the material's nodes (docs/materials.md has the mapping)."""
     params = dict(DEFAULT_MATERIAL, name=material.name)
     tree = getattr(material, "node_tree", None)
     shader = surface_shader(tree) if uses_nodes(material) else None
     kind = shader.bl_idname if shader is not None else None
     if kind == "ShaderNodeBsdfPrincipled":
         params.update(principled_parameters(shader))
+    elif kind == "ShaderNodeBsdfGlass":
+        params.update(glass_parameters(shader))
     elif kind == "ShaderNodeBsdfDiffuse":
         params["diffuse"] = rgb(socket_value(shader, "Color", (0.8, 0.8, 0.8, 1.0)))
     elif kind == "ShaderNodeEmission":
@@ -104,7 +167,18 @@ def material_parameters(material):
         params["diffuse"] = rgb(material.diffuse_color)
         params["specular"] = (material.specular_intensity * 0.08,) * 3
         params["shininess"] = roughness_to_shininess(material.roughness)
-    if not all(math.isfinite(c) for c in params["diffuse"] + params["specular"]):
+    if params["transmission"] and shader is not None:
+        params.update(volume_absorption(tree))
+    return params
+
+
+def checked(params, material):
+    """Raise ValueError with what to fix for values the tracer cannot use."""
+    colours = params["diffuse"] + params["specular"] + params["mirror"]
+    if not all(math.isfinite(c) for c in colours):
         raise ValueError(f"material '{material.name}' has a non-finite colour; set its colours "
                          "to finite numbers")
+    if params["transmission"] and not params["ior"] > 0.0:
+        raise ValueError(f"material '{material.name}' has IOR {params['ior']}; a dielectric "
+                         "needs an IOR above 0")
     return params

@@ -48,26 +48,53 @@ class Camera:
 
 @dataclass
 class Materials:
-    """Blinn-Phong materials as a structure of arrays, one row per material."""
+    """Materials as a structure of arrays, one row per material: Blinn-Phong terms, the
+    mirror colour km, and dielectric (glass) parameters."""
 
     diffuse: np.ndarray  # (M, 3) albedo
     specular: np.ndarray  # (M, 3) specular colour (normalised Blinn-Phong lobe weight)
     shininess: np.ndarray  # (M,) Blinn-Phong exponent
     ambient: np.ndarray  # (M,) scale of the world ambient on this material
     emission: np.ndarray  # (M, 3) emitted radiance
+    mirror: np.ndarray = None  # (M, 3) km: fraction of the mirror-reflected ray's colour added
+    transmission: np.ndarray = None  # (M,) 1 for a dielectric (glass), 0 for an opaque surface
+    ior: np.ndarray = None  # (M,) index of refraction of a dielectric
+    # (M, 3) Beer's-law absorption coefficient per scene unit inside a dielectric:
+    # -ln(absorption_color) / absorption_distance.
+    absorption: np.ndarray = None
     names: list = field(default_factory=list)
+
+    def __post_init__(self):
+        m = len(self.diffuse)
+        if self.mirror is None:
+            self.mirror = np.zeros((m, 3), np.float32)
+        if self.transmission is None:
+            self.transmission = np.zeros(m, np.float32)
+        if self.ior is None:
+            self.ior = np.full(m, 1.5, np.float32)
+        if self.absorption is None:
+            self.absorption = np.zeros((m, 3), np.float32)
+        if m and not (np.asarray(self.ior) > 0).all():
+            raise ValueError("every index of refraction must be above 0")
 
     @classmethod
     def from_list(cls, rows, names=None):
-        """rows: dicts with any of diffuse, specular, shininess, ambient, emission."""
+        """rows: dicts with any of diffuse, specular, shininess, ambient, emission, mirror,
+        transmission (bool), ior, absorption_color and absorption_distance."""
         def column(key, default):
             return np.array([r.get(key, default) for r in rows], dtype=np.float32)
+        sigma = [absorption_coefficient(r.get("absorption_color", (1.0, 1.0, 1.0)),
+                                        r.get("absorption_distance", 1.0)) for r in rows]
         return cls(
             diffuse=column("diffuse", (0.8, 0.8, 0.8)).reshape(-1, 3),
             specular=column("specular", (0.0, 0.0, 0.0)).reshape(-1, 3),
             shininess=column("shininess", 50.0),
             ambient=column("ambient", 1.0),
             emission=column("emission", (0.0, 0.0, 0.0)).reshape(-1, 3),
+            mirror=column("mirror", (0.0, 0.0, 0.0)).reshape(-1, 3),
+            transmission=column("transmission", False),
+            ior=column("ior", 1.5),
+            absorption=np.array(sigma, np.float32).reshape(-1, 3),
             names=list(names or [r.get("name", f"material{i}") for i, r in enumerate(rows)]),
         )
 
@@ -76,14 +103,23 @@ class Materials:
 
     # Rows of `table`: one fancy index gathers every parameter of a batch of hits.
     TABLE_ROWS = {"diffuse": slice(0, 3), "specular": slice(3, 6), "shininess": 6,
-                  "ambient": 7, "emission": slice(8, 11)}
+                  "ambient": 7, "emission": slice(8, 11), "mirror": slice(11, 14),
+                  "transmission": 14, "ior": 15, "absorption": slice(16, 19)}
 
     @property
     def table(self):
-        """All parameters as one contiguous (11, M) float32 array (see TABLE_ROWS)."""
+        """All parameters as one contiguous (19, M) float32 array (see TABLE_ROWS)."""
         return np.ascontiguousarray(np.concatenate(
             [self.diffuse.T, self.specular.T, self.shininess[None], self.ambient[None],
-             self.emission.T]), dtype=np.float32)
+             self.emission.T, self.mirror.T, self.transmission[None], self.ior[None],
+             self.absorption.T]), dtype=np.float32)
+
+
+def absorption_coefficient(absorption_color, absorption_distance):
+    """Beer's law I(s) = I(0) c^(s / d) = I(0) exp(-sigma s) with sigma = -ln(c) / d per
+    channel; a colour of 0 absorbs everything (sigma capped, not infinite)."""
+    colour = np.clip(np.asarray(absorption_color, np.float64), 1e-30, 1.0)
+    return -np.log(colour) / max(float(absorption_distance), 1e-30)
 
 
 @dataclass

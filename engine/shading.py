@@ -63,6 +63,10 @@ class SurfaceMaterial:
     shininess: np.ndarray
     ambient: np.ndarray
     emission: np.ndarray
+    mirror: np.ndarray = None
+    transmission: np.ndarray = None
+    ior: np.ndarray = None
+    absorption: np.ndarray = None
 
     @classmethod
     def gather(cls, table, index, rows):
@@ -89,8 +93,17 @@ class ShadingPlan:
         self.ambient = bool(scene.world_color.any() and mats.ambient.any())
         if not self.ambient:
             rows["ambient"] = None
+        # Secondary rays only when some material reflects or refracts.
+        self.bounces = bool((mats.mirror.any() or mats.transmission.any())
+                            and scene.settings.max_depth >= 0)
+        if not self.bounces:
+            rows["mirror"] = rows["transmission"] = rows["ior"] = rows["absorption"] = None
         self.rows = rows
+        # What direct lighting reads; the secondary-ray stage reads `rows`.
+        self.shading_rows = {k: rows[k] for k in ("diffuse", "specular", "shininess",
+                                                  "ambient", "emission")}
         self.table = mats.table
+        self.absorption = np.ascontiguousarray(mats.absorption.T, np.float32)
         self.lights = [i for i in range(len(scene.lights)) if scene.lights.intensity[i].max() > 0]
         self.shadows = bool(scene.settings.shadows)
 
@@ -146,7 +159,7 @@ def direct_lighting(scene, accel, si, plan):
 
     Per light only scalars per ray are accumulated (cosine x irradiance scale x visibility);
     the light's colour and the material's colours multiply once per channel."""
-    mat = SurfaceMaterial.gather(plan.table, si.material, plan.rows)
+    mat = SurfaceMaterial.gather(plan.table, si.material, plan.shading_rows)
     n = si.p.shape[1]
     diffuse_irradiance = np.zeros((3, n), np.float32)
     specular_irradiance = np.zeros((3, n), np.float32) if mat.specular is not None else None

@@ -32,6 +32,50 @@ def diffuse_material(name, colour, roughness=0.5, specular=0.5):
     return material
 
 
+def metal_material(name, colour, roughness=0.0):
+    """A Principled metal: Lumina mirrors its base colour (km = base x metallic)."""
+    material = diffuse_material(name, colour, roughness)
+    material.node_tree.nodes["Principled BSDF"].inputs["Metallic"].default_value = 1.0
+    return material
+
+
+def glass_material(name, ior=1.5, absorption=None, density=1.0):
+    """A Principled glass (Transmission Weight 1); with an absorption colour, a Volume
+    Absorption node on the Volume output, as Cycles reads it."""
+    material = diffuse_material(name, (1.0, 1.0, 1.0), roughness=0.0)
+    tree = material.node_tree
+    bsdf = tree.nodes["Principled BSDF"]
+    bsdf.inputs["Transmission Weight"].default_value = 1.0
+    bsdf.inputs["IOR"].default_value = ior
+    if absorption is not None:
+        volume = tree.nodes.new("ShaderNodeVolumeAbsorption")
+        volume.inputs["Color"].default_value = (*absorption, 1.0)
+        volume.inputs["Density"].default_value = density
+        tree.links.new(volume.outputs[0], tree.nodes["Material Output"].inputs["Volume"])
+    return material
+
+
+def smooth_sphere(name, location, radius, material, segments=48, rings=24):
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=radius, location=location,
+                                         segments=segments, ring_count=rings)
+    sphere = bpy.context.active_object
+    sphere.name = name
+    bpy.ops.object.shade_smooth()
+    sphere.data.materials.append(material)
+    return sphere
+
+
+def glass_prism(name, location, size, height, material, rotation_z=0.0):
+    """A right-angled triangular prism: light entering a short face meets the long face at
+    45 degrees, past glass's critical angle (41.8 degrees), and is totally reflected."""
+    s, h = size, height
+    vertices = [(0, 0, 0), (s, 0, 0), (0, s, 0), (0, 0, h), (s, 0, h), (0, s, h)]
+    faces = [(0, 2, 1), (3, 4, 5), (0, 1, 4, 3), (1, 2, 5, 4), (2, 0, 3, 5)]
+    prism = mesh_object(name, vertices, faces, material, location=location)
+    prism.rotation_euler = (0, 0, rotation_z)
+    return prism
+
+
 def set_world_color(scene, colour, strength=1.0):
     world = scene.world
     ensure_node_tree(world)
@@ -86,7 +130,9 @@ def mesh_object(name, vertices, faces, material=None, location=(0, 0, 0)):
 
 def build_showcase(width=1280, height=720):
     """Ground, subdivided Suzanne, a box, a shared triangle (one mesh, two objects), a
-    collection instance, two coloured point lights and a sun, a world colour, a camera."""
+    collection instance, a mirror ball, a green absorbing glass ball, a glass prism showing
+    total internal reflection, two coloured point lights and a sun, a world colour, a
+    camera."""
     scene = reset_scene()
     scene.render.engine = "LUMINA"
     scene.render.resolution_x, scene.render.resolution_y = width, height
@@ -134,6 +180,14 @@ def build_showcase(width=1280, height=720):
         holder.instance_collection = pillars
         holder.location = (x, 4.0, 0.0)
         scene.collection.objects.link(holder)
+
+    smooth_sphere("Mirror Ball", (-1.7, -2.3, 0.65), 0.65,
+                  metal_material("Mirror", (0.95, 0.95, 0.95)))
+    smooth_sphere("Glass Ball", (1.45, -2.7, 0.55), 0.55,
+                  glass_material("Green Glass", 1.5, absorption=(0.35, 0.85, 0.55), density=1.5))
+    # Lifted off the ground: a face coplanar with the ground plane would z-fight.
+    glass_prism("Prism", (3.0, -1.2, 0.002), 1.2, 1.3, glass_material("Prism Glass", 1.5),
+                rotation_z=math.radians(160))
 
     add_light("POINT", "Warm", (3.5, -3.0, 4.0), 700.0, (1.0, 0.55, 0.25))
     add_light("POINT", "Cool", (-4.0, -1.5, 3.0), 500.0, (0.25, 0.45, 1.0))

@@ -1,13 +1,15 @@
 """Lumina's user interface: property groups and panels."""
 
-from . import panels, properties
+from . import material_panel, panels, properties
 
 
 def register():
     properties.register()
     panels.register()
+    material_panel.register()
 
 
 def unregister():
+    material_panel.unregister()
     panels.unregister()
     properties.unregister()

@@ -4,7 +4,8 @@ The field names are Lumina's public Python API; keep them stable.
 """
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
+                       IntProperty, PointerProperty)
 
 
 class LuminaSceneSettings(bpy.types.PropertyGroup):
@@ -55,16 +56,53 @@ class LuminaSceneSettings(bpy.types.PropertyGroup):
         name="Invert", default=False, description="Near is black and far is white")
 
 
-CLASSES = (LuminaSceneSettings,)
+def colour(name, default, description):
+    return FloatVectorProperty(name=name, subtype="COLOR", size=3, min=0.0, soft_max=1.0,
+                               default=default, description=description)
+
+
+class LuminaMaterialSettings(bpy.types.PropertyGroup):
+    """Lumina's own material model (material.lumina), used when source is 'CUSTOM'."""
+
+    source: EnumProperty(
+        name="Source", default="NODES",
+        items=[("NODES", "Shader Nodes", "Derive the parameters from the material's nodes "
+                                         "(Principled, Diffuse, Glass, Emission)"),
+               ("CUSTOM", "Custom", "Use the parameters below")],
+        description="Where Lumina takes this material's parameters from")
+    diffuse_color: colour("Diffuse", (0.8, 0.8, 0.8), "Albedo of the diffuse term (kd)")
+    specular_color: colour("Specular", (0.04, 0.04, 0.04),
+                           "Weight of the Blinn-Phong highlight (ks)")
+    shininess: FloatProperty(name="Shininess", default=30.0, min=1.0, soft_max=1000.0,
+                             max=1e5, description="Blinn-Phong exponent: higher is sharper")
+    ambient: FloatProperty(name="Ambient", default=1.0, min=0.0, soft_max=2.0,
+                           description="Scale of the world's ambient light on this material")
+    mirror_color: colour("Mirror", (0.0, 0.0, 0.0),
+                         "Fraction of the mirror-reflected ray's colour that is added (km)")
+    transmission: BoolProperty(name="Glass", default=False,
+                               description="The material is a dielectric that refracts light")
+    ior: FloatProperty(name="IOR", default=1.5, min=1e-3, soft_min=1.0, soft_max=3.0, max=10.0,
+                       precision=3, description="Index of refraction of the dielectric")
+    absorption_color: colour("Absorption", (1.0, 1.0, 1.0),
+                             "Fraction of light left after travelling Absorption Distance "
+                             "inside the medium (Beer's law)")
+    absorption_distance: FloatProperty(
+        name="Absorption Distance", default=1.0, min=1e-6, soft_max=10.0, unit="LENGTH",
+        description="Distance inside the medium after which Absorption is what is left")
+
+
+CLASSES = (LuminaSceneSettings, LuminaMaterialSettings)
 
 
 def register():
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     bpy.types.Scene.lumina = PointerProperty(type=LuminaSceneSettings)
+    bpy.types.Material.lumina = PointerProperty(type=LuminaMaterialSettings)
 
 
 def unregister():
+    del bpy.types.Material.lumina
     del bpy.types.Scene.lumina
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

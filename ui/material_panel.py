@@ -1,0 +1,86 @@
+"""The Lumina material panel (Material Properties): the parameters Lumina renders with."""
+
+import bpy
+
+from ..engine.materials import material_parameters
+
+ENGINE = "LUMINA"
+
+
+class LUMINA_PT_material(bpy.types.Panel):
+    """Shows what Lumina uses: derived from the nodes (greyed out) or Lumina's own fields."""
+
+    bl_label = "Lumina"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "material"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.material is not None and context.engine in cls.COMPAT_ENGINES
+
+    def draw(self, context):
+        material = context.material
+        settings = material.lumina
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(settings, "source")
+        if settings.source == "CUSTOM":
+            draw_custom(layout, settings)
+        else:
+            draw_derived(layout, material)
+
+
+def draw_custom(layout, settings):
+    for name in ("diffuse_color", "specular_color", "shininess", "ambient", "mirror_color"):
+        layout.prop(settings, name)
+    layout.prop(settings, "transmission")
+    glass = layout.column()
+    glass.active = settings.transmission
+    for name in ("ior", "absorption_color", "absorption_distance"):
+        glass.prop(settings, name)
+
+
+def draw_derived(layout, material):
+    """The values Lumina derives from the nodes, read-only (greyed), so a user sees them."""
+    try:
+        params = material_parameters(material)
+    except ValueError as error:
+        layout.label(text=str(error), icon="ERROR")
+        return
+    column = layout.column(align=True)
+    column.enabled = False
+    rows = [("Diffuse", params["diffuse"]), ("Specular", params["specular"]),
+            ("Shininess", params["shininess"]), ("Ambient", params["ambient"]),
+            ("Mirror", params["mirror"]), ("Glass", "yes" if params["transmission"] else "no")]
+    if params["transmission"]:
+        rows += [("IOR", params["ior"]), ("Absorption", params["absorption_color"]),
+                 ("Absorption Distance", params["absorption_distance"])]
+    for label, value in rows:
+        split = column.split(factor=0.4)
+        split.alignment = "RIGHT"
+        split.label(text=label)
+        split.label(text=format_value(value))
+
+
+def format_value(value):
+    if isinstance(value, (tuple, list)):
+        return "  ".join(f"{v:.3f}" for v in value)
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+CLASSES = (LUMINA_PT_material,)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)
