@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .spheres import SphereSet
 from .vec import aos, cross, normalize
 
 try:
@@ -32,16 +33,22 @@ T_INFINITY = np.float32(1e30)
 
 @dataclass
 class Hits:
-    """The nearest hit of each ray. prim is -1 where the ray missed."""
+    """The nearest hit of each ray: a triangle (prim >= 0), a sphere (sphere >= 0), or
+    neither."""
 
-    t: np.ndarray  # (N,) float32 ray parameter (directions are unit, so a distance)
-    prim: np.ndarray  # (N,) int32 triangle index
+    t: np.ndarray  # (N,) ray parameter (directions are unit, so a distance)
+    prim: np.ndarray  # (N,) int32 triangle index, -1 where no triangle is the nearest hit
     u: np.ndarray  # (N,) float32 barycentric of vertex 1
     v: np.ndarray  # (N,) float32 barycentric of vertex 2
+    sphere: np.ndarray = None  # (N,) int32 sphere index, -1 where no sphere is nearest
+
+    def __post_init__(self):
+        if self.sphere is None:
+            self.sphere = np.full(len(self.prim), -1, np.int32)
 
     @property
     def hit(self):
-        return self.prim >= 0
+        return (self.prim >= 0) | (self.sphere >= 0)
 
 
 class TriangleTable:
@@ -92,6 +99,7 @@ class Accelerator:
         self._scene = None
         self.triangles = None
         start = time.perf_counter()
+        self.spheres = SphereSet(scene.spheres) if len(scene.spheres) else None
         if len(scene.faces):
             self.triangles = TriangleTable(scene.vertices, scene.faces, scene.corner_normals)
             self._scene = EmbreeScene(robust=True)
@@ -101,12 +109,25 @@ class Accelerator:
         self.build_seconds = time.perf_counter() - start
 
     def intersect(self, origins, directions, t_max, kind="camera"):
-        """Nearest hit along each ray ((3, N) origins and unit directions) within t_max.
-        kind names the rays for the statistics, or is a {kind: count} dict for a mixed
-        batch."""
+        """Nearest hit of a triangle or a sphere along each ray ((3, N) origins and unit
+        directions) within t_max. kind names the rays for the statistics, or is a
+        {kind: count} dict for a mixed batch."""
+        hits = self._intersect_triangles(origins, directions, t_max, kind)
+        if self.spheres is not None and len(hits.t):
+            t, sphere, traced = self.spheres.nearest_hits(
+                np.asarray(origins, np.float64), np.asarray(directions, np.float64),
+                np.minimum(hits.t.astype(np.float64), np.asarray(t_max, np.float64)))
+            self.stats.add("sphere proxy", traced, 0.0)
+            nearer = sphere >= 0
+            hits.t = np.where(nearer, t, hits.t)
+            hits.prim = np.where(nearer, -1, hits.prim).astype(np.int32)
+            hits.sphere = sphere
+        return hits
+
+    def _intersect_triangles(self, origins, directions, t_max, kind):
         n = origins.shape[1]
         if self._scene is None or n == 0:
-            return Hits(t=np.broadcast_to(np.float32(t_max), (n,)).copy(),
+            return Hits(t=np.array(np.broadcast_to(t_max, (n,)), np.float64),
                         prim=np.full(n, -1, np.int32),
                         u=np.zeros(n, np.float32), v=np.zeros(n, np.float32))
         o, d, dists = self._as_embree(origins, directions, t_max)
@@ -123,8 +144,22 @@ class Accelerator:
         """True where anything lies along the ray within t_max. Origins and directions are
         (N, 3) rows here (shadow rays are built in Embree's layout); a ray with t_max < 0 is
         inactive and costs Embree almost nothing; `live` counts the active ones."""
+        blocked = self._occluded_triangles(origins, directions, t_max, kind, live)
+        if self.spheres is not None and len(blocked):
+            rows = np.flatnonzero(~blocked & (np.asarray(t_max) > 0))
+            if len(rows):
+                _, sphere, traced = self.spheres.nearest_hits(
+                    np.asarray(origins, np.float64)[rows].T,
+                    np.asarray(directions, np.float64)[rows].T,
+                    np.asarray(t_max, np.float64)[rows])
+                self.stats.add("sphere proxy", traced, 0.0)
+                blocked[rows[sphere >= 0]] = True
+        return blocked
+
+    def _occluded_triangles(self, origins, directions, t_max, kind, live):
         n = len(origins)
         if self._scene is None or n == 0:
+            self.stats.add(kind, n if live is None else live, 0.0)
             return np.zeros(n, bool)
         o = np.ascontiguousarray(origins, np.float32)
         d = np.ascontiguousarray(directions, np.float32)

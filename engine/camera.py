@@ -41,8 +41,8 @@ def film_to_camera(camera, px, py):
 
 
 def generate_camera_rays(camera, px, py):
-    """World-space rays through film points, as (3, N) float32 origins and unit directions,
-    with t_max and cos_axis (N,), float32.
+    """World-space rays through film points, as (3, N) float64 origins and unit directions,
+    with t_max and cos_axis (N,).
 
     Rays start on the clip-start plane and end on the clip-end plane, as Cycles clips them
     (camera_sample_perspective: the near clip is a plane, so t scales with 1 / cos).
@@ -57,19 +57,16 @@ def generate_camera_rays(camera, px, py):
         z = -camera.clip_start
         origins = rot[:, :1] * sx + rot[:, 1:2] * sy + (rot[:, 2] * z + eye)[:, None]
         axis = -rot[:, 2] / np.linalg.norm(rot[:, 2])
-        directions = np.repeat(axis[:, None].astype(np.float32), n, axis=1)
-        t_max = np.full(n, camera.clip_end - camera.clip_start, np.float32)
-        return origins.astype(np.float32), directions, t_max, np.ones(n, np.float32)
-    # Float32 from here on: Embree takes float32 rays, and the view-plane point is already
-    # exact to well under a pixel.
-    sx, sy = sx.astype(np.float32), sy.astype(np.float32)
-    r = rot.astype(np.float32)
-    inv_len = np.float32(1.0) / np.sqrt(sx * sx + sy * sy + np.float32(1.0))  # rot orthonormal
-    directions = (r[:, :1] * sx + r[:, 1:2] * sy - r[:, 2:3]) * inv_len
+        directions = np.repeat(axis[:, None], n, axis=1)
+        t_max = np.full(n, camera.clip_end - camera.clip_start)
+        return origins, directions, t_max, np.ones(n)
+    # Float64: analytic spheres are intersected from these rays exactly (a sphere of radius
+    # 1e-3 seen from 1e4 away needs more than float32's 7 digits); Embree gets a float32 copy.
+    inv_len = 1.0 / np.sqrt(sx * sx + sy * sy + 1.0)  # rot is orthonormal
+    directions = (rot[:, :1] * sx + rot[:, 1:2] * sy - rot[:, 2:3]) * inv_len
     cos_axis = inv_len
-    origins = eye.astype(np.float32)[:, None] + directions * (np.float32(camera.clip_start)
-                                                              / cos_axis)
-    t_max = np.float32(camera.clip_end - camera.clip_start) / cos_axis
+    origins = eye[:, None] + directions * (camera.clip_start / cos_axis)
+    t_max = (camera.clip_end - camera.clip_start) / cos_axis
     return origins, directions, t_max, cos_axis
 
 

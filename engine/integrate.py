@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import generate_camera_rays
-from .interaction import offset_ray_origin, triangle_interaction
+from .interaction import offset_ray_origin, surface_interaction
 from .optics import beer_transmittance, fresnel_dielectric, fresnel_schlick, reflect, refract
 from .shading import ShadingPlan, SurfaceMaterial, direct_lighting
 from .vec import dot
@@ -25,6 +25,7 @@ class CameraSamples:
     alpha: np.ndarray  # (N,) float32: 1 where a surface was hit, or everywhere when opaque
     depth: np.ndarray  # (N,) float32 distance along the camera axis; inf where nothing was hit
     prim: np.ndarray  # (N,) int32 triangle hit, -1 for none
+    sphere: np.ndarray = None  # (N,) int32 sphere hit, -1 for none
 
 
 @dataclass
@@ -65,7 +66,8 @@ def trace_camera_samples(scene, accel, px, py, plan=None):
         camera = RayBatch(origins, directions, t_max, np.ones((3, n), np.float32),
                           np.arange(n), np.full(n, -1, np.int32), np.zeros(n, bool))
         trace_paths(scene, accel, plan, camera, hits, rgb, primary_background=not transparent)
-    return CameraSamples(rgb=sanitize(rgb), alpha=alpha, depth=depth, prim=hits.prim)
+    return CameraSamples(rgb=sanitize(rgb), alpha=alpha, depth=depth, prim=hits.prim,
+                         sphere=hits.sphere)
 
 
 def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
@@ -85,9 +87,7 @@ def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
         rows = np.flatnonzero(hits.hit)
         if len(rows) == 0:
             return
-        si = triangle_interaction(accel.triangles, scene.face_material, hits.prim[rows],
-                                  hits.u[rows], hits.v[rows], batch.directions[:, rows],
-                                  hits.t[rows])
+        si = surface_interaction(scene, accel, hits, rows, batch.origins, batch.directions)
         arriving = batch.take(rows)
         splat(rgb, arriving.pixel, arriving.weight * direct_lighting(scene, accel, si, plan),
               unique)

@@ -69,6 +69,63 @@ def triangle_interaction(triangles, face_material, prim, u, v, directions, t):
                               t=np.asarray(t, np.float32), front=front)
 
 
+def sphere_interaction(spheres, sphere, origins, directions, t):
+    """Interactions on analytic spheres: the hit point is found in object space, projected
+    back onto the unit sphere (pbrt-v4's refinement: p *= 1 / |p|), and mapped to world
+    space; the normal is the inverse transpose of the matrix applied to the object-space
+    normal, which points outwards whatever the sign of the determinant."""
+    m = spheres.object_to_world[sphere]
+    inv = spheres.world_to_object[sphere]
+    o = np.einsum("nij,jn->in", inv[:, :3, :3], origins) + inv[:, :3, 3].T
+    d = np.einsum("nij,jn->in", inv[:, :3, :3], directions)
+    p_obj = normalize(o + t * d)
+    p = np.einsum("nij,jn->in", m[:, :3, :3], p_obj) + m[:, :3, 3].T
+    # Error: the unit-sphere point is exact to a few float64 ulps; the matrix product adds
+    # gamma(3) of |M| |p|; the float32 point we keep adds half an ulp (the offset's floor).
+    p_error = (gamma(4) * (np.einsum("nij,jn->in", np.abs(m[:, :3, :3]), np.abs(p_obj))
+                           + np.abs(m[:, :3, 3].T)))
+    n_out = normalize(np.einsum("nji,jn->in", inv[:, :3, :3], p_obj)).astype(np.float32)
+    wo = (-directions).astype(np.float32)
+    front = dot(n_out, wo) >= 0.0
+    ng = n_out * np.where(front, np.float32(1.0), np.float32(-1.0))
+    return SurfaceInteraction(p=p.astype(np.float32), p_error=p_error.astype(np.float32),
+                              ng=ng, ns=ng.copy(), wo=wo,
+                              material=spheres.material[sphere], prim=-1 - sphere,
+                              t=np.asarray(t, np.float32), front=front)
+
+
+def surface_interaction(scene, accel, hits, rows, origins, directions):
+    """Interactions of the rays `rows` (which hit something) with triangles or spheres,
+    in the order of rows. prim holds the triangle index, or -1 - sphere index."""
+    tri = hits.prim[rows] >= 0
+    if tri.all():
+        return triangle_interaction(accel.triangles, scene.face_material, hits.prim[rows],
+                                    hits.u[rows], hits.v[rows], directions[:, rows],
+                                    hits.t[rows])
+    sph = rows[~tri]
+    spheres = sphere_interaction(scene.spheres, hits.sphere[sph], origins[:, sph],
+                                 directions[:, sph], hits.t[sph])
+    if not tri.any():
+        return spheres
+    tr = rows[tri]
+    triangles = triangle_interaction(accel.triangles, scene.face_material, hits.prim[tr],
+                                     hits.u[tr], hits.v[tr], directions[:, tr], hits.t[tr])
+    return merge_interactions(triangles, tri, spheres)
+
+
+def merge_interactions(first, first_mask, second):
+    """Rows of `first` where first_mask, of `second` elsewhere."""
+    n = len(first_mask)
+    values = {}
+    for f in fields(SurfaceInteraction):
+        a, b = getattr(first, f.name), getattr(second, f.name)
+        out = np.empty(a.shape[:-1] + (n,), a.dtype)
+        out[..., first_mask] = a
+        out[..., ~first_mask] = b.astype(a.dtype)
+        values[f.name] = out
+    return SurfaceInteraction(**values)
+
+
 def shading_normals(triangles, prim, b0, b1, b2, ng):
     """Interpolated corner normals turned to ng's side (the side the viewer sees: corner
     normals of a mesh seen from behind point away); ng where the scene is flat."""

@@ -186,6 +186,56 @@ def orthonormal_frame(w):
 
 
 @dataclass
+class Spheres:
+    """Analytic spheres: the unit sphere at the origin of each object space, placed by its
+    object-to-world matrix (which may move, rotate, scale, shear or mirror it: an ellipsoid).
+    """
+
+    object_to_world: np.ndarray  # (S, 4, 4) float64
+    material: np.ndarray  # (S,) int32 row into materials
+    object_id: np.ndarray = None  # (S,) int32
+    names: list = field(default_factory=list)
+
+    def __post_init__(self):
+        self.object_to_world = np.asarray(self.object_to_world, np.float64).reshape(-1, 4, 4)
+        self.material = np.asarray(self.material, np.int32).reshape(-1)
+        if self.object_id is None:
+            self.object_id = np.zeros(len(self.material), np.int32)
+        if len(self.material) != len(self.object_to_world):
+            raise ValueError("every sphere needs one material index")
+        finite = np.isfinite(self.object_to_world).all(axis=(1, 2))
+        det = np.linalg.det(self.object_to_world[:, :3, :3]) if len(self) else np.zeros(0)
+        if not (finite & (np.abs(det) > 1e-300)).all():
+            raise ValueError("a sphere's matrix is singular or not finite (a zero scale?); "
+                             "give every sphere a non-zero scale")
+        self.world_to_object = np.linalg.inv(self.object_to_world) if len(self) else \
+            np.zeros((0, 4, 4))
+
+    @classmethod
+    def empty(cls):
+        return cls(np.zeros((0, 4, 4)), np.zeros(0, np.int32))
+
+    @classmethod
+    def from_list(cls, rows):
+        """rows: dicts with matrix (4x4) or centre and radius, and material."""
+        matrices = []
+        for r in rows:
+            if "matrix" in r:
+                matrices.append(np.asarray(r["matrix"], np.float64))
+            else:
+                m = np.eye(4) * float(r.get("radius", 1.0))
+                m[3, 3] = 1.0
+                m[:3, 3] = r.get("centre", (0.0, 0.0, 0.0))
+                matrices.append(m)
+        return cls(np.array(matrices).reshape(-1, 4, 4),
+                   np.array([r.get("material", 0) for r in rows], np.int32),
+                   names=[r.get("name", f"sphere{i}") for i, r in enumerate(rows)])
+
+    def __len__(self):
+        return len(self.material)
+
+
+@dataclass
 class Settings:
     """Render settings the tracer reads (scene.lumina, flattened)."""
 
@@ -223,6 +273,7 @@ class SceneData:
     face_object: np.ndarray = None  # (F,) int32 object (instance) id, for masks and edges
     object_names: list = field(default_factory=list)
     settings: Settings = field(default_factory=Settings)
+    spheres: Spheres = field(default_factory=Spheres.empty)
 
     def __post_init__(self):
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float32).reshape(-1, 3)
@@ -248,5 +299,8 @@ class SceneData:
             raise ValueError("a face refers to a material index outside the material table")
         if self.corner_normals is not None and self.corner_normals.shape != (nf, 3, 3):
             raise ValueError(f"corner_normals must have shape ({nf}, 3, 3)")
+        if len(self.spheres) and (self.spheres.material.min() < 0 or
+                                  self.spheres.material.max() >= len(self.materials)):
+            raise ValueError("a sphere refers to a material index outside the material table")
         if self.camera.width <= 0 or self.camera.height <= 0:
             raise ValueError("the render resolution must be at least 1 x 1 pixel")

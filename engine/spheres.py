@@ -1,0 +1,142 @@
+"""Analytic spheres (and so ellipsoids): exact float64 intersection in object space, behind
+an Embree broad phase of enclosing proxies.
+
+embreex has only triangles, so each sphere is enclosed by an icosahedron (20 triangles,
+transformed by the sphere's matrix, so it encloses the ellipsoid too) in a second Embree
+scene. A ray asks Embree for the nearest proxy face, tests that face's sphere exactly, and
+moves past the face to ask again, until the next proxy face lies beyond the nearest sphere
+hit found so far. Convex proxies that enclose their spheres mean no sphere is skipped; most
+rays need one or two proxy queries, whatever the number of spheres.
+"""
+
+import numpy as np
+
+from .vec import dot
+
+try:
+    from embreex.mesh_construction import TriangleMesh
+    from embreex.rtcore_scene import EmbreeScene
+except ImportError:  # pragma: no cover - Accelerator reports it
+    EmbreeScene = None
+
+# Enough proxy queries for any ray to cross a dozen overlapping proxies; a ray still
+# searching after that keeps the nearest sphere found (never seen in the tests).
+MAX_PROXY_QUERIES = 24
+
+
+def icosahedron(inradius=1.0):
+    """Vertices (12, 3) and faces (20, 3) of an icosahedron whose faces are `inradius` from
+    its centre, so it encloses the sphere of that radius."""
+    phi = (1.0 + 5.0 ** 0.5) / 2.0
+    v = np.array([(-1, phi, 0), (1, phi, 0), (-1, -phi, 0), (1, -phi, 0),
+                  (0, -1, phi), (0, 1, phi), (0, -1, -phi), (0, 1, -phi),
+                  (phi, 0, -1), (phi, 0, 1), (-phi, 0, -1), (-phi, 0, 1)], np.float64)
+    f = np.array([(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9),
+                  (5, 11, 4), (11, 10, 2), (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2),
+                  (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10),
+                  (8, 6, 7), (9, 8, 1)], np.int32)
+    centroid = v[f].mean(axis=1)
+    face_distance = np.linalg.norm(centroid, axis=1).min()
+    return v * (inradius / face_distance), f
+
+
+def intersect_unit_spheres(origins, directions, world_to_object, t_min, t_max):
+    """Nearest root t in (t_min, t_max) of |o' + t d'| = 1 per ray, o' and d' the ray in the
+    object space of its sphere (d' not renormalised, so t is the world-space distance);
+    inf where none. Rows are paired: ray i against world_to_object[i].
+
+    The numerically stable form of Haines, Guenther and Akenine-Moeller, "Precision
+    Improvements for Ray/Sphere Intersection" (Ray Tracing Gems, ch. 7): the discriminant
+    from the distance of the closest approach, r^2 - |f - (f.d^)d^|^2, instead of b^2 - 4ac,
+    and the two roots as c / q and q / a, so neither suffers cancellation.
+    """
+    m = world_to_object
+    o = np.einsum("nij,jn->in", m[:, :3, :3], origins) + m[:, :3, 3].T
+    d = np.einsum("nij,jn->in", m[:, :3, :3], directions)
+    a = dot(d, d)
+    b = -dot(o, d)  # half of the usual b, sign flipped
+    closest = o + (b / a) * d
+    discriminant = 1.0 - dot(closest, closest)
+    c = dot(o, o) - 1.0
+    q = b + np.copysign(np.sqrt(a * np.maximum(discriminant, 0.0)), b)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0 = c / q
+        t1 = q / a
+    near, far = np.minimum(t0, t1), np.maximum(t0, t1)
+    t = np.where(near > t_min, near, np.where(far > t_min, far, np.inf))
+    t = np.where((discriminant >= 0.0) & (t < t_max), t, np.inf)
+    return np.nan_to_num(t, nan=np.inf)
+
+
+class SphereSet:
+    """The spheres of a scene and their Embree proxy scene."""
+
+    PROXY_FACES = 20
+
+    def __init__(self, spheres):
+        self.spheres = spheres
+        self.world_to_object = spheres.world_to_object
+        vertices, faces = icosahedron(1.0)
+        m = spheres.object_to_world
+        world = np.einsum("sij,vj->svi", m[:, :3, :3], vertices) + m[:, None, :3, 3]
+        world = inflate_for_float32(world, m[:, :3, 3])
+        n = len(spheres)
+        all_faces = (faces[None] + 12 * np.arange(n)[:, None, None]).reshape(-1, 3)
+        self._scene = EmbreeScene(robust=True)
+        self._mesh = TriangleMesh(self._scene, world.reshape(-1, 3).astype(np.float32),
+                                  all_faces.astype(np.int32))
+        self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
+                        dists=np.full(1, 1e-30, np.float32))
+
+    def nearest_hits(self, origins, directions, t_max):
+        """Nearest sphere hit within t_max for (3, N) float64 rays: (t, sphere index, -1
+        where none) and the number of proxy rays traced."""
+        n = origins.shape[1]
+        best_t = np.asarray(t_max, np.float64).copy()
+        best = np.full(n, -1, np.int32)
+        start = np.zeros(n)
+        live = np.arange(n)
+        traced = 0
+        for _ in range(MAX_PROXY_QUERIES):
+            if len(live) == 0:
+                break
+            o, d = origins[:, live], directions[:, live]
+            reach = np.minimum(best_t[live] - start[live], 1e30)
+            proxy = self._query(o + start[live] * d, d, reach)
+            traced += len(live)
+            found = proxy[0] >= 0
+            live, t_face, sphere = live[found], proxy[1][found], proxy[0][found] // 20
+            t = intersect_unit_spheres(origins[:, live], directions[:, live],
+                                       self.world_to_object[sphere], 0.0, best_t[live])
+            closer = t < best_t[live]
+            best_t[live[closer]] = t[closer]
+            best[live[closer]] = sphere[closer]
+            # Move just past the face to find the next one (the step covers the float32
+            # rounding of the moved origin).
+            start[live] += t_face + step_past(o[:, found] + start[live] * d[:, found], t_face)
+            live = live[start[live] < best_t[live]]
+        return np.where(best >= 0, best_t, np.asarray(t_max, np.float64)), best, traced
+
+    def _query(self, origins, directions, reach):
+        o = np.ascontiguousarray(origins.T, np.float32)
+        d = np.ascontiguousarray(directions.T, np.float32)
+        out = self._scene.run(o, d, dists=reach.astype(np.float32), output=1)
+        return out["primID"], out["tfar"].astype(np.float64)
+
+
+def step_past(origins, t_face):
+    """A distance past a proxy face that survives the float32 origin Embree sees."""
+    scale = np.abs(origins).max(axis=0) + np.abs(t_face)
+    return 4.0 * np.spacing(scale.astype(np.float32)).astype(np.float64) + 1e-7 * t_face
+
+
+def inflate_for_float32(world, centres):
+    """Grow each proxy about its centre by a few float32 ulps of its coordinates: Embree sees
+    float32 vertices and origins, and a tiny sphere far from the origin (radius 1e-3 at 1e4,
+    where an ulp is 1e-3) would otherwise poke out of its rounded proxy."""
+    offset = world - centres[:, None, :]
+    magnitude = np.abs(world).max(axis=(1, 2))
+    margin = 8.0 * np.spacing(magnitude.astype(np.float32)).astype(np.float64)
+    size = np.linalg.norm(offset, axis=2, keepdims=True)
+    grow = 1.0 + margin[:, None, None] / np.maximum(size, 1e-300) + 1e-6
+    return centres[:, None, :] + offset * grow
