@@ -13,7 +13,7 @@ import numpy as np
 from .camera import view_plane
 from .materials import DEFAULT_MATERIAL, material_parameters, uses_nodes
 from .scene import (LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, Camera, Lights, Materials, SceneData,
-                    Settings)
+                    Settings, Spheres)
 
 MESH_LIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
 
@@ -43,7 +43,9 @@ def export_scene(depsgraph, report=None):
         if obj.original.hide_render or not instance.show_self:
             continue
         matrix = np.array(instance.matrix_world, dtype=np.float64)
-        if obj.type in MESH_LIKE:
+        if is_analytic_sphere(obj):
+            geometry.add_sphere(obj, matrix)
+        elif obj.type in MESH_LIKE:
             geometry.add(obj, matrix, instance.is_instance)
         elif obj.type == "LIGHT":
             row = export_light(obj.data, matrix, report)
@@ -56,7 +58,7 @@ def export_scene(depsgraph, report=None):
         lights=Lights.from_list(light_rows), camera=camera,
         world_color=export_world(scene.world, report), corner_normals=corner_normals,
         face_object=face_object, object_names=geometry.object_names,
-        settings=export_settings(scene))
+        settings=export_settings(scene), spheres=geometry.spheres())
     report.seconds = time.perf_counter() - start
     return data
 
@@ -172,8 +174,32 @@ def export_world(world, report):
     return np.array(world.color[:3], np.float32)
 
 
+def is_analytic_sphere(obj):
+    """A mesh marked object.lumina.primitive = 'SPHERE', or an Empty displayed as a sphere."""
+    if obj.type == "EMPTY":
+        return obj.empty_display_type == "SPHERE"
+    settings = getattr(obj, "lumina", None)
+    return obj.type == "MESH" and settings is not None and settings.primitive == "SPHERE"
+
+
+def sphere_matrix(obj, matrix):
+    """Object-to-world matrix of the unit sphere an object stands for: the sphere fitted to a
+    mesh's local bounding box (its centre, and the largest half extent as the radius), or an
+    Empty's display size; then the instance's world matrix (which may make it an ellipsoid)."""
+    if obj.type == "EMPTY":
+        centre, radius = np.zeros(3), float(obj.empty_display_size)
+    else:
+        corners = np.array([tuple(c) for c in obj.bound_box], np.float64)
+        low, high = corners.min(axis=0), corners.max(axis=0)
+        centre, radius = (low + high) / 2.0, float((high - low).max() / 2.0)
+    local = np.diag([radius, radius, radius, 1.0])
+    local[:3, 3] = centre
+    return matrix @ local
+
+
 class MeshCollector:
-    """Gathers world-space triangles of every mesh instance, with a global material table."""
+    """Gathers world-space triangles of every mesh instance and the analytic spheres, with
+    one global material table."""
 
     def __init__(self, report):
         self.report = report
@@ -181,7 +207,26 @@ class MeshCollector:
         self._material_index = {}
         self._mesh_cache = {}
         self._parts = []
+        self._spheres = []
         self.object_names = []
+
+    def add_sphere(self, obj, matrix):
+        m = sphere_matrix(obj, matrix)
+        if not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-300:
+            self.report.warn(f"sphere '{obj.name}' has a zero scale or size and is not "
+                             "rendered")
+            return
+        slots = [slot.material for slot in getattr(obj, "material_slots", [])]
+        material = self._material_row(slots[0]) if slots else 0
+        self._spheres.append((m, material, len(self.object_names), obj.name))
+        self.object_names.append(obj.name)
+
+    def spheres(self):
+        if not self._spheres:
+            return Spheres.empty()
+        matrices, materials, ids, names = zip(*self._spheres)
+        return Spheres(np.array(matrices), np.array(materials, np.int32),
+                       np.array(ids, np.int32), list(names))
 
     def add(self, obj, matrix, is_instance):
         mesh, temporary = self._mesh_of(obj)

@@ -65,6 +65,12 @@ def smooth_sphere(name, location, radius, material, segments=48, rings=24):
     return sphere
 
 
+def analytic(obj):
+    """Mark an object as Lumina's analytic sphere fitted to its bounding box."""
+    obj.lumina.primitive = "SPHERE"
+    return obj
+
+
 def glass_prism(name, location, size, height, material, rotation_z=0.0):
     """A right-angled triangular prism: light entering a short face meets the long face at
     45 degrees, past glass's critical angle (41.8 degrees), and is totally reflected."""
@@ -181,10 +187,17 @@ def build_showcase(width=1280, height=720):
         holder.location = (x, 4.0, 0.0)
         scene.collection.objects.link(holder)
 
-    smooth_sphere("Mirror Ball", (-1.7, -2.3, 0.65), 0.65,
-                  metal_material("Mirror", (0.95, 0.95, 0.95)))
-    smooth_sphere("Glass Ball", (1.45, -2.7, 0.55), 0.55,
-                  glass_material("Green Glass", 1.5, absorption=(0.35, 0.85, 0.55), density=1.5))
+    # Analytic spheres (object.lumina.primitive = 'SPHERE'): exact, not faceted.
+    analytic(smooth_sphere("Mirror Ball", (-1.7, -2.3, 0.65), 0.65,
+                           metal_material("Mirror", (0.95, 0.95, 0.95))))
+    analytic(smooth_sphere("Glass Ball", (1.45, -2.7, 0.55), 0.55,
+                           glass_material("Green Glass", 1.5, absorption=(0.35, 0.85, 0.55),
+                                          density=1.5)))
+    ellipsoid = analytic(smooth_sphere("Ellipsoid", (-0.9, 2.4, 0.55), 1.0,
+                                       diffuse_material("Ellipsoid", (0.75, 0.12, 0.18), 0.25),
+                                       segments=16, rings=8))
+    ellipsoid.scale = (1.3, 0.5, 0.55)
+    ellipsoid.rotation_euler = (0.0, math.radians(-10), math.radians(35))
     # Lifted off the ground: a face coplanar with the ground plane would z-fight.
     glass_prism("Prism", (3.0, -1.2, 0.002), 1.2, 1.3, glass_material("Prism Glass", 1.5),
                 rotation_z=math.radians(160))
@@ -216,4 +229,46 @@ def build_dense_suzanne(width=1920, height=1080, levels=5):
     add_light("POINT", "Key", (3.0, -4.0, 5.0), 1500.0)
     add_light("SUN", "Sun", (0, 0, 10), 1.0, rotation=(math.radians(30), 0, math.radians(40)))
     add_camera((0.0, -7.0, 2.5), (0.0, 0.0, 1.2), lens=40.0)
+    return scene
+
+
+def build_corridor(width=640, height=360, length=1000.0):
+    """A doorway one unit in front of the camera into a straight corridor `length` units
+    long, 4 wide and 3 high, closed by an end wall: the visible depth runs from exactly 1
+    (the doorway's face) to exactly `length` (the end wall, a few pixels at the vanishing
+    point), the depth range of the depth-map error table (docs/depth.md). The camera looks
+    down +Y from (0, 0, 1.5); its clip end lies beyond the end wall."""
+    scene = reset_scene()
+    scene.render.engine = "LUMINA"
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    set_world_color(scene, (0.02, 0.02, 0.03))
+    eye_z, half_w, top = 1.5, 2.0, 3.0
+    # The doorway: a wall at y = 1 with a 0.84 x 0.48 opening round the view axis; the frame
+    # (1.03 x 0.58 at depth 1 for a 35 mm lens at 16:9) sees the wall on every side.
+    x0, x1, z0, z1 = -0.42, 0.42, eye_z - 0.24, eye_z + 0.24
+    X0, X1, Z0, Z1 = -1.5, 1.5, eye_z - 1.0, eye_z + 1.0
+    mesh_object("Doorway",
+                [(X0, 1, Z0), (X1, 1, Z0), (X1, 1, Z1), (X0, 1, Z1),
+                 (x0, 1, z0), (x1, 1, z0), (x1, 1, z1), (x0, 1, z1)],
+                [(0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)],
+                diffuse_material("Doorway", (0.7, 0.6, 0.5), 0.8))
+    y0, y1 = 1.0, float(length)
+    walls = diffuse_material("Walls", (0.75, 0.75, 0.72), 0.9)
+    floor = diffuse_material("Floor", (0.35, 0.3, 0.25), 0.9)
+    mesh_object("Floor", [(-half_w, y0, 0), (half_w, y0, 0), (half_w, y1, 0), (-half_w, y1, 0)],
+                [(0, 1, 2, 3)], floor)
+    mesh_object("Ceiling", [(-half_w, y0, top), (-half_w, y1, top), (half_w, y1, top),
+                            (half_w, y0, top)], [(0, 1, 2, 3)], walls)
+    mesh_object("WallLeft", [(-half_w, y0, 0), (-half_w, y1, 0), (-half_w, y1, top),
+                             (-half_w, y0, top)], [(0, 1, 2, 3)], walls)
+    mesh_object("WallRight", [(half_w, y0, 0), (half_w, y0, top), (half_w, y1, top),
+                              (half_w, y1, 0)], [(0, 1, 2, 3)], walls)
+    mesh_object("EndWall", [(-half_w, y1, 0), (-half_w, y1, top), (half_w, y1, top),
+                            (half_w, y1, 0)], [(0, 1, 2, 3)],
+                diffuse_material("EndWall", (0.9, 0.3, 0.2), 0.9))
+    for i, y in enumerate((4.0, 25.0, 120.0, 500.0)):
+        add_light("POINT", f"Lamp{i}", (0.0, y, top - 0.3), 40.0 * y)
+    camera = add_camera((0.0, 0.0, eye_z), (0.0, 10.0, eye_z), lens=35.0)
+    camera.data.clip_end = 2.0 * length
     return scene

@@ -1,15 +1,15 @@
 """Lumina's user interface: property groups and panels."""
 
-from . import material_panel, panels, properties
+from . import object_panels, panels, properties
 
 
 def register():
     properties.register()
     panels.register()
-    material_panel.register()
+    object_panels.register()
 
 
 def unregister():
-    material_panel.unregister()
+    object_panels.unregister()
     panels.unregister()
     properties.unregister()

@@ -3,6 +3,9 @@ concern), and the registration of Blender's built-in panels that apply to Lumina
 
 import bpy
 
+from ..engine import depth as depth_map
+from ..engine.render_engine import output_colour_management, output_colour_settings
+
 ENGINE = "LUMINA"
 
 # Blender's built-in panels that draw only what every engine has (output, dimensions, colour
@@ -60,6 +63,65 @@ class LUMINA_PT_performance(LuminaRenderPanel, bpy.types.Panel):
         layout.prop(context.scene.lumina, "threads")
 
 
+class LUMINA_PT_depth(LuminaRenderPanel, bpy.types.Panel):
+    """The depth map: what the Combined pass holds, the encoding and the range; and, for the
+    depth map, whether an 8-bit file of it will hold the exact levels (docs/depth.md)."""
+
+    bl_label = "Depth"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        scene = context.scene
+        settings = scene.lumina
+        layout.prop(settings, "output")
+        col = layout.column()
+        col.active = settings.output == "DEPTH"
+        col.prop(settings, "depth_encoding")
+        col.prop(settings, "depth_auto")
+        sub = col.column(align=True)
+        sub.active = settings.output == "DEPTH" and not settings.depth_auto
+        sub.prop(settings, "depth_near")
+        sub.prop(settings, "depth_far")
+        col.prop(settings, "depth_invert")
+        if settings.output != "DEPTH":
+            return
+        _, problems = output_colour_management(scene)
+        if problems:
+            box = layout.box()
+            box.label(text="8-bit files will not hold the exact levels:", icon="ERROR")
+            for label, _ in problems:
+                box.label(text=label)
+            box.operator(LUMINA_OT_depth_exact_output.bl_idname, icon="COLOR")
+
+
+class LUMINA_OT_depth_exact_output(bpy.types.Operator):
+    """Set the colour management and dither so that 8-bit files of the depth map hold
+    exactly the encoded levels: View Transform Standard, Look None, Exposure 0, Gamma 1, no
+    curves, Dither 0"""
+
+    bl_idname = "lumina.depth_exact_output"
+    bl_label = "Set Up Exact 8-bit Levels"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        scene = context.scene
+        view, display = output_colour_settings(scene)
+        if depth_map.display_transfer("Standard", display.display_device) is None:
+            display.display_device = "sRGB"  # HDR displays have no exact 8-bit greys
+        if depth_map.display_transfer(view.view_transform, display.display_device) is None:
+            view.view_transform = "Standard"
+        view.look = "None"
+        view.exposure = 0.0
+        view.gamma = 1.0
+        view.use_curve_mapping = False
+        scene.render.dither_intensity = 0.0
+        self.report({"INFO"}, "Lumina: View Transform Standard, Look None, Exposure 0, "
+                              "Gamma 1, no curves, Dither 0")
+        return {"FINISHED"}
+
+
 class LUMINA_PT_light(bpy.types.Panel):
     """Light settings Lumina uses (Blender's DATA_PT_light draws only the type for us)."""
 
@@ -88,7 +150,8 @@ class LUMINA_PT_light(bpy.types.Panel):
             layout.label(text="Area lights are not supported by Lumina yet", icon="ERROR")
 
 
-CLASSES = (LUMINA_PT_sampling, LUMINA_PT_light_paths, LUMINA_PT_performance, LUMINA_PT_light)
+CLASSES = (LUMINA_PT_sampling, LUMINA_PT_light_paths, LUMINA_PT_depth, LUMINA_PT_performance,
+           LUMINA_PT_light, LUMINA_OT_depth_exact_output)
 
 
 def compatible_panels():

@@ -91,7 +91,19 @@ class LuminaMaterialSettings(bpy.types.PropertyGroup):
         description="Distance inside the medium after which Absorption is what is left")
 
 
-CLASSES = (LuminaSceneSettings, LuminaMaterialSettings)
+class LuminaObjectSettings(bpy.types.PropertyGroup):
+    """Per-object settings (object.lumina)."""
+
+    primitive: EnumProperty(
+        name="Primitive", default="MESH",
+        items=[("MESH", "Mesh", "Render the object's triangles"),
+               ("SPHERE", "Analytic Sphere", "Render the exact sphere fitted to the mesh's "
+                                            "bounding box, transformed by the object's "
+                                            "matrix (an ellipsoid when scaled unevenly)")],
+        description="How Lumina renders this object")
+
+
+CLASSES = (LuminaSceneSettings, LuminaMaterialSettings, LuminaObjectSettings)
 
 
 def register():
@@ -99,9 +111,11 @@ def register():
         bpy.utils.register_class(cls)
     bpy.types.Scene.lumina = PointerProperty(type=LuminaSceneSettings)
     bpy.types.Material.lumina = PointerProperty(type=LuminaMaterialSettings)
+    bpy.types.Object.lumina = PointerProperty(type=LuminaObjectSettings)
 
 
 def unregister():
+    del bpy.types.Object.lumina
     del bpy.types.Material.lumina
     del bpy.types.Scene.lumina
     for cls in reversed(CLASSES):

@@ -1,4 +1,5 @@
-"""The Lumina material panel (Material Properties): the parameters Lumina renders with."""
+"""Lumina's panels in Material Properties (the parameters Lumina renders with) and Object
+Properties (mesh or analytic sphere)."""
 
 import bpy
 
@@ -73,7 +74,26 @@ def format_value(value):
     return str(value)
 
 
-CLASSES = (LUMINA_PT_material,)
+class LUMINA_PT_object(bpy.types.Panel):
+    bl_label = "Lumina"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "object"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.object
+        return obj is not None and obj.type == "MESH" and context.engine in cls.COMPAT_ENGINES
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.object.lumina, "primitive")
+
+
+CLASSES = (LUMINA_PT_material, LUMINA_PT_object)
 
 
 def register():
