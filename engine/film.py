@@ -7,6 +7,8 @@ in linear light; Blender's view transform runs afterwards, on the RenderResult.
 
 import numpy as np
 
+from .depth import BACKGROUND_DEPTH
+
 
 class Film:
     """Pixel buffers of a rectangle (x0, y0, x1, y1) of the frame, rows bottom to top."""
@@ -40,8 +42,18 @@ class Film:
         self.alpha_sum[pixels] += samples.alpha
         self.count[pixels] += 1.0
         # A pixel's depth is its nearest sample: never a blend of a foreground and a
-        # background depth into a value that is neither.
+        # background depth into a value that is neither (docs/depth.md).
         self.depth[pixels] = np.minimum(self.depth[pixels], samples.depth)
+
+    def alpha(self, pixels=slice(None)):
+        """Averaged alpha (N,) float32 of the given pixels."""
+        return self.alpha_sum[pixels] / np.maximum(self.count[pixels], 1.0)
+
+    def depth_pass(self, pixels=slice(None)):
+        """Blender's Depth pass of the given pixels, (N, 1) float32: distance along the
+        camera axis, and BACKGROUND_DEPTH (1e10, what Cycles writes) where nothing was hit."""
+        depth = self.depth[pixels]
+        return np.where(np.isfinite(depth), depth, np.float32(BACKGROUND_DEPTH))[:, None]
 
     def rgba(self, pixels=slice(None)):
         """Averaged RGBA as float32 (N, 4) of the given pixels (all by default)."""

@@ -3,10 +3,15 @@
 F12 and background renders come here. Bands finish in order of completion and are written
 with begin_result / end_result, so the image fills in; test_break is polled between bands,
 so Esc stops within the time of the bands in flight and keeps what is finished.
+
+Passes: Combined always, and Blender's Depth pass when the view layer's Z pass is on. With
+scene.lumina.output == 'DEPTH' the Combined pass is the 8-bit depth map (engine/depth.py,
+docs/depth.md).
 """
 
 import bpy
 
+from . import depth as depth_map
 from .export import ExportReport, export_scene
 from .tiles import TileRenderer
 
@@ -28,6 +33,13 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
         if parent is not None:
             parent()
 
+    def update_render_passes(self, scene=None, renderlayer=None):
+        """The passes Lumina fills, for the compositor's Render Layers node and the
+        multilayer EXR: Combined, and Depth (one float, channel Z) when the Z pass is on."""
+        self.register_pass(scene, renderlayer, "Combined", 4, "RGBA", "COLOR")
+        if renderlayer.use_pass_z:
+            self.register_pass(scene, renderlayer, "Depth", 1, "Z", "VALUE")
+
     def render(self, depsgraph):
         report = ExportReport()
         self.update_stats("", "Lumina | Exporting scene")
@@ -38,47 +50,104 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
             return
         for warning in report.warnings:
             self.report({"WARNING"}, f"Lumina: {warning}")
+        encoder = None
+        if data.settings.output == "DEPTH":
+            transfer, problems = output_colour_management(depsgraph.scene)
+            for _, problem in problems:
+                self.report({"WARNING"}, f"Lumina: the depth map will not hold exact 8-bit "
+                                         f"levels: {problem}")
+            try:
+                encoder = depth_map.DepthMapEncoder(data.settings, transfer)
+            except ValueError as error:
+                self.report({"ERROR"}, f"Lumina: {error}")
+                return
         self.update_stats("", "Lumina | Building BVH")
         try:
             renderer = TileRenderer(data)
         except RuntimeError as error:
             self.report({"ERROR"}, f"Lumina: {error}")
             return
-        self._trace(depsgraph, renderer, report)
+        self._trace(depsgraph, renderer, report, encoder)
 
-    def _trace(self, depsgraph, renderer, report):
+    def _trace(self, depsgraph, renderer, report, encoder=None):
         film = renderer.film
         layer = depsgraph.view_layer.name
         ox, oy = film.region[:2]
 
-        def write_tile(tile):
+        def write(tile):
+            pixels = film.band(tile.y0, tile.y1)
             w, h = tile.size
             result = self.begin_result(tile.x0 - ox, tile.y0 - oy, w, h, layer=layer)
-            result.layers[0].passes["Combined"].rect = film.rgba(film.band(tile.y0, tile.y1))
+            passes = result.layers[0].passes
+            if encoder is None:
+                passes["Combined"].rect = film.rgba(pixels)
+            else:
+                passes["Combined"].rect = encoder.rgba(film.depth[pixels], film.alpha(pixels))
+            depth_pass = passes.find_by_name("Depth", "")
+            if depth_pass is not None:
+                depth_pass.rect = film.depth_pass(pixels)
             self.end_result(result)
+
+        def write_tile(tile):
+            if encoder is not None:
+                encoder.observe(film.depth[film.band(tile.y0, tile.y1)])
+            write(tile)
             self.update_progress(renderer.progress)
             rays = renderer.accel.stats.total
             self.update_stats("", f"Lumina | Band {renderer.finished_tiles}/"
                                   f"{len(renderer.tiles)} | {rays / 1e6:.2f} M rays")
 
         renderer.run(on_tile=write_tile, should_stop=self.test_break)
+        if encoder is not None and encoder.auto:
+            # The automatic range is the whole frame's, known only now: bands shown so far
+            # used the range of the bands before them; write every finished band again.
+            self.update_stats("", "Lumina | Encoding the depth map")
+            for tile in renderer.done:
+                write(tile)
         seconds = report.seconds + renderer.build_seconds + renderer.render_seconds
         rays = renderer.accel.stats.total
         self.last_stats = {"export_seconds": report.seconds,
                            "build_seconds": renderer.build_seconds,
                            "render_seconds": renderer.render_seconds,
                            "rays": dict(renderer.accel.stats.rays),
-                           "cancelled": renderer.cancelled}
+                           "cancelled": renderer.cancelled,
+                           "output": renderer.scene.settings.output}
+        if encoder is not None:
+            self.last_stats["depth_range"] = encoder.range
+            self.last_stats["depth_transfer"] = encoder.transfer
+            stages = "camera (depth map)"
+        else:
+            stages = "camera, shading" + (", shadows" if data_has_shadows(renderer) else "")
         state = "Cancelled" if renderer.cancelled else "Done"
         self.update_stats("", f"Lumina | {state} | {rays / 1e6:.2f} M rays in {seconds:.2f} s"
-                              f" | stages: camera, shading"
-                              f"{', shadows' if data_has_shadows(renderer) else ''}")
+                              f" | stages: {stages}")
         LAST_RENDER_STATS.clear()
         LAST_RENDER_STATS.update(self.last_stats)
 
 
 # The statistics of the latest render in this process (read by the demo and the tests).
 LAST_RENDER_STATS = {}
+
+
+def output_colour_settings(scene):
+    """The colour management an 8-bit file of the render is written with: the output's own
+    override (Output Properties > Color Management: Override), or the scene's."""
+    image_settings = scene.render.image_settings
+    if getattr(image_settings, "color_management", "FOLLOW_SCENE") == "OVERRIDE":
+        return image_settings.view_settings, image_settings.display_settings
+    return scene.view_settings, scene.display_settings
+
+
+def output_colour_management(scene):
+    """(transfer, problems): the display transfer the depth map's greys are written for
+    (engine/depth.py), and what keeps the saved 8-bit file from holding the exact levels,
+    as (label, sentence) pairs."""
+    view, display = output_colour_settings(scene)
+    problems = depth_map.exact_output_problems(
+        view.view_transform, display.display_device, look=view.look,
+        exposure=view.exposure, gamma=view.gamma, use_curve_mapping=view.use_curve_mapping,
+        dither=scene.render.dither_intensity)
+    return depth_map.display_transfer(view.view_transform, display.display_device), problems
 
 
 def data_has_shadows(renderer):

@@ -55,6 +55,7 @@ class TileRenderer:
         self.tiles = split_into_bands(scene.camera.region, scene.settings.chunk_rays)
         self.render_seconds = 0.0
         self.finished_tiles = 0
+        self.done = []  # the finished tiles, in order of completion
         self.cancelled = False
 
     def render_tile(self, tile):
@@ -84,6 +85,7 @@ class TileRenderer:
                 for future in done:
                     tile = future.result()
                     self.finished_tiles += 1
+                    self.done.append(tile)
                     if on_tile is not None:
                         on_tile(tile)
         self.render_seconds = time.perf_counter() - start
