@@ -112,11 +112,12 @@ class Accelerator:
         """Nearest hit of a triangle or a sphere along each ray ((3, N) origins and unit
         directions) within t_max. kind names the rays for the statistics, or is a
         {kind: count} dict for a mixed batch."""
-        hits = self._intersect_triangles(origins, directions, t_max, kind)
+        hits, embree_rays = self._intersect_triangles(origins, directions, t_max, kind)
         if self.spheres is not None and len(hits.t):
             t, sphere, traced = self.spheres.nearest_hits(
                 np.asarray(origins, np.float64), np.asarray(directions, np.float64),
-                np.minimum(hits.t.astype(np.float64), np.asarray(t_max, np.float64)))
+                np.minimum(hits.t.astype(np.float64), np.asarray(t_max, np.float64)),
+                embree_rays)
             self.stats.add("sphere proxy", traced, 0.0)
             nearer = sphere >= 0
             hits.t = np.where(nearer, t, hits.t)
@@ -125,11 +126,12 @@ class Accelerator:
         return hits
 
     def _intersect_triangles(self, origins, directions, t_max, kind):
+        """Triangle hits, and the float32 (N, 3) rays handed to Embree (or None)."""
         n = origins.shape[1]
         if self._scene is None or n == 0:
             return Hits(t=np.array(np.broadcast_to(t_max, (n,)), np.float64),
                         prim=np.full(n, -1, np.int32),
-                        u=np.zeros(n, np.float32), v=np.zeros(n, np.float32))
+                        u=np.zeros(n, np.float32), v=np.zeros(n, np.float32)), None
         o, d, dists = self._as_embree(origins, directions, t_max)
         if self.recorded is not None:
             self.recorded.append(("INTERSECT", o, d, dists.copy()))
@@ -138,7 +140,7 @@ class Accelerator:
         seconds = time.perf_counter() - start
         for name, count in (kind.items() if isinstance(kind, dict) else [(kind, n)]):
             self.stats.add(name, count, seconds * count / n)
-        return Hits(t=out["tfar"], prim=out["primID"], u=out["u"], v=out["v"])
+        return Hits(t=out["tfar"], prim=out["primID"], u=out["u"], v=out["v"]), (o, d)
 
     def occluded(self, origins, directions, t_max, kind="shadow", live=None):
         """True where anything lies along the ray within t_max. Origins and directions are
@@ -148,12 +150,12 @@ class Accelerator:
         if self.spheres is not None and len(blocked):
             rows = np.flatnonzero(~blocked & (np.asarray(t_max) > 0))
             if len(rows):
-                _, sphere, traced = self.spheres.nearest_hits(
-                    np.asarray(origins, np.float64)[rows].T,
-                    np.asarray(directions, np.float64)[rows].T,
+                by_sphere, traced = self.spheres.any_hit(
+                    np.ascontiguousarray(np.asarray(origins, np.float32)[rows]),
+                    np.ascontiguousarray(np.asarray(directions, np.float32)[rows]),
                     np.asarray(t_max, np.float64)[rows])
                 self.stats.add("sphere proxy", traced, 0.0)
-                blocked[rows[sphere >= 0]] = True
+                blocked[rows[by_sphere]] = True
         return blocked
 
     def _occluded_triangles(self, origins, directions, t_max, kind, live):

@@ -81,6 +81,7 @@ class SphereSet:
         world = np.einsum("sij,vj->svi", m[:, :3, :3], vertices) + m[:, None, :3, 3]
         world = inflate_for_float32(world, m[:, :3, 3])
         n = len(spheres)
+        self.isolated = isolated_proxies(world)
         all_faces = (faces[None] + 12 * np.arange(n)[:, None, None]).reshape(-1, 3)
         self._scene = EmbreeScene(robust=True)
         self._mesh = TriangleMesh(self._scene, world.reshape(-1, 3).astype(np.float32),
@@ -88,9 +89,10 @@ class SphereSet:
         self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
                         dists=np.full(1, 1e-30, np.float32))
 
-    def nearest_hits(self, origins, directions, t_max):
+    def nearest_hits(self, origins, directions, t_max, embree_rays=None):
         """Nearest sphere hit within t_max for (3, N) float64 rays: (t, sphere index, -1
-        where none) and the number of proxy rays traced."""
+        where none) and the number of proxy rays traced. embree_rays: the same rays as
+        float32 (N, 3) rows, if the caller has them, for the first query."""
         n = origins.shape[1]
         best_t = np.asarray(t_max, np.float64).copy()
         best = np.full(n, -1, np.int32)
@@ -102,7 +104,10 @@ class SphereSet:
                 break
             o, d = origins[:, live], directions[:, live]
             reach = np.minimum(best_t[live] - start[live], 1e30)
-            proxy = self._query(o + start[live] * d, d, reach)
+            if traced == 0 and embree_rays is not None:
+                proxy = self._query_rows(*embree_rays, reach)
+            else:
+                proxy = self._query(o + start[live] * d, d, reach)
             traced += len(live)
             found = proxy[0] >= 0
             live, t_face, sphere = live[found], proxy[1][found], proxy[0][found] // 20
@@ -114,14 +119,59 @@ class SphereSet:
             # Move just past the face to find the next one (the step covers the float32
             # rounding of the moved origin).
             start[live] += t_face + step_past(o[:, found] + start[live] * d[:, found], t_face)
-            live = live[start[live] < best_t[live]]
+            # A hit on a sphere whose proxy overlaps no other proxy is final: a nearer sphere
+            # would need its proxy to start between this proxy's face and this hit.
+            settled = closer & self.isolated[sphere]
+            live = live[~settled & (start[live] < best_t[live])]
         return np.where(best >= 0, best_t, np.asarray(t_max, np.float64)), best, traced
 
+    def any_hit(self, origins, directions, t_max):
+        """True where a sphere lies along the rays ((N, 3) float32 rows, Embree's layout)
+        within t_max: rays that cross no proxy (most shadow rays) cost one Embree occlusion
+        query; the others are searched exactly, in float64."""
+        n = len(origins)
+        reach = np.minimum(np.asarray(t_max, np.float64), 1e30).astype(np.float32)
+        candidates = np.flatnonzero(
+            self._scene.run(origins, directions, dists=reach, query="OCCLUDED") >= 0)
+        blocked = np.zeros(n, bool)
+        traced = n
+        if len(candidates):
+            _, sphere, more = self.nearest_hits(
+                origins[candidates].T.astype(np.float64),
+                directions[candidates].T.astype(np.float64),
+                np.asarray(t_max, np.float64)[candidates])
+            blocked[candidates[sphere >= 0]] = True
+            traced += more
+        return blocked, traced
+
     def _query(self, origins, directions, reach):
-        o = np.ascontiguousarray(origins.T, np.float32)
-        d = np.ascontiguousarray(directions.T, np.float32)
-        out = self._scene.run(o, d, dists=reach.astype(np.float32), output=1)
+        return self._query_rows(np.ascontiguousarray(origins.T, np.float32),
+                                np.ascontiguousarray(directions.T, np.float32), reach)
+
+    def _query_rows(self, origins, directions, reach):
+        out = self._scene.run(origins, directions, dists=reach.astype(np.float32), output=1)
         return out["primID"], out["tfar"].astype(np.float64)
+
+
+def isolated_proxies(world, max_pairs=4e8):
+    """Per sphere: True when its proxy's bounding sphere overlaps no other one's (tested in
+    chunks, all pairs, up to max_pairs; beyond that every sphere counts as overlapping)."""
+    n = len(world)
+    centre = world.mean(axis=1)
+    radius = np.linalg.norm(world - centre[:, None], axis=2).max(axis=1)
+    isolated = np.ones(n, bool)
+    if n < 2:
+        return isolated
+    if float(n) * n > max_pairs:
+        return np.zeros(n, bool)
+    chunk = max(1, int(2e7 // n))
+    for start in range(0, n, chunk):
+        c = centre[start:start + chunk]
+        gap = np.linalg.norm(c[:, None, :] - centre[None], axis=2)
+        overlap = gap < radius[start:start + chunk, None] + radius[None]
+        overlap[np.arange(len(c)), np.arange(start, start + len(c))] = False
+        isolated[start:start + chunk] = ~overlap.any(axis=1)
+    return isolated
 
 
 def step_past(origins, t_face):
