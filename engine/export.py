@@ -74,6 +74,7 @@ def export_settings(scene):
 
 # scene.lumina properties copied into Settings, with their types.
 SETTINGS_FIELDS = {"max_depth": int, "shadows": bool, "threads": int, "seed": int,
+                   "antialiasing": str, "samples": int, "adaptive_threshold": float,
                    "fresnel": str, "min_throughput": float, "output": str,
                    "depth_encoding": str, "depth_auto": bool, "depth_near": float,
                    "depth_far": float, "depth_invert": bool}

@@ -26,6 +26,9 @@ class CameraSamples:
     depth: np.ndarray  # (N,) float32 distance along the camera axis; inf where nothing was hit
     prim: np.ndarray  # (N,) int32 triangle hit, -1 for none
     sphere: np.ndarray = None  # (N,) int32 sphere hit, -1 for none
+    # What edge detection compares: the object hit (-1: none) and its shading normal.
+    object_id: np.ndarray = None  # (N,) int32
+    normal: np.ndarray = None  # (3, N) float32, zero where nothing was hit
 
 
 @dataclass
@@ -62,19 +65,37 @@ def trace_camera_samples(scene, accel, px, py, plan=None):
     transparent = scene.settings.film_transparent
     alpha = hit.astype(np.float32) if transparent else np.ones(n, np.float32)
     rgb = np.zeros((3, n), np.float32)
+    normal = np.zeros((3, n), np.float32)
     if scene.settings.output != "DEPTH":
         camera = RayBatch(origins, directions, t_max, np.ones((3, n), np.float32),
                           np.arange(n), np.full(n, -1, np.int32), np.zeros(n, bool))
-        trace_paths(scene, accel, plan, camera, hits, rgb, primary_background=not transparent)
+        first = trace_paths(scene, accel, plan, camera, hits, rgb,
+                            primary_background=not transparent)
+        if first is not None:
+            normal[:, hit] = first.ns
     return CameraSamples(rgb=sanitize(rgb), alpha=alpha, depth=depth, prim=hits.prim,
-                         sphere=hits.sphere)
+                         sphere=hits.sphere, object_id=object_ids(scene, hits),
+                         normal=normal)
+
+
+def object_ids(scene, hits):
+    """The object (instance) each ray hit, -1 for none: what edge detection compares."""
+    ids = np.full(len(hits.prim), -1, np.int32)
+    tri = hits.prim >= 0
+    ids[tri] = scene.face_object[hits.prim[tri]]
+    sph = hits.sphere >= 0
+    if sph.any():
+        ids[sph] = scene.spheres.object_id[hits.sphere[sph]]
+    return ids
 
 
 def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
     """Add to rgb (3, N camera samples) the radiance the batch's rays and all their
-    reflected and refracted descendants bring back."""
+    reflected and refracted descendants bring back. Returns the interactions of the first
+    bounce (None if nothing was hit)."""
     settings = scene.settings
     background = scene.world_color[:, None]
+    first = None
     for bounce in range(settings.max_depth + 1):
         if bounce:
             hits = accel.intersect(batch.origins, batch.directions, batch.t_max,
@@ -86,21 +107,23 @@ def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
             splat(rgb, batch.pixel[miss], batch.weight[:, miss] * background, unique)
         rows = np.flatnonzero(hits.hit)
         if len(rows) == 0:
-            return
+            return first
         si = surface_interaction(scene, accel, hits, rows, batch.origins, batch.directions)
+        first = si if first is None else first
         arriving = batch.take(rows)
         splat(rgb, arriving.pixel, arriving.weight * direct_lighting(scene, accel, si, plan),
               unique)
         if not plan.bounces:
-            return
+            return first
         batch = spawn_secondary_rays(si, arriving, plan, settings)
         batch = batch.take(batch.weight.max(axis=0) >= settings.min_throughput)
         if len(batch) == 0:
-            return
+            return first
         if bounce == settings.max_depth:
             # Rays past the depth limit return the background (documented in
             # docs/materials.md; the assignment's black is the world colour set to black).
             splat(rgb, batch.pixel, batch.weight * background)
+    return first
 
 
 def attenuate_inside_media(plan, batch, hits):

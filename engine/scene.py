@@ -245,6 +245,9 @@ class Settings:
     seed: int = 0
     film_transparent: bool = False
     chunk_rays: int = 1 << 15  # camera rays per chunk; bounds the memory of one work item
+    antialiasing: str = "ADAPTIVE"  # "NONE", "UNIFORM" or "ADAPTIVE"
+    samples: int = 4  # n: n x n jittered strata per pixel where samples are spent
+    adaptive_threshold: float = 0.05  # per-channel colour contrast that makes an edge
     fresnel: str = "SCHLICK"  # or "EXACT": the dielectric Fresnel equations
     min_throughput: float = 1.0 / 512.0  # rays that cannot change an 8-bit pixel stop
     # What the Combined pass holds: "COLOR" (shaded image) or "DEPTH" (the 8-bit depth map;

@@ -22,6 +22,22 @@ class LuminaSceneSettings(bpy.types.PropertyGroup):
     seed: IntProperty(
         name="Seed", default=0, min=0,
         description="Seed of the sample pattern; the same seed gives the same image")
+    antialiasing: EnumProperty(
+        name="Anti-Aliasing", default="ADAPTIVE",
+        items=[("NONE", "None", "One ray through each pixel centre"),
+               ("UNIFORM", "Uniform", "Samples x Samples jittered rays in every pixel"),
+               ("ADAPTIVE", "Adaptive", "A first pass of one ray per pixel, then Samples x "
+                                        "Samples jittered rays only in pixels at edges")],
+        description="How pixels are sampled")
+    samples: IntProperty(
+        name="Samples", default=4, min=1, soft_max=16, max=64,
+        description="Strata per side of a pixel: Samples x Samples jittered rays where "
+                    "anti-aliasing is spent")
+    adaptive_threshold: FloatProperty(
+        name="Edge Threshold", default=0.05, min=0.0, max=1.0, precision=3,
+        description="Colour difference between neighbouring pixels, in any channel (linear, "
+                    "0 to 1), above which both are refined; geometry edges (object, depth, "
+                    "normal) are refined whatever the colour")
     fresnel: EnumProperty(
         name="Fresnel", default="SCHLICK",
         items=[("SCHLICK", "Schlick", "Schlick's approximation R0 + (1 - R0)(1 - cos)^5"),

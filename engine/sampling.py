@@ -1,0 +1,74 @@
+"""Where camera samples go: jittered strata inside pixels, and the edges that earn them.
+
+Random numbers come from a counter-based hash of (seed, pixel, stratum, dimension), not from
+a generator's state, so a sample's position depends only on which sample it is: the image is
+the same bit for bit whatever the thread count, the band size or the order bands finish in.
+"""
+
+import numpy as np
+
+_MASK = np.uint64(0xFFFFFFFFFFFFFFFF)
+
+
+def hash_uniform(seed, pixel, stratum, dimension):
+    """Uniform floats in [0, 1) from a 64-bit mix of the four integers (SplitMix64's
+    finaliser, Steele, Lea and Flood, "Fast splittable pseudorandom number generators",
+    OOPSLA 2014)."""
+    with np.errstate(over="ignore"):
+        x = (np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15)
+             + np.asarray(pixel, np.uint64) * np.uint64(0xBF58476D1CE4E5B9)
+             + np.asarray(stratum, np.uint64) * np.uint64(0x94D049BB133111EB)
+             + np.uint64(dimension) * np.uint64(0xD6E8FEB86659FD93)) & _MASK
+        x ^= x >> np.uint64(30)
+        x = (x * np.uint64(0xBF58476D1CE4E5B9)) & _MASK
+        x ^= x >> np.uint64(27)
+        x = (x * np.uint64(0x94D049BB133111EB)) & _MASK
+        x ^= x >> np.uint64(31)
+    # The top 24 bits as a float32-exact fraction: strictly below 1.
+    return (x >> np.uint64(40)).astype(np.float64) * (1.0 / (1 << 24))
+
+
+def jittered_positions(px0, py0, pixel_ids, n, seed):
+    """Film positions of n x n jittered samples in each pixel (lower-left corner px0, py0,
+    pixel_ids identifying the pixel in the frame), one per stratum: stratum (i, j) covers
+    [i/n, (i+1)/n) x [j/n, (j+1)/n) of the pixel (Cook, "Stochastic sampling in computer
+    graphics", 1986). Returns (px, py, stratum), each (n*n*len(pixels),), stratum-major."""
+    count = len(pixel_ids)
+    strata = np.repeat(np.arange(n * n), count)
+    ids = np.tile(pixel_ids, n * n)
+    i, j = strata % n, strata // n
+    jx = hash_uniform(seed, ids, strata, 0)
+    jy = hash_uniform(seed, ids, strata, 1)
+    px = np.tile(px0, n * n) + (i + jx) / n
+    py = np.tile(py0, n * n) + (j + jy) / n
+    return px, py, strata
+
+
+def edge_pixels(width, height, colour, object_id, depth, normal, threshold,
+                depth_ratio=0.1, normal_cos=0.9):
+    """Pixels (width x height, rows bottom to top) that lie next to an edge of the first
+    pass: a neighbour (4-connected) hit a different object, or a depth that differs by more
+    than depth_ratio of the nearer one, or a normal turned by more than acos(normal_cos), or
+    a colour differing by more than `threshold` in any channel (Mitchell, "Generating
+    antialiased images at low sampling densities", SIGGRAPH 1987, per-channel contrast).
+    Both pixels of such a pair are marked. Colours are compared after clipping to [0, 1], in
+    the linear light the film holds."""
+    c = np.clip(colour, 0.0, 1.0).reshape(3, height, width)
+    obj = object_id.reshape(height, width)
+    z = depth.reshape(height, width)
+    nrm = normal.reshape(3, height, width)
+    edge = np.zeros((height, width), bool)
+    for axis in (0, 1):
+        a = (slice(None), slice(None, -1)) if axis == 1 else (slice(None, -1), slice(None))
+        b = (slice(None), slice(1, None)) if axis == 1 else (slice(1, None), slice(None))
+        differs = obj[a] != obj[b]
+        near = np.minimum(z[a], z[b])
+        with np.errstate(invalid="ignore"):
+            differs |= np.abs(z[a] - z[b]) > depth_ratio * near
+        both_hit = (obj[a] >= 0) & (obj[b] >= 0)
+        turned = (nrm[(slice(None),) + a] * nrm[(slice(None),) + b]).sum(axis=0) < normal_cos
+        differs |= turned & both_hit
+        differs |= (np.abs(c[(slice(None),) + a] - c[(slice(None),) + b]) > threshold).any(axis=0)
+        edge[a] |= differs
+        edge[b] |= differs
+    return edge.reshape(-1)
