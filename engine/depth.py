@@ -139,20 +139,21 @@ def error_bound(depth, near, far, encoding="LINEAR"):
     return np.maximum(np.minimum(below, z - near), np.minimum(above, far - z))
 
 
-def sup_error_bound(near, far, encoding="LINEAR", samples=100001):
-    """(absolute, relative): the supremum over z in [near, far] of error_bound(z) and of
-    error_bound(z) / z (LINEAR: h and h / near; INVERSE: near far, about far^2 d and far d),
-    evaluated on a dense grid that includes the analytic extremes."""
+def sup_error_bound(near, far, encoding="LINEAR"):
+    """(absolute, relative): the suprema over z in [near, far] of error_bound(z) and of
+    error_bound(z) / z, in closed form.
+
+    LINEAR: h = (far - near) / 510 everywhere, so h, and h / near at z = near.
+    INVERSE: z^2 d / (1 - z d) grows until it meets far - z, at z* = far / (1 + far d):
+    there the bound is far^2 d / (1 + far d) and the relative bound far d.
+    Both relative suprema are (far / near - 1) / 510: LINEAR at near, INVERSE near far.
+    """
     if far == near:
         return 0.0, 0.0
-    z = np.linspace(near, far, samples)
-    if encoding == "INVERSE":
-        # The absolute bound peaks where z^2 d / (1 - z d) meets far - z.
-        d = quantisation_step(near, far, encoding) / 2.0
-        z = np.concatenate([z, np.geomspace(max(near, far * (1 - 4 * far * d)), far,
-                                            samples)])
-    bound = error_bound(z, near, far, encoding)
-    return float(bound.max()), float((bound / z).max())
+    h = quantisation_step(near, far, encoding) / 2.0
+    if encoding == "LINEAR":
+        return h, h / near
+    return far * far * h / (1.0 + far * h), far * h
 
 
 # --- grey values that survive Blender's view transform ----------------------------------
