@@ -22,6 +22,46 @@ class Film:
         self.alpha_sum = np.zeros(n, np.float32)
         self.count = np.zeros(n, np.float32)
         self.depth = np.full(n, np.inf, np.float32)
+        # The first pass of adaptive sampling, what edge detection compares (allocated by
+        # keep_first_pass only when anti-aliasing is adaptive).
+        self.object_id = None
+        self.normal = None
+
+    @property
+    def pixel_count(self):
+        return self.width * self.height
+
+    def frame_pixel_ids(self, pixels):
+        """Frame-wide pixel numbers (y * frame width + x) of film pixels: what seeds their
+        jitter, so sample positions do not depend on the region or the band layout."""
+        x0, y0 = self.region[:2]
+        index = np.arange(self.pixel_count)[pixels]
+        return (index // self.width + y0) * 65536 + index % self.width + x0
+
+    def pixel_corners(self, pixels):
+        """Film coordinates of the lower-left corners of film pixels."""
+        x0, y0 = self.region[:2]
+        index = np.arange(self.pixel_count)[pixels]
+        return (index % self.width + x0).astype(np.float64), \
+            (index // self.width + y0).astype(np.float64)
+
+    def keep_first_pass(self, pixels, samples):
+        if self.object_id is None:
+            self.object_id = np.full(self.pixel_count, -1, np.int32)
+            self.normal = np.zeros((3, self.pixel_count), np.float32)
+        self.object_id[pixels] = samples.object_id
+        self.normal[:, pixels] = samples.normal
+
+    def reset(self, pixels):
+        """Forget the samples of `pixels` (adaptive refinement replaces the first-pass sample
+        with n x n stratified ones, so the estimate stays unbiased). Depth is kept: it is the
+        nearest sample's, and refinement only adds samples to compare with."""
+        self.rgb_sum[:, pixels] = 0.0
+        self.alpha_sum[pixels] = 0.0
+        self.count[pixels] = 0.0
+
+    def mean_rgb(self):
+        return self.rgb_sum / np.maximum(self.count, 1.0)
 
     def pixel_index(self, px, py):
         """Row-major index of the pixel containing each film point."""
@@ -54,6 +94,10 @@ class Film:
         camera axis, and BACKGROUND_DEPTH (1e10, what Cycles writes) where nothing was hit."""
         depth = self.depth[pixels]
         return np.where(np.isfinite(depth), depth, np.float32(BACKGROUND_DEPTH))[:, None]
+
+    def samples_pass(self, pixels=slice(None)):
+        """The `Lumina Samples` pass: samples each pixel received, (N, 1) float32."""
+        return self.count[pixels][:, None].copy()
 
     def rgba(self, pixels=slice(None)):
         """Averaged RGBA as float32 (N, 4) of the given pixels (all by default)."""

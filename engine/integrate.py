@@ -30,6 +30,12 @@ class CameraSamples:
     object_id: np.ndarray = None  # (N,) int32
     normal: np.ndarray = None  # (3, N) float32, zero where nothing was hit
 
+    def take(self, rows):
+        """The samples at `rows` (a slice or an index array)."""
+        return CameraSamples(self.rgb[:, rows], self.alpha[rows], self.depth[rows],
+                             self.prim[rows], self.sphere[rows], self.object_id[rows],
+                             self.normal[:, rows])
+
 
 @dataclass
 class RayBatch:

@@ -9,11 +9,16 @@ scene.lumina.output == 'DEPTH' the Combined pass is the 8-bit depth map (engine/
 docs/depth.md).
 """
 
+import traceback
+
 import bpy
 
 from . import depth as depth_map
 from .export import ExportReport, export_scene
 from .tiles import TileRenderer
+
+
+SAMPLES_PASS = "Lumina Samples"
 
 
 class LuminaRenderEngine(bpy.types.RenderEngine):
@@ -39,8 +44,20 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
         self.register_pass(scene, renderlayer, "Combined", 4, "RGBA", "COLOR")
         if renderlayer.use_pass_z:
             self.register_pass(scene, renderlayer, "Depth", 1, "Z", "VALUE")
+        settings = getattr(renderlayer, "lumina", None)
+        if settings is not None and settings.use_pass_samples:
+            self.register_pass(scene, renderlayer, SAMPLES_PASS, 1, "X", "VALUE")
 
     def render(self, depsgraph):
+        try:
+            self._render(depsgraph)
+        except Exception as error:  # a bug must end in a message, never a lost session
+            traceback.print_exc()
+            self.report({"ERROR"}, f"Lumina: the render failed with an internal error "
+                                   f"({type(error).__name__}: {error}); please report it "
+                                   "with the console output")
+
+    def _render(self, depsgraph):
         report = ExportReport()
         self.update_stats("", "Lumina | Exporting scene")
         try:
@@ -86,6 +103,9 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
             depth_pass = passes.find_by_name("Depth", "")
             if depth_pass is not None:
                 depth_pass.rect = film.depth_pass(pixels)
+            samples_pass = passes.find_by_name(SAMPLES_PASS, "")
+            if samples_pass is not None:
+                samples_pass.rect = film.samples_pass(pixels)
             self.end_result(result)
 
         def write_tile(tile):
@@ -111,6 +131,8 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
                            "render_seconds": renderer.render_seconds,
                            "rays": dict(renderer.accel.stats.rays),
                            "cancelled": renderer.cancelled,
+                           "antialiasing": renderer.mode,
+                           "refined_pixels": renderer.refined_pixels,
                            "output": renderer.scene.settings.output}
         if encoder is not None:
             self.last_stats["depth_range"] = encoder.range

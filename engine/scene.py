@@ -245,7 +245,9 @@ class Settings:
     seed: int = 0
     film_transparent: bool = False
     chunk_rays: int = 1 << 15  # camera rays per chunk; bounds the memory of one work item
-    antialiasing: str = "ADAPTIVE"  # "NONE", "UNIFORM" or "ADAPTIVE"
+    # "NONE", "UNIFORM" or "ADAPTIVE". The tracer's own default is one centre ray per pixel
+    # (what the reference tests compare); scene.lumina defaults to ADAPTIVE for users.
+    antialiasing: str = "NONE"
     samples: int = 4  # n: n x n jittered strata per pixel where samples are spent
     adaptive_threshold: float = 0.05  # per-channel colour contrast that makes an edge
     fresnel: str = "SCHLICK"  # or "EXACT": the dielectric Fresnel equations

@@ -1,4 +1,5 @@
-"""Work scheduling: the frame is cut into bands of rows, traced by a small pool of threads.
+"""Work scheduling: the frame is cut into bands of rows, traced by a small pool of threads,
+then (adaptive anti-aliasing) the pixels at edges are refined.
 
 Bands bound the memory of a work item (about `chunk_rays` camera rays each), give the
 progress bar and `update_result` something to show, and are the unit of cancellation: a stop
@@ -12,10 +13,13 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 
+import numpy as np
+
 from .accel import Accelerator
 from .camera import tile_pixel_centres
 from .film import Film
 from .integrate import trace_camera_samples
+from .sampling import edge_pixels, jittered_positions
 from .shading import ShadingPlan
 
 
@@ -42,8 +46,22 @@ def thread_count(requested):
     return max(1, int(requested) if requested and requested > 0 else (os.cpu_count() or 1))
 
 
+@dataclass
+class Refinement:
+    """Adaptive refinement of some pixels of a band: film indices of the pixels."""
+
+    band: Tile
+    pixels: np.ndarray
+
+
 class TileRenderer:
-    """Renders a SceneData band by band into a Film."""
+    """Renders a SceneData band by band into a Film.
+
+    NONE traces one ray through each pixel centre; UNIFORM n x n jittered strata in every
+    pixel; ADAPTIVE a first pass of centre rays over the whole frame, then n x n strata in
+    the pixels next to an edge of that pass (engine/sampling.py), which replace the
+    first-pass sample.
+    """
 
     def __init__(self, scene, record_rays=False):
         self.scene = scene
@@ -52,48 +70,103 @@ class TileRenderer:
         self.build_seconds = time.perf_counter() - start
         self.plan = ShadingPlan(scene)
         self.film = Film(scene.camera.region)
-        self.tiles = split_into_bands(scene.camera.region, scene.settings.chunk_rays)
+        settings = scene.settings
+        self.mode = settings.antialiasing if settings.output != "DEPTH" else "NONE"
+        self.n = max(1, int(settings.samples))
+        if self.mode != "NONE" and self.n == 1:
+            self.mode = "NONE"
+        self.tiles = split_into_bands(scene.camera.region, settings.chunk_rays)
         self.render_seconds = 0.0
         self.finished_tiles = 0
+        self.work_items = len(self.tiles)
         self.done = []  # the finished tiles, in order of completion
+        self.refined_pixels = 0
         self.cancelled = False
 
     def render_tile(self, tile):
+        """First pass of a band: centre rays, or every stratum under UNIFORM."""
+        pixels = self.film.band(tile.y0, tile.y1)
+        if self.mode == "UNIFORM":
+            self._trace_strata(np.arange(self.film.pixel_count)[pixels])
+            return tile
         px, py = tile_pixel_centres(tile.x0, tile.y0, tile.x1, tile.y1)
         samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
-        self.film.add_stratum(self.film.band(tile.y0, tile.y1), samples)
+        self.film.add_stratum(pixels, samples)
+        if self.mode == "ADAPTIVE":
+            self.film.keep_first_pass(pixels, samples)
         return tile
 
+    def refine(self, item):
+        """Replace the first-pass samples of item.pixels with n x n jittered strata."""
+        self.film.reset(item.pixels)
+        self._trace_strata(item.pixels)
+        return item.band
+
+    def _trace_strata(self, pixels):
+        """n x n jittered samples in each of `pixels` (film indices), stratum by stratum."""
+        n, film = self.n, self.film
+        x, y = film.pixel_corners(pixels)
+        px, py, _ = jittered_positions(x, y, film.frame_pixel_ids(pixels), n,
+                                       self.scene.settings.seed)
+        samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
+        m = len(pixels)
+        for s in range(n * n):
+            film.add_stratum(pixels, samples.take(slice(s * m, (s + 1) * m)))
+
+    def refinements(self):
+        """Work items of the adaptive pass: the edge pixels of each band, in groups whose
+        n x n strata make about chunk_rays rays."""
+        film, settings = self.film, self.scene.settings
+        edges = edge_pixels(film.width, film.height, film.mean_rgb(), film.object_id,
+                            film.depth, film.normal, settings.adaptive_threshold)
+        self.refined_pixels = int(edges.sum())
+        group = max(1, int(settings.chunk_rays) // (self.n * self.n))
+        items = []
+        for tile in self.tiles:
+            band = np.arange(film.pixel_count)[film.band(tile.y0, tile.y1)]
+            flagged = band[edges[band]]
+            items += [Refinement(tile, flagged[i:i + group])
+                      for i in range(0, len(flagged), group)]
+        return items
+
     def run(self, on_tile=None, should_stop=None):
-        """Trace every band; call on_tile(tile) on the calling thread as each one finishes.
-        Stops early, keeping what is done, when should_stop() returns True."""
+        """Trace every band, then (ADAPTIVE) refine the edges; call on_tile(tile) on the
+        calling thread each time a band's pixels change. Stops early, keeping what is done,
+        when should_stop() returns True."""
         start = time.perf_counter()
         threads = thread_count(self.scene.settings.threads)
-        pending = list(reversed(self.tiles))
         with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lumina") as pool:
-            in_flight = set()
-            while pending or in_flight:
-                stop = should_stop is not None and should_stop()
-                if stop:
-                    self.cancelled = True
-                    pending.clear()
-                while pending and len(in_flight) < threads:
-                    in_flight.add(pool.submit(self.render_tile, pending.pop()))
-                if not in_flight:
-                    break
-                done, in_flight = wait(in_flight, timeout=0.1, return_when=FIRST_COMPLETED)
-                for future in done:
-                    tile = future.result()
-                    self.finished_tiles += 1
-                    self.done.append(tile)
-                    if on_tile is not None:
-                        on_tile(tile)
+            self._run_pass(pool, threads, self.render_tile, self.tiles, on_tile, should_stop)
+            if self.mode == "ADAPTIVE" and not self.cancelled:
+                items = self.refinements()
+                self.work_items += len(items)
+                self._run_pass(pool, threads, self.refine, items, on_tile, should_stop)
         self.render_seconds = time.perf_counter() - start
         return self.film
 
+    def _run_pass(self, pool, threads, work, items, on_tile, should_stop):
+        pending = list(reversed(items))
+        in_flight = set()
+        while pending or in_flight:
+            if should_stop is not None and should_stop():
+                self.cancelled = True
+                pending.clear()
+            while pending and len(in_flight) < threads:
+                in_flight.add(pool.submit(work, pending.pop()))
+            if not in_flight:
+                break
+            done, in_flight = wait(in_flight, timeout=0.1, return_when=FIRST_COMPLETED)
+            for future in done:
+                tile = future.result()
+                self.finished_tiles += 1
+                if work == self.render_tile:
+                    self.done.append(tile)
+                if on_tile is not None:
+                    on_tile(tile)
+
     @property
     def progress(self):
-        return self.finished_tiles / max(1, len(self.tiles))
+        return self.finished_tiles / max(1, self.work_items)
 
 
 def render_scene(scene, **kwargs):

@@ -80,6 +80,9 @@ def fresh_scene(engine="LUMINA", width=160, height=120, world=(0.0, 0.0, 0.0)):
     scene.render.resolution_percentage = 100
     linear_colour_management(scene)
     scenes.set_world_color(scene, world)
+    # One ray through each pixel centre, where Cycles' 0.01 px filter puts its samples: the
+    # comparisons here are per pixel. Anti-aliasing has its own tests.
+    scene.lumina.antialiasing = "NONE"
     return scene
 
 

@@ -191,6 +191,8 @@ def test_render_border_with_and_without_crop(tmp_path):
     of a full render."""
     scene = scenes.build_showcase(160, 90)
     linear_colour_management(scene)
+    # One ray per pixel: adaptive refinement looks at neighbours, which a border cuts off.
+    scene.lumina.antialiasing = "NONE"
     full = render_linear(scene, tmp_path / "full.exr", "LUMINA")
     render = scene.render
     render.use_border = True
@@ -237,6 +239,7 @@ def test_cancel_mid_render_then_render_again(lumina, tmp_path, monkeypatch):
     suzanne = bpy.data.objects["Suzanne"]
     suzanne.modifiers["Subdivision"].render_levels = 4  # ~250k triangles
     linear_colour_management(scene)  # no dither: pixels never written stay exactly 0
+    scene.lumina.antialiasing = "NONE"  # the ray counts below are one per pixel
     scene.render.image_settings.file_format = "PNG"
     scene.render.image_settings.color_mode = "RGB"
     image = render_to(scene, tmp_path / "cancelled.png")

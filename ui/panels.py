@@ -37,7 +37,15 @@ class LUMINA_PT_sampling(LuminaRenderPanel, bpy.types.Panel):
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = False
-        layout.prop(context.scene.lumina, "seed")
+        settings = context.scene.lumina
+        layout.prop(settings, "antialiasing")
+        col = layout.column()
+        col.active = settings.antialiasing != "NONE"
+        col.prop(settings, "samples")
+        sub = col.column()
+        sub.active = settings.antialiasing == "ADAPTIVE"
+        sub.prop(settings, "adaptive_threshold")
+        layout.prop(settings, "seed")
 
 
 class LUMINA_PT_light_paths(LuminaRenderPanel, bpy.types.Panel):
@@ -49,7 +57,9 @@ class LUMINA_PT_light_paths(LuminaRenderPanel, bpy.types.Panel):
         layout.use_property_decorate = False
         settings = context.scene.lumina
         layout.prop(settings, "max_depth")
+        layout.prop(settings, "min_throughput")
         layout.prop(settings, "shadows")
+        layout.prop(settings, "fresnel")
 
 
 class LUMINA_PT_performance(LuminaRenderPanel, bpy.types.Panel):
@@ -61,6 +71,27 @@ class LUMINA_PT_performance(LuminaRenderPanel, bpy.types.Panel):
         layout.use_property_split = True
         layout.use_property_decorate = False
         layout.prop(context.scene.lumina, "threads")
+
+
+class LUMINA_PT_passes(bpy.types.Panel):
+    """Lumina's own passes, under View Layer Properties > Passes."""
+
+    bl_label = "Lumina"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "view_layer"
+    bl_parent_id = "VIEWLAYER_PT_layer_passes"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.view_layer.lumina, "use_pass_samples")
 
 
 class LUMINA_PT_depth(LuminaRenderPanel, bpy.types.Panel):
@@ -151,7 +182,7 @@ class LUMINA_PT_light(bpy.types.Panel):
 
 
 CLASSES = (LUMINA_PT_sampling, LUMINA_PT_light_paths, LUMINA_PT_depth, LUMINA_PT_performance,
-           LUMINA_PT_light, LUMINA_OT_depth_exact_output)
+           LUMINA_PT_light, LUMINA_OT_depth_exact_output, LUMINA_PT_passes)
 
 
 def compatible_panels():

@@ -119,7 +119,17 @@ class LuminaObjectSettings(bpy.types.PropertyGroup):
         description="How Lumina renders this object")
 
 
-CLASSES = (LuminaSceneSettings, LuminaMaterialSettings, LuminaObjectSettings)
+class LuminaViewLayerSettings(bpy.types.PropertyGroup):
+    """Per-view-layer passes (view_layer.lumina), as Cycles keeps view_layer.cycles."""
+
+    use_pass_samples: BoolProperty(
+        name="Samples", default=False,
+        description="The Lumina Samples pass: how many camera samples each pixel received "
+                    "(shows where adaptive anti-aliasing spent its rays)")
+
+
+CLASSES = (LuminaSceneSettings, LuminaMaterialSettings, LuminaObjectSettings,
+           LuminaViewLayerSettings)
 
 
 def register():
@@ -128,9 +138,11 @@ def register():
     bpy.types.Scene.lumina = PointerProperty(type=LuminaSceneSettings)
     bpy.types.Material.lumina = PointerProperty(type=LuminaMaterialSettings)
     bpy.types.Object.lumina = PointerProperty(type=LuminaObjectSettings)
+    bpy.types.ViewLayer.lumina = PointerProperty(type=LuminaViewLayerSettings)
 
 
 def unregister():
+    del bpy.types.ViewLayer.lumina
     del bpy.types.Object.lumina
     del bpy.types.Material.lumina
     del bpy.types.Scene.lumina
