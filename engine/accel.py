@@ -99,7 +99,7 @@ class Accelerator:
         self._scene = None
         self.triangles = None
         start = time.perf_counter()
-        self.spheres = SphereSet(scene.spheres) if len(scene.spheres) else None
+        self.spheres = SphereSet(scene.spheres, self.recorded) if len(scene.spheres) else None
         if len(scene.faces):
             self.triangles = TriangleTable(scene.vertices, scene.faces, scene.corner_normals)
             self._scene = EmbreeScene(robust=True)
@@ -175,11 +175,12 @@ class Accelerator:
 
     def replay(self, batch):
         """One recorded batch through a bare EmbreeScene.run call (the benchmark's floor)."""
-        query, o, d, t = batch
+        query, o, d, t = batch[:4]
+        scene = batch[4] if len(batch) > 4 else self._scene  # sphere proxies: their scene
         if query == "INTERSECT":
-            self._scene.run(o, d, dists=t.copy(), output=1)
+            scene.run(o, d, dists=t.copy(), output=1)
         else:
-            self._scene.run(o, d, dists=t.copy(), query=query)
+            scene.run(o, d, dists=t.copy(), query=query)
 
     @staticmethod
     def _as_embree(origins, directions, t_max):

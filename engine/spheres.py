@@ -73,8 +73,9 @@ class SphereSet:
 
     PROXY_FACES = 20
 
-    def __init__(self, spheres):
+    def __init__(self, spheres, recorded=None):
         self.spheres = spheres
+        self.recorded = recorded  # the Accelerator's list of rays for the benchmark's floor
         self.world_to_object = spheres.world_to_object
         vertices, faces = icosahedron(1.0)
         m = spheres.object_to_world
@@ -131,6 +132,8 @@ class SphereSet:
         query; the others are searched exactly, in float64."""
         n = len(origins)
         reach = np.minimum(np.asarray(t_max, np.float64), 1e30).astype(np.float32)
+        if self.recorded is not None:
+            self.recorded.append(("OCCLUDED", origins, directions, reach.copy(), self._scene))
         candidates = np.flatnonzero(
             self._scene.run(origins, directions, dists=reach, query="OCCLUDED") >= 0)
         blocked = np.zeros(n, bool)
@@ -149,7 +152,10 @@ class SphereSet:
                                 np.ascontiguousarray(directions.T, np.float32), reach)
 
     def _query_rows(self, origins, directions, reach):
-        out = self._scene.run(origins, directions, dists=reach.astype(np.float32), output=1)
+        reach = reach.astype(np.float32)
+        if self.recorded is not None:
+            self.recorded.append(("INTERSECT", origins, directions, reach.copy(), self._scene))
+        out = self._scene.run(origins, directions, dists=reach, output=1)
         return out["primID"], out["tfar"].astype(np.float64)
 
 

@@ -56,9 +56,10 @@ def bench_scene(name, scene, thread_counts=(1, 0)):
         count = tiles.thread_count(threads)
         floor = min(replay_floor(best.accel, count) for _ in range(REPEATS))
         rays = best.accel.stats.rays
-        total = sum(rays.values())
+        # Mrays/s counts rays, not the proxy queries that find spheres for them.
+        total = sum(v for k, v in rays.items() if k != "sphere proxy")
         rows.append({
-            "scene": name, "triangles": len(data.faces),
+            "scene": name, "triangles": len(data.faces), "spheres": len(data.spheres),
             "pixels": f"{data.camera.width}x{data.camera.height}", "threads": count,
             "export_s": report.seconds, "bvh_s": min(r.build_seconds for r in runs),
             "render_s": best.render_seconds, "rays": rays, "total_rays": total,
@@ -70,16 +71,21 @@ def bench_scene(name, scene, thread_counts=(1, 0)):
 
 
 def print_table(rows):
-    header = ("| scene | triangles | pixels | threads | export s | BVH s | render s | camera rays "
-              "| shadow rays | Mrays/s | floor s | render/floor |")
+    header = ("| scene | triangles | spheres | pixels | threads | export s | BVH s | render s "
+              "| camera rays | shadow rays | reflection rays | refraction rays "
+              "| sphere proxy queries | Mrays/s | floor s | render/floor |")
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for r in rows:
+        rays = r["rays"]
         lines.append(
-            f"| {r['scene']} | {r['triangles']:,} | {r['pixels']} | {r['threads']} "
-            f"| {r['export_s']:.2f} | {r['bvh_s']:.2f} | {r['render_s']:.2f} "
-            f"| {r['rays'].get('camera', 0):,} | {r['rays'].get('shadow', 0):,} "
-            f"| {r['mrays_s']:.2f} | {r['floor_s']:.2f} | {r['ratio']:.2f} |")
+            f"| {r['scene']} | {r['triangles']:,} | {r['spheres']:,} | {r['pixels']} "
+            f"| {r['threads']} | {r['export_s']:.2f} | {r['bvh_s']:.2f} | {r['render_s']:.2f} "
+            + "".join(f"| {rays.get(k, 0):,} " for k in RAY_KINDS)
+            + f"| {r['mrays_s']:.2f} | {r['floor_s']:.2f} | {r['ratio']:.2f} |")
     return "\n".join(lines)
+
+
+RAY_KINDS = ("camera", "shadow", "reflection", "refraction", "sphere proxy")
 
 
 def machine_line():
