@@ -179,7 +179,9 @@ def is_analytic_sphere(obj):
     """A mesh marked object.lumina.primitive = 'SPHERE', or an Empty displayed as a sphere."""
     if obj.type == "EMPTY":
         return obj.empty_display_type == "SPHERE"
-    settings = getattr(obj, "lumina", None)
+    # Read from the original: touching a PointerProperty of an evaluated copy makes Blender
+    # allocate ID properties on the copy that are never freed.
+    settings = getattr(obj.original, "lumina", None)
     return obj.type == "MESH" and settings is not None and settings.primitive == "SPHERE"
 
 
