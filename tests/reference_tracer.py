@@ -12,7 +12,30 @@ share nothing but the specification:
 - shading: emission + ambient * diffuse * world + sum over visible lights of the normalised
   Blinn-Phong BRDF  kd / pi + ks (s + 8) / (8 pi) max(0, ns.h)^s  times max(0, ns.l) times the
   irradiance E of a surface facing the light (I / d^2 for points, I / d^2 * spot factor for
-  spots, the sun's irradiance for suns).
+  spots, the sun's irradiance for suns); any surface on a shadow ray blocks it, glass too;
+- recursion (Whitted), one ray at a time, depth-first:
+  * a mirror (mirror colour km > 0, not a dielectric) adds km * L(r), r = d - 2 (d.n) n;
+  * a dielectric (transmission) adds R * L(reflected) + (1 - R) * L(refracted). The ray enters
+    when d . N < 0 for the triangle's geometric normal N (its winding), else it leaves; the
+    relative index is eta = n_i / n_t (1 outside), cos_i = -d.n, k = 1 - eta^2 (1 - cos_i^2),
+    total internal reflection when k < 0 (R = 1, no refracted ray), else
+    t = eta d + (eta cos_i - sqrt(k)) n. R is Schlick's R0 + (1 - R0)(1 - cos)^5 with cos
+    taken in the rarer medium (cos_t when leaving a denser one), or the exact Fresnel
+    equations for unpolarised light (Settings.fresnel 'EXACT');
+  * n is the shading normal on the viewer's side. Where it would send a mirror ray below the
+    geometric surface (r.ng <= 0) the ray is mirrored about ng instead. Refraction and its
+    Fresnel factor need cos_i = -d.n > 0: where the viewer is behind the shading normal
+    (d.ns >= 0, near silhouettes of smooth meshes) they use ng, and so they do where ns
+    would send the refracted ray back to the incident side (t.ng >= 0); the reflected ray
+    of a dielectric follows the mirror rule;
+  * Beer's law: a ray travelling inside a dielectric (it refracted in, or reflected inside)
+    is multiplied by exp(-sigma s) over the distance s to its next hit, sigma the material's
+    absorption coefficient -ln(absorption_color) / absorption_distance;
+  * the camera ray has depth 0, the rays a hit of depth b spawns depth b + 1; a spawned ray
+    deeper than Settings.max_depth is not traced and brings back the world colour; a spawned
+    ray whose throughput (product of km, R, 1 - R and Beer factors along its path, per
+    channel) is below Settings.min_throughput in every channel is dropped (brings nothing);
+  * a secondary ray that misses brings back the world colour (even with a transparent film).
 
 Only the SceneData field layout and the light-kind constants come from engine/; no engine
 function is called. The loop over triangles is one numpy expression per ray (the same algebra
@@ -330,28 +353,163 @@ def scene_scale(scene):
     return max(1.0, extent, float(eye))
 
 
-def trace_pixel(scene, soup, film_x, film_y, shadow_epsilon):
+# --- mirrors and dielectrics ---------------------------------------------------------------
+
+def reflect(d, n):
+    """The mirror direction r = d - 2 (d.n) n."""
+    return sub(d, scale(n, 2.0 * dot(d, n)))
+
+
+def refract(d, n, eta):
+    """Snell's law for unit d arriving at a surface of unit normal n (d.n < 0), with the
+    relative index eta = n_i / n_t: (t, cos_i, cos_t), or None for total internal reflection
+    (k = 1 - eta^2 (1 - cos_i^2) < 0)."""
+    cos_i = -dot(d, n)
+    k = 1.0 - eta * eta * (1.0 - cos_i * cos_i)
+    if k < 0.0:
+        return None
+    cos_t = math.sqrt(k)
+    return add(scale(d, eta), scale(n, eta * cos_i - cos_t)), cos_i, cos_t
+
+
+def schlick_reflectance(cos_i, cos_t, n_i, n_t):
+    """Schlick (1994): R0 + (1 - R0)(1 - cos)^5, R0 = ((n_i - n_t) / (n_i + n_t))^2, with the
+    cosine of the angle on the side of the rarer medium."""
+    r0 = ((n_i - n_t) / (n_i + n_t)) ** 2
+    cos = cos_i if n_i <= n_t else cos_t
+    return r0 + (1.0 - r0) * (1.0 - cos) ** 5
+
+
+def exact_reflectance(cos_i, cos_t, n_i, n_t):
+    """The Fresnel equations for unpolarised light: the mean of the s and p power
+    reflectances, r_s = (n_i cos_i - n_t cos_t) / (n_i cos_i + n_t cos_t) and
+    r_p = (n_t cos_i - n_i cos_t) / (n_t cos_i + n_i cos_t)."""
+    r_s = (n_i * cos_i - n_t * cos_t) / (n_i * cos_i + n_t * cos_t)
+    r_p = (n_t * cos_i - n_i * cos_t) / (n_t * cos_i + n_i * cos_t)
+    return 0.5 * (r_s * r_s + r_p * r_p)
+
+
+def mirror_direction(hit, d):
+    """The mirror rule: about ns, or about ng where ns would send the ray below the surface."""
+    r = reflect(d, hit.ns)
+    if dot(r, hit.ng) <= 0.0:
+        r = reflect(d, hit.ng)
+    return r
+
+
+class Tracer:
+    """The recursive float64 tracer of one scene."""
+
+    def __init__(self, scene, soup=None, shadow_epsilon=None):
+        self.scene = scene
+        self.soup = soup or TriangleSoup(scene.vertices, scene.faces)
+        self.epsilon = (SHADOW_START_EPSILON * scene_scale(scene) if shadow_epsilon is None
+                        else shadow_epsilon)
+        self.world = as_vec(scene.world_color)
+        mats = scene.materials
+        self.sigma = [tuple(float(x) for x in row) for row in mats.absorption]
+        self.glass = [float(x) > 0.5 for x in mats.transmission]
+        self.ior = [float(x) for x in mats.ior]
+        self.mirror = [as_vec(row) for row in mats.mirror]
+        settings = scene.settings
+        self.max_depth = int(settings.max_depth)
+        self.min_throughput = float(settings.min_throughput)
+        self.exact = settings.fresnel == "EXACT"
+        self.rays = {"reflection": 0, "refraction": 0}
+        # What the scene exercised: dielectric hits entering and leaving, total internal
+        # reflections, rays stopped by the depth limit and by the throughput cutoff.
+        self.events = dict.fromkeys(("entering", "leaving", "tir", "depth_limit", "cutoff"), 0)
+
+    def spawn_origin(self, hit, w):
+        """The hit point moved off the surface along ng, to the side w leaves to."""
+        side = self.epsilon if dot(w, hit.ng) >= 0.0 else -self.epsilon
+        return add(hit.p, scale(hit.ng, side))
+
+    def trace(self, origin, direction, t_max, depth=0, throughput=(1.0, 1.0, 1.0),
+              medium=None, primary=False):
+        """Radiance (r, g, b) along a ray, and whether it hit anything."""
+        nearest = self.soup.nearest(origin, direction, 0.0, t_max)
+        beer = (1.0, 1.0, 1.0)
+        if medium is not None:
+            t = nearest[0] if nearest is not None else math.inf
+            beer = tuple(1.0 if s == 0.0 else math.exp(-s * t) for s in self.sigma[medium])
+        if nearest is None:
+            if primary and self.scene.settings.film_transparent:
+                return (0.0, 0.0, 0.0), False
+            return tuple(b * w for b, w in zip(beer, self.world)), False
+        ray = CameraRay(origin, direction, t_max)
+        hit = surface_at(self.scene, self.soup, ray, *nearest)
+        radiance = shade(self.scene, self.soup, hit, self.epsilon)
+        weight = tuple(w * b for w, b in zip(throughput, beer))
+        for factor, child_direction, child_medium, kind in self.children(
+                hit, direction, nearest[1], medium):
+            child_weight = tuple(w * f for w, f in zip(weight, factor))
+            if max(child_weight) < self.min_throughput:
+                self.events["cutoff"] += 1
+                continue
+            if depth + 1 > self.max_depth:
+                self.events["depth_limit"] += 1
+                incoming = self.world
+            else:
+                self.rays[kind] += 1
+                incoming, _ = self.trace(self.spawn_origin(hit, child_direction),
+                                         child_direction, math.inf, depth + 1, child_weight,
+                                         child_medium)
+            radiance = [radiance[c] + factor[c] * incoming[c] for c in range(3)]
+        return tuple(b * r for b, r in zip(beer, radiance)), True
+
+    def children(self, hit, d, triangle, medium):
+        """(factor, direction, medium, kind) of the rays a hit spawns."""
+        m = hit.material
+        if self.glass[m]:
+            return self.dielectric_children(hit, d, triangle, medium)
+        if max(self.mirror[m]) > 0.0:
+            return [(self.mirror[m], mirror_direction(hit, d), medium, "reflection")]
+        return []
+
+    def dielectric_children(self, hit, d, triangle, medium):
+        m = hit.material
+        winding = as_vec(np.cross(self.soup.e1[triangle], self.soup.e2[triangle]))
+        entering = dot(d, winding) < 0.0
+        self.events["entering" if entering else "leaving"] += 1
+        n_i, n_t = (1.0, self.ior[m]) if entering else (self.ior[m], 1.0)
+        eta = n_i / n_t
+        # Snell's law and Fresnel need the normal on the incident side (cos_i > 0): where the
+        # viewer is behind the interpolated shading normal, that is ng.
+        n = hit.ns if dot(d, hit.ns) < 0.0 else hit.ng
+        refracted = refract(d, n, eta)
+        if refracted is not None and dot(refracted[0], hit.ng) >= 0.0:
+            refracted = refract(d, hit.ng, eta)
+        reflected_medium = medium if entering else m
+        if refracted is None:  # total internal reflection
+            self.events["tir"] += 1
+            return [((1.0, 1.0, 1.0), mirror_direction(hit, d), reflected_medium, "reflection")]
+        t, cos_i, cos_t = refracted
+        fresnel = exact_reflectance if self.exact else schlick_reflectance
+        r = fresnel(cos_i, cos_t, n_i, n_t)
+        return [((r, r, r), mirror_direction(hit, d), reflected_medium, "reflection"),
+                ((1.0 - r,) * 3, normalize(t), m if entering else None, "refraction")]
+
+
+def trace_pixel(scene, soup, film_x, film_y, shadow_epsilon, tracer=None):
     """Linear RGBA of the camera ray through film position (film_x, film_y)."""
+    tracer = tracer or Tracer(scene, soup, shadow_epsilon)
     ray = camera_ray(scene.camera, film_x, film_y)
-    nearest = soup.nearest(ray.origin, ray.direction, 0.0, ray.t_max)
-    if nearest is None:
-        if scene.settings.film_transparent:
-            return (0.0, 0.0, 0.0, 0.0)
-        return (*as_vec(scene.world_color), 1.0)
-    hit = surface_at(scene, soup, ray, *nearest)
-    return (*shade(scene, soup, hit, shadow_epsilon), 1.0)
+    rgb, hit = tracer.trace(ray.origin, ray.direction, ray.t_max, primary=True)
+    alpha = 1.0 if hit or not scene.settings.film_transparent else 0.0
+    return (*rgb, alpha)
 
 
-def render_reference(scene):
+def render_reference(scene, tracer=None):
     """Linear RGBA (N, 4) float64 of the camera's render region, row-major, bottom row first:
-    the layout of Lumina's Film.rgba()."""
-    soup = TriangleSoup(scene.vertices, scene.faces)
-    shadow_epsilon = SHADOW_START_EPSILON * scene_scale(scene)
+    the layout of Lumina's Film.rgba(). `tracer` (a Tracer of this scene) counts the
+    secondary rays it traces in tracer.rays."""
+    tracer = tracer or Tracer(scene)
     x0, y0, x1, y1 = scene.camera.region
     out = np.empty(((y1 - y0) * (x1 - x0), 4), np.float64)
     k = 0
     for j in range(y0, y1):
         for i in range(x0, x1):
-            out[k] = trace_pixel(scene, soup, i + 0.5, j + 0.5, shadow_epsilon)
+            out[k] = trace_pixel(scene, tracer.soup, i + 0.5, j + 0.5, tracer.epsilon, tracer)
             k += 1
     return out

@@ -34,19 +34,22 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)):
 
 def perspective_camera(eye, target, lens=50.0, sensor=(36.0, 24.0), fit="AUTO",
                        shift=(0.0, 0.0), pixel_aspect=(1.0, 1.0), clip=(0.1, 100.0),
-                       region=None, up=(0.0, 0.0, 1.0)):
-    plane_min, plane_max = view_plane(WIDTH, HEIGHT, sensor[0], sensor[1], fit, lens=lens,
+                       region=None, up=(0.0, 0.0, 1.0), size=(WIDTH, HEIGHT)):
+    width, height = size
+    plane_min, plane_max = view_plane(width, height, sensor[0], sensor[1], fit, lens=lens,
                                       shift=shift, pixel_aspect=pixel_aspect)
-    return Camera(cam_to_world=look_at(eye, target, up), width=WIDTH, height=HEIGHT,
+    return Camera(cam_to_world=look_at(eye, target, up), width=width, height=height,
                   plane_min=plane_min, plane_max=plane_max, clip_start=clip[0],
                   clip_end=clip[1], region=region)
 
 
 def orthographic_camera(eye, target, ortho_scale, fit="AUTO", shift=(0.0, 0.0),
-                        pixel_aspect=(1.0, 1.0), clip=(0.1, 100.0), up=(0.0, 0.0, 1.0)):
-    plane_min, plane_max = view_plane(WIDTH, HEIGHT, 36.0, 24.0, fit, ortho_scale=ortho_scale,
+                        pixel_aspect=(1.0, 1.0), clip=(0.1, 100.0), up=(0.0, 0.0, 1.0),
+                        size=(WIDTH, HEIGHT)):
+    width, height = size
+    plane_min, plane_max = view_plane(width, height, 36.0, 24.0, fit, ortho_scale=ortho_scale,
                                       shift=shift, pixel_aspect=pixel_aspect)
-    return Camera(cam_to_world=look_at(eye, target, up), width=WIDTH, height=HEIGHT,
+    return Camera(cam_to_world=look_at(eye, target, up), width=width, height=height,
                   plane_min=plane_min, plane_max=plane_max, orthographic=True,
                   clip_start=clip[0], clip_end=clip[1])
 
@@ -81,6 +84,21 @@ def box(centre, size, yaw_degrees=0.0):
         [0, 4, 6], [0, 6, 2],  # left (-x)
         [1, 3, 7], [1, 7, 5],  # right (+x)
     ])
+    return vertices, faces
+
+
+def right_prism(corner, size, height, yaw_degrees=0.0):
+    """A right-angled triangular prism (legs `size` along x and y from `corner`, standing
+    `height` tall), outward winding, turned by yaw about its vertical edge: 8 triangles.
+    Light entering a leg face at normal incidence meets the hypotenuse face at 45 degrees,
+    past glass's critical angle (41.8 degrees for n = 1.5), and is totally reflected."""
+    s, h = size, height
+    vertices = np.array([(0, 0, 0), (s, 0, 0), (0, s, 0), (0, 0, h), (s, 0, h), (0, s, h)],
+                        np.float64) @ rotation_z(yaw_degrees).T + np.asarray(corner)
+    faces = np.array([[0, 2, 1], [3, 4, 5],  # bottom, top
+                      [0, 1, 4], [0, 4, 3],  # the leg along x (normal -y)
+                      [1, 2, 5], [1, 5, 4],  # the hypotenuse
+                      [2, 0, 3], [2, 3, 5]])  # the leg along y (normal -x)
     return vertices, faces
 
 
@@ -368,4 +386,144 @@ SCENES = {
     "orthographic_shifted": orthographic_shifted,
     "transparent_floating": transparent_floating,
     "clipped_unshadowed": clipped_unshadowed,
+}
+
+
+# --- scenes with mirrors and dielectrics (tests/test_materials.py) ------------------------
+#
+# Glass has no diffuse or specular term here (a pure dielectric), so what it shows is what
+# the recursion brings back. At most 500 triangles each.
+
+GLASS = dict(diffuse=(0.0, 0.0, 0.0), transmission=True)
+
+
+def mirrors():
+    """A corridor of mirrors: two parallel side mirrors facing each other (one tinted, one
+    nearly black with a little diffuse) and a tinted back mirror, so rays bounce between them
+    until the depth limit (3), where they return the world colour; a mirror box, a smooth
+    mirror sphere with a Blinn-Phong highlight of its own, diffuse boxes; a point light and
+    a sun, a world colour."""
+    mats = Materials.from_list([
+        dict(name="ground", diffuse=(0.6, 0.6, 0.55)),
+        dict(name="back mirror", diffuse=(0.0, 0.0, 0.0), mirror=(0.9, 0.85, 0.75)),
+        dict(name="side mirror", diffuse=(0.05, 0.05, 0.05), mirror=(0.7, 0.8, 0.9)),
+        dict(name="red", diffuse=(0.8, 0.2, 0.15)),
+        dict(name="chrome", diffuse=(0.05, 0.05, 0.05), mirror=(0.8, 0.8, 0.8),
+             specular=(0.3, 0.3, 0.3), shininess=80.0),
+        dict(name="blue", diffuse=(0.15, 0.3, 0.8)),
+    ])
+    chrome = icosphere((0.7, -0.5, 0.5), 0.5, 1)
+    mesh = (MeshBuilder()
+            .add(ground(4.0), 0)
+            .add(quad([(-2.0, 2.0, 0.0), (2.0, 2.0, 0.0), (2.0, 2.0, 2.0), (-2.0, 2.0, 2.0)]),
+                 1)
+            .add(quad([(-2.0, -2.0, 0.0), (-2.0, 2.0, 0.0), (-2.0, 2.0, 2.0),
+                       (-2.0, -2.0, 2.0)]), 2)
+            .add(quad([(2.0, -2.0, 0.0), (2.0, 2.0, 0.0), (2.0, 2.0, 2.0), (2.0, -2.0, 2.0)]),
+                 1)
+            .add(box((-0.6, 0.6, 0.4), (0.8, 0.8, 0.8), yaw_degrees=25.0), 4)
+            .add(chrome[:2], 4, corner_normals=chrome[2])
+            .add(box((0.8, 1.2, 0.3), (0.6, 0.6, 0.6), yaw_degrees=-15.0), 3)
+            .add(tetrahedron((-1.1, -0.9, 0.0), 0.4), 5))
+    lights = Lights.from_list([
+        point_light((1.0, -3.0, 3.5), (1.0, 0.9, 0.8), 500.0),
+        sun_light((0.3, 0.6, -0.7), (0.4, 0.5, 0.7), 0.8),
+    ])
+    camera = perspective_camera((0.4, -5.5, 2.6), (0.0, 0.5, 0.8), lens=26.0)
+    return mesh.scene(mats, lights, camera, world=(0.15, 0.18, 0.25), smooth=True,
+                      settings=Settings(max_depth=3))
+
+
+def glass_sphere():
+    """A smooth glass icosphere (320 triangles, IOR 1.5, Schlick, a faint blue-green
+    absorption) in front of coloured boxes on a two-colour ground, under a point light; its
+    shadow is black (any hit blocks a shadow ray). Refraction in, internal reflections and
+    refraction out, Beer's law over each chord."""
+    mats = Materials.from_list([
+        dict(name="ground", diffuse=(0.7, 0.7, 0.65)),
+        dict(name="glass", ior=1.5, absorption_color=(0.7, 0.9, 0.95),
+             absorption_distance=1.0, **GLASS),
+        dict(name="red", diffuse=(0.85, 0.2, 0.1)),
+        dict(name="green", diffuse=(0.2, 0.7, 0.25)),
+        dict(name="stripe", diffuse=(0.2, 0.25, 0.6)),
+    ])
+    sphere = icosphere((0.0, 0.0, 0.75), 0.75, 2)
+    mesh = (MeshBuilder()
+            .add(ground(4.0), 0)
+            .add(quad([(-4.0, 0.8, 0.001), (4.0, 0.8, 0.001), (4.0, 1.4, 0.001),
+                       (-4.0, 1.4, 0.001)]), 4)
+            .add(sphere[:2], 1, corner_normals=sphere[2])
+            .add(box((-0.7, 1.8, 0.5), (0.7, 0.7, 1.0), yaw_degrees=20.0), 2)
+            .add(box((0.8, 2.0, 0.4), (0.8, 0.6, 0.8), yaw_degrees=-30.0), 3))
+    lights = Lights.from_list([point_light((-2.5, -2.0, 4.0), (1.0, 0.95, 0.9), 600.0)])
+    camera = perspective_camera((0.3, -4.2, 1.6), (0.0, 0.5, 0.7), lens=40.0)
+    return mesh.scene(mats, lights, camera, world=(0.25, 0.3, 0.4), smooth=True,
+                      settings=Settings(fresnel="SCHLICK"))
+
+
+def glass_sphere_from_above():
+    """glass_sphere with exact Fresnel, seen from higher up (more of the ground through the
+    glass, more total internal reflection)."""
+    scene = glass_sphere()
+    scene.camera = perspective_camera((0.0, -3.0, 3.0), (0.0, 0.3, 0.7), lens=40.0)
+    scene.settings = Settings(fresnel="EXACT")
+    return scene
+
+
+def glass_slab():
+    """A flat glass slab (12 triangles, 0.3 thick, IOR 1.5, exact Fresnel) turned 25 degrees
+    in front of coloured boxes, absorbing (0.6, 0.8, 0.9) per 0.5 unit: the view through it
+    is shifted sideways and tinted; its reflections show the boxes beside the camera."""
+    mats = Materials.from_list([
+        dict(name="ground", diffuse=(0.65, 0.6, 0.55)),
+        dict(name="glass", ior=1.5, absorption_color=(0.6, 0.8, 0.9),
+             absorption_distance=0.5, **GLASS),
+        dict(name="orange", diffuse=(0.9, 0.5, 0.1)),
+        dict(name="teal", diffuse=(0.1, 0.6, 0.55)),
+        dict(name="white", diffuse=(0.9, 0.9, 0.9)),
+    ])
+    mesh = (MeshBuilder()
+            .add(ground(4.0), 0)
+            .add(box((0.0, 0.0, 0.75), (2.0, 0.3, 1.3), yaw_degrees=25.0), 1)
+            .add(box((-0.5, 1.3, 0.45), (0.5, 0.5, 0.9), yaw_degrees=10.0), 2)
+            .add(box((0.7, 1.1, 0.3), (0.6, 0.6, 0.6), yaw_degrees=-20.0), 3)
+            .add(box((1.6, -2.2, 0.6), (0.8, 0.4, 1.2)), 4))
+    lights = Lights.from_list([
+        point_light((2.0, -2.5, 3.5), (1.0, 1.0, 1.0), 450.0),
+        sun_light((-0.3, 0.5, -0.8), (0.6, 0.6, 0.5), 0.7),
+    ])
+    camera = perspective_camera((0.8, -4.5, 1.5), (0.0, 0.5, 0.6), lens=35.0)
+    return mesh.scene(mats, lights, camera, world=(0.2, 0.2, 0.25),
+                      settings=Settings(fresnel="EXACT"))
+
+
+def prism_and_mirror():
+    """A glass prism showing total internal reflection beside a mirror, with a shallow depth
+    limit (3) and a high throughput cutoff (0.02): paths are cut by both rules, so the depth
+    limit's world colour and the cutoff's dropped rays both show. Flat shading."""
+    mats = Materials.from_list([
+        dict(name="ground", diffuse=(0.6, 0.65, 0.6)),
+        dict(name="glass", ior=1.5, **GLASS),
+        dict(name="mirror", diffuse=(0.0, 0.0, 0.0), mirror=(0.85, 0.85, 0.85)),
+        dict(name="yellow", diffuse=(0.9, 0.8, 0.2)),
+        dict(name="purple", diffuse=(0.5, 0.2, 0.7)),
+    ])
+    mesh = (MeshBuilder()
+            .add(ground(4.0), 0)
+            .add(right_prism((-0.9, -0.6, 0.001), 1.2, 1.0, yaw_degrees=200.0), 1)
+            .add(quad([(0.6, 1.5, 0.0), (2.2, 0.3, 0.0), (2.2, 0.3, 1.8), (0.6, 1.5, 1.8)]), 2)
+            .add(box((-1.2, 1.5, 0.4), (0.8, 0.5, 0.8), yaw_degrees=15.0), 3)
+            .add(box((0.4, -0.2, 0.3), (0.4, 0.4, 0.6), yaw_degrees=35.0), 4))
+    lights = Lights.from_list([point_light((1.5, -3.0, 3.0), (1.0, 1.0, 1.0), 400.0)])
+    camera = perspective_camera((0.5, -4.5, 2.2), (-0.2, 0.3, 0.5), lens=30.0)
+    return mesh.scene(mats, lights, camera, world=(0.3, 0.3, 0.35),
+                      settings=Settings(max_depth=3, min_throughput=0.02))
+
+
+MATERIAL_SCENES = {
+    "mirrors": mirrors,
+    "glass_sphere": glass_sphere,
+    "glass_sphere_from_above": glass_sphere_from_above,
+    "glass_slab": glass_slab,
+    "prism_and_mirror": prism_and_mirror,
 }
