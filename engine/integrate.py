@@ -178,12 +178,19 @@ def reflection_rays(si, d, arriving, weight, medium=None):
 
 
 def dielectric_rays(si, d, arriving, ior, material, fresnel):
-    """Snell refraction and Fresnel-weighted reflection at a dielectric. Entering or leaving
-    is decided from the geometry (si.front), never from the ray's history."""
-    entering = si.front
+    """Snell refraction and Fresnel-weighted reflection at a dielectric.
+
+    Entering or leaving is decided by the medium the ray travels in (the glass whose inside
+    it is in), not by triangle winding: flipped normals and mirrored objects refract like
+    the originals. Snell's law is evaluated about the normal on the ray's side (si.ng faces
+    the ray whatever the winding). Camera rays start outside every object.
+    """
+    entering = arriving.medium != material
     eta_i = np.where(entering, np.float32(1.0), ior)
     eta_t = np.where(entering, ior, np.float32(1.0))
-    n = si.ns
+    # The shading normal, unless the ray arrives behind it (near a smooth silhouette), where
+    # cos_i would turn negative and the Fresnel weights leave [0, 1].
+    n = np.where(dot(d, si.ns) < 0.0, si.ns, si.ng)
     t_dir, cos_t, tir = refract(d, n, eta_i / eta_t)
     wrong_side = ~tir & (dot(t_dir, si.ng) >= 0.0)
     if wrong_side.any():  # the shading normal bent the ray back out: refract about ng
@@ -191,7 +198,8 @@ def dielectric_rays(si, d, arriving, ior, material, fresnel):
         t_dir, cos_t, tir = refract(d, n, eta_i / eta_t)
     cos_i = -dot(d, n)
     fresnel_equation = fresnel_dielectric if fresnel == "EXACT" else fresnel_schlick
-    reflectance = fresnel_equation(cos_i, cos_t, eta_i, eta_t, tir).astype(np.float32)
+    reflectance = np.clip(fresnel_equation(cos_i, cos_t, eta_i, eta_t, tir), 0.0, 1.0
+                          ).astype(np.float32)
     # Reflected light stays in the medium the ray came from; refracted light crosses over.
     inside = np.where(entering, arriving.medium, material)
     reflected = reflection_rays(si, d, arriving, reflectance, medium=inside)

@@ -27,7 +27,10 @@ def roughness_to_shininess(roughness):
 
 
 def dielectric_f0(ior):
-    """Normal-incidence Fresnel reflectance ((n - 1) / (n + 1))^2."""
+    """Normal-incidence Fresnel reflectance ((n - 1) / (n + 1))^2; 0 for an IOR that is not
+    above 0 (reported by `checked`, not divided by)."""
+    if not ior > 0.0:
+        return 0.0
     return ((ior - 1.0) / (ior + 1.0)) ** 2
 
 

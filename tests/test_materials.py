@@ -31,18 +31,10 @@ from scenes_pure import (GLASS, MATERIAL_SCENES, MeshBuilder, box, ground, icosp
                          perspective_camera, point_light, quad)
 from test_reference import compare
 
-# An engine bug found by these tests (docs/materials-tests.md has the numbers and the fix).
-BACK_OF_SHADING_NORMAL = (
-    "engine/integrate.py dielectric_rays refracts about the shading normal even where the "
-    "ray arrives behind it (dot(d, ns) > 0, near silhouettes of smooth meshes): cos_i < 0, "
-    "so the Fresnel factor leaves [0, 1] (Schlick: (1 - cos)^5 > 1; exact: n_i cos_i + "
-    "n_t cos_t -> 0, R ~ 1e12 at IOR 1). Fix: n = ng where dot(d, ns) >= 0.")
-bug = pytest.mark.xfail(strict=True, reason=BACK_OF_SHADING_NORMAL)
-
-
 def scenes_with_bug(names):
-    """glass_sphere has one pixel (21, 26) whose path meets the back of a shading normal."""
-    return [pytest.param(n, marks=bug) if n == "glass_sphere" else n for n in names]
+    """The scenes (glass_sphere has one pixel, (21, 26), whose path meets the back of a
+    shading normal: it caught a bug, now fixed, where the Fresnel weights left [0, 1])."""
+    return list(names)
 
 
 WITHIN_ONE_STEP_FRACTION = 0.995
@@ -496,7 +488,6 @@ def test_materials_reject_ior_at_or_below_zero():
 
 # --- the back of a shading normal -------------------------------------------------------
 
-@bug
 @pytest.mark.parametrize("fresnel", ["SCHLICK", "EXACT"])
 @pytest.mark.parametrize("ior", [1.0, 1.5])
 def test_dielectric_split_stays_in_0_1_behind_the_shading_normal(ior, fresnel):
@@ -604,7 +595,6 @@ def steps_between(a, b):
     return compare(a, b)
 
 
-@bug
 @pytest.mark.parametrize("shadows, lights", [(False, True), (True, False)])
 def test_ior_one_glass_is_invisible_with_exact_fresnel(shadows, lights):
     """Shadows off (any hit blocks a shadow ray, glass too, so with shadows on the glass
@@ -716,17 +706,8 @@ def test_tilted_mirror_pair_reference_and_counts():
     assert abs(renderer.accel.stats.rays["reflection"] - tracer.rays["reflection"]) <= 2
 
 
-# --- entering and leaving come from the geometric normal ----------------------------------
+# --- entering and leaving come from the ray's medium, not the winding -------------------
 
-FLIPPED_WINDING = (
-    "issue 3 says flipped normals still work, but engine/integrate.py dielectric_rays takes "
-    "entering from si.front (d . N with N from the winding): with every triangle reversed the "
-    "slab's near face counts as leaving and its far face as entering, so Beer's law runs "
-    "between the slab and the emitter (0.6 units) instead of inside it (0.4): transmission "
-    "(0.652, 0.771, 0.874) becomes (0.548, 0.705, 0.852)")
-
-
-@pytest.mark.xfail(strict=True, reason=FLIPPED_WINDING)
 def test_flipped_winding_glass_renders_the_same():
     """What the issue calls 'flipped normals': the same slab with every triangle's winding
     reversed (what Blender's Flip Normals does to a mesh) should transmit the same."""

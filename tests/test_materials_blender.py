@@ -240,11 +240,7 @@ def export_reports(monkeypatch, lumina):
 
 @pytest.mark.parametrize("kind, ior", [
     ("principled", 0.0), ("principled", -2.0), ("glass bsdf", -1.0), ("glass bsdf", 0.0),
-    pytest.param("principled", -1.0, marks=pytest.mark.xfail(strict=True, reason=(
-        "engine/materials.py principled_parameters computes dielectric_f0(ior) = "
-        "((ior - 1) / (ior + 1))^2 before checked() sees the IOR: at IOR -1 that is a "
-        "ZeroDivisionError, so F12 fails with 'the render failed with an internal error' "
-        "and the material panel's draw raises, instead of the IOR warning"))),
+    ("principled", -1.0),
 ])
 def test_ior_at_or_below_zero_is_reported(lumina, tmp_path, capfd, export_reports, kind, ior):
     scene = fresh_scene("LUMINA", 32, 24)
@@ -311,12 +307,6 @@ def draw_panel(lumina, material):
     return layout.log
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "ui/panels.py unregister() discards 'LUMINA' from COMPAT_ENGINES of every Panel subclass "
-    "outside panels.CLASSES, Lumina's own LUMINA_PT_material and LUMINA_PT_object "
-    "(ui/object_panels.py) included; register() does not add it back, so after the add-on "
-    "is disabled and enabled (or unregister/register) both panels never show again in "
-    "that session"))
 def test_material_panel_shows_after_the_addon_is_registered_again(lumina, empty_scene):
     material = principled("Poll")
     obj = object_with(material)
@@ -406,12 +396,6 @@ def test_mirrored_glass_object_renders_like_the_original(lumina):
     np.testing.assert_allclose(original[:, :3], np.broadcast_to(expected, (192, 3)), rtol=1e-4)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 3 says flipped normals still work, but engine/integrate.py dielectric_rays takes "
-    "entering from si.front (d . N, N from the winding, which Flip Normals reverses): the "
-    "flipped slab's top face counts as leaving, its bottom face as entering, so Beer's law "
-    "runs over the 0.85 units between slab and emitter instead of the 0.3 inside: "
-    "transmission (0.673, 0.770, 0.881) becomes (0.378, 0.553, 0.811)"))
 def test_flipped_normals_glass_renders_like_the_original(lumina):
     original = slab_over_emitter(lumina)
     flipped = slab_over_emitter(lumina, flip=True)

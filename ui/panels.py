@@ -197,17 +197,22 @@ def compatible_panels():
     return panels
 
 
+# The built-in panels register() added "LUMINA" to, so unregister() takes it from those
+# alone (Lumina's own panels in other modules keep theirs).
+_ADDED_TO = []
+
+
 def register():
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     for panel in compatible_panels():
-        panel.COMPAT_ENGINES.add(ENGINE)
+        if ENGINE not in panel.COMPAT_ENGINES:
+            panel.COMPAT_ENGINES.add(ENGINE)
+            _ADDED_TO.append(panel)
 
 
 def unregister():
-    for panel in bpy.types.Panel.__subclasses__():
-        engines = getattr(panel, "COMPAT_ENGINES", None)
-        if engines is not None and panel not in CLASSES:
-            engines.discard(ENGINE)
+    while _ADDED_TO:
+        _ADDED_TO.pop().COMPAT_ENGINES.discard(ENGINE)
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)
