@@ -40,7 +40,10 @@ def export_scene(depsgraph, report=None):
     light_rows = []
     for instance in depsgraph.object_instances:
         obj = instance.object
-        if obj.original.hide_render or not instance.show_self:
+        # Instances render even where their source object is hidden (a geometry-nodes or
+        # collection source is usually hidden), as in Cycles.
+        hidden = obj.original.hide_render and not instance.is_instance
+        if hidden or not instance.show_self:
             continue
         matrix = np.array(instance.matrix_world, dtype=np.float64)
         if is_analytic_sphere(obj):

@@ -80,10 +80,12 @@ def sphere_interaction(spheres, sphere, origins, directions, t):
     d = np.einsum("nij,jn->in", inv[:, :3, :3], directions)
     p_obj = normalize(o + t * d)
     p = np.einsum("nij,jn->in", m[:, :3, :3], p_obj) + m[:, :3, 3].T
-    # Error: the unit-sphere point is exact to a few float64 ulps; the matrix product adds
-    # gamma(3) of |M| |p|; the float32 point we keep adds half an ulp (the offset's floor).
-    p_error = (gamma(4) * (np.einsum("nij,jn->in", np.abs(m[:, :3, :3]), np.abs(p_obj))
-                           + np.abs(m[:, :3, 3].T)))
+    # Error: the point is evaluated in float64 (a few float64 roundings of |M| |p_obj| + |T|)
+    # and kept in float32 (half a float32 ulp). A float32 bound here would be 10+ ulps on a
+    # ground sphere of radius 1e5 and push shadow rays past thin occluders.
+    float64_error = 8.0 * 2.0 ** -53 * (np.einsum("nij,jn->in", np.abs(m[:, :3, :3]),
+                                                  np.abs(p_obj)) + np.abs(m[:, :3, 3].T))
+    p_error = 0.5 * np.spacing(np.abs(p).astype(np.float32)) + float64_error
     n_out = normalize(np.einsum("nji,jn->in", inv[:, :3, :3], p_obj)).astype(np.float32)
     wo = (-directions).astype(np.float32)
     front = dot(n_out, wo) >= 0.0

@@ -3,9 +3,11 @@ an Embree broad phase of enclosing proxies.
 
 embreex has only triangles, so each sphere is enclosed by an icosahedron (20 triangles,
 transformed by the sphere's matrix, so it encloses the ellipsoid too) in a second Embree
-scene. A ray asks Embree for the nearest proxy face, tests that face's sphere exactly, and
-moves past the face to ask again, until the next proxy face lies beyond the nearest sphere
-hit found so far. Convex proxies that enclose their spheres mean no sphere is skipped; most
+scene. A ray asks Embree for the nearest proxy face (with no length limit: a ray that starts inside
+a proxy, such as one refracted into a glass ball resting on the ground, meets only that
+proxy's exit face, which may lie beyond the ground), tests that face's sphere exactly, and
+moves past the face to ask again, until the next proxy face lies beyond the nearest hit
+found so far. Convex proxies that enclose their spheres mean no sphere is skipped; most
 rays need one or two proxy queries, whatever the number of spheres.
 """
 
@@ -19,9 +21,9 @@ try:
 except ImportError:  # pragma: no cover - Accelerator reports it
     EmbreeScene = None
 
-# Enough proxy queries for any ray to cross a dozen overlapping proxies; a ray still
-# searching after that keeps the nearest sphere found (never seen in the tests).
-MAX_PROXY_QUERIES = 24
+# Enough proxy queries for a ray to cross 30 proxies (two faces each) without meeting their
+# spheres; a ray still searching after that keeps the nearest sphere found.
+MAX_PROXY_QUERIES = 64
 
 
 def icosahedron(inradius=1.0):
@@ -65,7 +67,7 @@ def intersect_unit_spheres(origins, directions, world_to_object, t_min, t_max):
     near, far = np.minimum(t0, t1), np.maximum(t0, t1)
     t = np.where(near > t_min, near, np.where(far > t_min, far, np.inf))
     t = np.where((discriminant >= 0.0) & (t < t_max), t, np.inf)
-    return np.nan_to_num(t, nan=np.inf)
+    return np.nan_to_num(t, nan=np.inf, posinf=np.inf)
 
 
 class SphereSet:
@@ -104,7 +106,7 @@ class SphereSet:
             if len(live) == 0:
                 break
             o, d = origins[:, live], directions[:, live]
-            reach = np.minimum(best_t[live] - start[live], 1e30)
+            reach = np.full(len(live), 1e30)
             if traced == 0 and embree_rays is not None:
                 proxy = self._query_rows(*embree_rays, reach)
             else:

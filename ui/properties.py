@@ -119,11 +119,18 @@ class LuminaObjectSettings(bpy.types.PropertyGroup):
         description="How Lumina renders this object")
 
 
+def update_render_passes(self, context):
+    """Passes changed: let Blender ask the engine again (the Render Layers node's sockets)."""
+    view_layer = getattr(context, "view_layer", None)
+    if view_layer is not None:
+        view_layer.update_render_passes()
+
+
 class LuminaViewLayerSettings(bpy.types.PropertyGroup):
     """Per-view-layer passes (view_layer.lumina), as Cycles keeps view_layer.cycles."""
 
     use_pass_samples: BoolProperty(
-        name="Samples", default=False,
+        name="Samples", default=False, update=update_render_passes,
         description="The Lumina Samples pass: how many camera samples each pixel received "
                     "(shows where adaptive anti-aliasing spent its rays)")
 
