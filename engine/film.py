@@ -26,6 +26,7 @@ class Film:
         # keep_first_pass only when anti-aliasing is adaptive).
         self.object_id = None
         self.normal = None
+        self.material = None
 
     @property
     def pixel_count(self):
@@ -49,7 +50,9 @@ class Film:
         if self.object_id is None:
             self.object_id = np.full(self.pixel_count, -1, np.int32)
             self.normal = np.zeros((3, self.pixel_count), np.float32)
+            self.material = np.full(self.pixel_count, -1, np.int32)
         self.object_id[pixels] = samples.object_id
+        self.material[pixels] = samples.material
         self.normal[:, pixels] = samples.normal
 
     def reset(self, pixels):

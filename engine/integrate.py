@@ -29,12 +29,13 @@ class CameraSamples:
     # What edge detection compares: the object hit (-1: none) and its shading normal.
     object_id: np.ndarray = None  # (N,) int32
     normal: np.ndarray = None  # (3, N) float32, zero where nothing was hit
+    material: np.ndarray = None  # (N,) int32 material of the surface hit, -1 for none
 
     def take(self, rows):
         """The samples at `rows` (a slice or an index array)."""
         return CameraSamples(self.rgb[:, rows], self.alpha[rows], self.depth[rows],
                              self.prim[rows], self.sphere[rows], self.object_id[rows],
-                             self.normal[:, rows])
+                             self.normal[:, rows], self.material[rows])
 
 
 @dataclass
@@ -72,6 +73,7 @@ def trace_camera_samples(scene, accel, px, py, plan=None):
     alpha = hit.astype(np.float32) if transparent else np.ones(n, np.float32)
     rgb = np.zeros((3, n), np.float32)
     normal = np.zeros((3, n), np.float32)
+    material = np.full(n, -1, np.int32)
     if scene.settings.output != "DEPTH":
         camera = RayBatch(origins, directions, t_max, np.ones((3, n), np.float32),
                           np.arange(n), np.full(n, -1, np.int32), np.zeros(n, bool))
@@ -79,9 +81,10 @@ def trace_camera_samples(scene, accel, px, py, plan=None):
                             primary_background=not transparent)
         if first is not None:
             normal[:, hit] = first.ns
+            material[hit] = first.material
     return CameraSamples(rgb=sanitize(rgb), alpha=alpha, depth=depth, prim=hits.prim,
                          sphere=hits.sphere, object_id=object_ids(scene, hits),
-                         normal=normal)
+                         normal=normal, material=material)
 
 
 def object_ids(scene, hits):

@@ -44,24 +44,43 @@ def jittered_positions(px0, py0, pixel_ids, n, seed):
     return px, py, strata
 
 
+# Neighbour pairs compared: right, up, and both diagonals (8-connected), so a pixel that an
+# edge crosses only at a corner is refined too.
+NEIGHBOUR_OFFSETS = ((0, 1), (1, 0), (1, 1), (1, -1))
+
+
+def pair_slices(dy, dx):
+    """Slices a, b of a (rows, columns) grid such that b is a's neighbour at (dy, dx)."""
+    def axis(d):
+        if d > 0:
+            return slice(None, -d), slice(d, None)
+        if d < 0:
+            return slice(-d, None), slice(None, d)
+        return slice(None), slice(None)
+    (ya, yb), (xa, xb) = axis(dy), axis(dx)
+    return (ya, xa), (yb, xb)
+
+
 def edge_pixels(width, height, colour, object_id, depth, normal, threshold,
-                depth_ratio=0.1, normal_cos=0.9):
+                material=None, depth_ratio=0.1, normal_cos=0.9):
     """Pixels (width x height, rows bottom to top) that lie next to an edge of the first
-    pass: a neighbour (4-connected) hit a different object, or a depth that differs by more
-    than depth_ratio of the nearer one, or a normal turned by more than acos(normal_cos), or
-    a colour differing by more than `threshold` in any channel (Mitchell, "Generating
-    antialiased images at low sampling densities", SIGGRAPH 1987, per-channel contrast).
-    Both pixels of such a pair are marked. Colours are compared after clipping to [0, 1], in
-    the linear light the film holds."""
+    pass: an 8-connected neighbour hit a different object or material, or a depth that
+    differs by more than depth_ratio of the nearer one, or a normal turned by more than
+    acos(normal_cos), or a colour differing by more than `threshold` in any channel
+    (Mitchell, "Generating antialiased images at low sampling densities", SIGGRAPH 1987,
+    per-channel contrast). Both pixels of such a pair are marked. Colours are compared
+    after clipping to [0, 1], in the linear light the film holds."""
     c = np.clip(colour, 0.0, 1.0).reshape(3, height, width)
     obj = object_id.reshape(height, width)
+    mat = material.reshape(height, width) if material is not None else None
     z = depth.reshape(height, width)
     nrm = normal.reshape(3, height, width)
     edge = np.zeros((height, width), bool)
-    for axis in (0, 1):
-        a = (slice(None), slice(None, -1)) if axis == 1 else (slice(None, -1), slice(None))
-        b = (slice(None), slice(1, None)) if axis == 1 else (slice(1, None), slice(None))
+    for dy, dx in NEIGHBOUR_OFFSETS:
+        a, b = pair_slices(dy, dx)
         differs = obj[a] != obj[b]
+        if mat is not None:
+            differs |= mat[a] != mat[b]
         near = np.minimum(z[a], z[b])
         with np.errstate(invalid="ignore"):
             differs |= np.abs(z[a] - z[b]) > depth_ratio * near

@@ -118,7 +118,8 @@ class TileRenderer:
         n x n strata make about chunk_rays rays."""
         film, settings = self.film, self.scene.settings
         edges = edge_pixels(film.width, film.height, film.mean_rgb(), film.object_id,
-                            film.depth, film.normal, settings.adaptive_threshold)
+                            film.depth, film.normal, settings.adaptive_threshold,
+                            material=film.material)
         self.refined_pixels = int(edges.sum())
         group = max(1, int(settings.chunk_rays) // (self.n * self.n))
         items = []
