@@ -38,6 +38,10 @@ class SurfaceInteraction:
     # object). Export keeps triangle winding outward for mirrored instances, so this holds
     # for negative-scale objects too.
     front: np.ndarray = None
+    # (3, N) float32: where shadow rays start from before their offset: p itself, or on a
+    # smooth triangle p lifted onto the curved surface its normals describe
+    # (terminator_safe_point).
+    p_shadow: np.ndarray = None
 
     def take(self, rows):
         """The interactions at `rows` (index array or mask)."""
@@ -64,9 +68,30 @@ def triangle_interaction(triangles, face_material, prim, u, v, directions, t):
     front = dot(ng, wo) >= 0.0
     ng *= np.where(front, np.float32(1.0), np.float32(-1.0))
     ns = shading_normals(triangles, prim, b0, u, v, ng)
+    p_shadow = terminator_safe_point(triangles, prim, p, corners, (b0, u, v), ns)
     return SurfaceInteraction(p=p, p_error=p_error, ng=ng, ns=ns, wo=wo,
                               material=face_material[prim], prim=prim,
-                              t=np.asarray(t, np.float32), front=front)
+                              t=np.asarray(t, np.float32), front=front, p_shadow=p_shadow)
+
+
+def terminator_safe_point(triangles, prim, p, corners, b, ns):
+    """Hanika, "Hacking the Shadow Terminator" (Ray Tracing Gems II, ch. 4, 2021): on a
+    smooth-shaded triangle, lift p onto the surface the vertex normals imply,
+    p' = p - sum_i b_i min(0, (p - v_i) . n_i) n_i, so shadow rays of a coarse sphere lit from
+    the side do not hit the neighbouring flat facets (the shadow-terminator artefact). Flat
+    triangles (all corner normals equal the face normal) give p' = p. Normals are taken on
+    the shading normal's side, so a surface seen from behind is lifted towards the viewer.
+    """
+    if triangles.corner_normals is None:
+        return p
+    n = triangles.corner_normals[:, prim]
+    lifted = p.copy()
+    for i in range(3):
+        ni = n[3 * i:3 * i + 3]
+        ni = ni * np.where(dot(ni, ns) < 0.0, np.float32(-1.0), np.float32(1.0))
+        height = np.minimum(dot(p - corners[3 * i:3 * i + 3], ni), np.float32(0.0))
+        lifted -= b[i] * height * ni
+    return lifted
 
 
 def sphere_interaction(spheres, sphere, origins, directions, t):
@@ -90,10 +115,11 @@ def sphere_interaction(spheres, sphere, origins, directions, t):
     wo = (-directions).astype(np.float32)
     front = dot(n_out, wo) >= 0.0
     ng = n_out * np.where(front, np.float32(1.0), np.float32(-1.0))
-    return SurfaceInteraction(p=p.astype(np.float32), p_error=p_error.astype(np.float32),
+    p = p.astype(np.float32)
+    return SurfaceInteraction(p=p, p_error=p_error.astype(np.float32),
                               ng=ng, ns=ng.copy(), wo=wo,
                               material=spheres.material[sphere], prim=-1 - sphere,
-                              t=np.asarray(t, np.float32), front=front)
+                              t=np.asarray(t, np.float32), front=front, p_shadow=p)
 
 
 def surface_interaction(scene, accel, hits, rows, origins, directions):

@@ -124,7 +124,7 @@ def spawn_shadow_origins(si):
     """One origin per interaction, offset to the side of ng that the viewer (and every
     light that can light the point) is on; shared by the shadow rays of all lights. Returned
     as (N, 3) rows, the layout Embree reads."""
-    return np.ascontiguousarray(offset_ray_origin(si.p, si.p_error, si.ng, si.ng).T)
+    return np.ascontiguousarray(offset_ray_origin(si.p_shadow, si.p_error, si.ng, si.ng).T)
 
 
 def shadow_ray_t_max(dist):
