@@ -168,8 +168,10 @@ def direct_lighting(scene, accel, si, plan):
     for index in plan.lights:
         colour = lights.intensity[index][:, None]
         to_light, dist, scale = sample_light(lights, index, si.p)
-        # Only lights in front of the geometric surface, with light to give, get a ray.
-        lit = (dot(si.ng, to_light) > 0.0) & (scale > 0.0)
+        # Only lights in front of the shading normal, with light to give, get a ray. (On a
+        # smooth mesh a light may be behind a facet's plane yet in front of its shading
+        # normal: the lifted shadow origin decides whether it is seen.)
+        lit = (dot(si.ns, to_light) > 0.0) & (scale > 0.0)
         if origins is not None:
             lit = trace_shadow_rays(accel, origins, to_light, dist, lit)
         weight = np.maximum(dot(si.ns, to_light), np.float32(0.0)) * scale * lit
