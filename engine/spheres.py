@@ -130,22 +130,27 @@ class SphereSet:
 
     def any_hit(self, origins, directions, t_max):
         """True where a sphere lies along the rays ((N, 3) float32 rows, Embree's layout)
-        within t_max: rays that cross no proxy (most shadow rays) cost one Embree occlusion
-        query; the others are searched exactly, in float64."""
+        within t_max. One unbounded proxy query per ray: its first proxy face's sphere is
+        tested exactly (that covers a ray that starts inside a proxy whose exit face lies
+        beyond the light); only rays that cross a proxy face before t_max search on."""
         n = len(origins)
-        reach = np.minimum(np.asarray(t_max, np.float64), 1e30).astype(np.float32)
-        if self.recorded is not None:
-            self.recorded.append(("OCCLUDED", origins, directions, reach.copy(), self._scene))
-        candidates = np.flatnonzero(
-            self._scene.run(origins, directions, dists=reach, query="OCCLUDED") >= 0)
+        t_max = np.asarray(t_max, np.float64)
+        prim, t_face = self._query_rows(origins, directions, np.full(n, 1e30))
         blocked = np.zeros(n, bool)
         traced = n
-        if len(candidates):
-            _, sphere, more = self.nearest_hits(
-                origins[candidates].T.astype(np.float64),
-                directions[candidates].T.astype(np.float64),
-                np.asarray(t_max, np.float64)[candidates])
-            blocked[candidates[sphere >= 0]] = True
+        rows = np.flatnonzero(prim >= 0)
+        if len(rows) == 0:
+            return blocked, traced
+        o64 = origins[rows].T.astype(np.float64)
+        d64 = directions[rows].T.astype(np.float64)
+        t = intersect_unit_spheres(o64, d64, self.world_to_object[prim[rows] // 20], 0.0,
+                                   t_max[rows])
+        blocked[rows] = t < t_max[rows]
+        further = ~blocked[rows] & (t_face[rows] < t_max[rows])
+        if further.any():
+            keep = rows[further]
+            _, sphere, more = self.nearest_hits(o64[:, further], d64[:, further], t_max[keep])
+            blocked[keep[sphere >= 0]] = True
             traced += more
         return blocked, traced
 
