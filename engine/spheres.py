@@ -21,11 +21,6 @@ try:
 except ImportError:  # pragma: no cover - Accelerator reports it
     EmbreeScene = None
 
-# Enough proxy queries for a ray to cross 30 proxies (two faces each) without meeting their
-# spheres; a ray still searching after that keeps the nearest sphere found.
-MAX_PROXY_QUERIES = 64
-
-
 def icosahedron(inradius=1.0):
     """Vertices (12, 3) and faces (20, 3) of an icosahedron whose faces are `inradius` from
     its centre, so it encloses the sphere of that radius."""
@@ -85,6 +80,9 @@ class SphereSet:
         world = inflate_for_float32(world, m[:, :3, 3])
         n = len(spheres)
         self.isolated = isolated_proxies(world)
+        self.centre, self.radius = proxy_bounds(world)
+        # A convex proxy meets a line in at most two faces: 2 S + 2 queries always finish.
+        self.max_queries = 2 * n + 2
         all_faces = (faces[None] + 12 * np.arange(n)[:, None, None]).reshape(-1, 3)
         self._scene = EmbreeScene(robust=True)
         self._mesh = TriangleMesh(self._scene, world.reshape(-1, 3).astype(np.float32),
@@ -102,7 +100,8 @@ class SphereSet:
         start = np.zeros(n)
         live = np.arange(n)
         traced = 0
-        for _ in range(MAX_PROXY_QUERIES):
+        self._test_containing(origins, directions, best_t, best)
+        for _ in range(self.max_queries):
             if len(live) == 0:
                 break
             o, d = origins[:, live], directions[:, live]
@@ -128,6 +127,20 @@ class SphereSet:
             live = live[~settled & (start[live] < best_t[live])]
         return np.where(best >= 0, best_t, np.asarray(t_max, np.float64)), best, traced
 
+    def _test_containing(self, origins, directions, best_t, best):
+        """Spheres whose proxy holds a ray's origin, tested before the walk: the walk meets
+        such a proxy only at its exit face, which may lie past a nearer hit."""
+        rays, spheres = containing_candidates(self.centre, self.radius, origins)
+        if len(rays) == 0:
+            return
+        t = intersect_unit_spheres(origins[:, rays], directions[:, rays],
+                                   self.world_to_object[spheres], 0.0, best_t[rays])
+        nearest = best_t.copy()
+        np.minimum.at(nearest, rays, t)  # a ray may sit inside several proxies
+        won = (t == nearest[rays]) & (t < best_t[rays])
+        best[rays[won]] = spheres[won]
+        best_t[:] = nearest
+
     def any_hit(self, origins, directions, t_max):
         """True where a sphere lies along the rays ((N, 3) float32 rows, Embree's layout)
         within t_max. One unbounded proxy query per ray: its first proxy face's sphere is
@@ -146,6 +159,10 @@ class SphereSet:
         t = intersect_unit_spheres(o64, d64, self.world_to_object[prim[rows] // 20], 0.0,
                                    t_max[rows])
         blocked[rows] = t < t_max[rows]
+        inside_t, inside = t_max.copy(), np.full(n, -1, np.int32)
+        self._test_containing(origins.T.astype(np.float64), directions.T.astype(np.float64),
+                              inside_t, inside)
+        blocked |= inside >= 0
         further = ~blocked[rows] & (t_face[rows] < t_max[rows])
         if further.any():
             keep = rows[further]
@@ -166,25 +183,45 @@ class SphereSet:
         return out["primID"], out["tfar"].astype(np.float64)
 
 
-def isolated_proxies(world, max_pairs=4e8):
-    """Per sphere: True when its proxy's bounding sphere overlaps no other one's (tested in
-    chunks, all pairs, up to max_pairs; beyond that every sphere counts as overlapping)."""
-    n = len(world)
+def proxy_bounds(world):
+    """Bounding sphere (centre (S, 3), radius (S,)) of each proxy's vertices."""
     centre = world.mean(axis=1)
-    radius = np.linalg.norm(world - centre[:, None], axis=2).max(axis=1)
+    return centre, np.linalg.norm(world - centre[:, None], axis=2).max(axis=1)
+
+
+def isolated_proxies(world):
+    """Per sphere: True when its proxy's bounding sphere overlaps no other one's. Sort and
+    sweep along x: only pairs whose x intervals overlap are compared (10 000 spheres in
+    about 0.1 s, where all pairs took 6 s and 1.5 GB)."""
+    n = len(world)
+    centre, radius = proxy_bounds(world)
     isolated = np.ones(n, bool)
-    if n < 2:
-        return isolated
-    if float(n) * n > max_pairs:
-        return np.zeros(n, bool)
-    chunk = max(1, int(2e7 // n))
-    for start in range(0, n, chunk):
-        c = centre[start:start + chunk]
-        gap = np.linalg.norm(c[:, None, :] - centre[None], axis=2)
-        overlap = gap < radius[start:start + chunk, None] + radius[None]
-        overlap[np.arange(len(c)), np.arange(start, start + len(c))] = False
-        isolated[start:start + chunk] = ~overlap.any(axis=1)
+    order = np.argsort(centre[:, 0] - radius)
+    c, r = centre[order], radius[order]
+    low, high = c[:, 0] - r, c[:, 0] + r
+    # Sorted by low x, the candidates of i are i+1 .. reach[i]-1 (their low x is below i's
+    # high x): compare pairs (i, i + k) for every k up to the longest such run.
+    reach = np.searchsorted(low, high, side="left")
+    overlaps = np.zeros(n, bool)
+    for k in range(1, int((reach - np.arange(n)).max(initial=1))):
+        i = np.flatnonzero(np.arange(n) + k < reach)
+        j = i + k
+        touch = np.linalg.norm(c[i] - c[j], axis=1) < r[i] + r[j]
+        overlaps[i[touch]] = True
+        overlaps[j[touch]] = True
+    isolated[order] = ~overlaps
     return isolated
+
+
+def containing_candidates(centre, radius, origins, limit=256):
+    """(ray, sphere) pairs where a ray's origin lies inside a proxy's bounding sphere, for
+    the `limit` largest proxies (brute force; a ray starting inside a small proxy is one
+    leaving that small sphere, which the walk handles)."""
+    largest = np.argsort(-radius)[:limit]
+    gap = origins.T[:, None, :] - centre[None, largest]
+    inside = (gap * gap).sum(axis=2) <= radius[largest] ** 2
+    rays, which = np.nonzero(inside)
+    return rays, largest[which]
 
 
 def step_past(origins, t_face):

@@ -22,16 +22,10 @@ from engine.scene import (LIGHT_POINT, LIGHT_SUN, Camera, Lights, Materials, Sce
                           Settings, Spheres)
 from engine.tiles import render_scene
 
-# Engine bugs these tests found that are still open (measured; strict xfails). Fixed ones
-# (c098b71: an infinite t_max no longer 'hits' every proxy's sphere, rays starting inside
-# a proxy find its sphere, the float64 error bound of sphere hits) are plain tests now.
-QUERY_CAP_BUG = (
-    "engine/spheres.py MAX_PROXY_QUERIES (64): a ray that crosses more than 32 proxies (two "
-    "faces each) without hitting their spheres stops looking and misses the sphere behind "
-    "them (holes in long rows of spheres seen edge-on, shadows that leak). Fix: no fixed cap; "
-    "loop until no ray is live (every query moves strictly forward, so it ends), or cap at "
-    "the number of proxy faces.")
-QUERY_CAP_XFAIL = pytest.mark.xfail(strict=True, reason=QUERY_CAP_BUG)
+# Engine bugs these tests found that are still open are strict xfails (measured). Fixed ones
+# (an infinite t_max no longer 'hits' every proxy's sphere, rays starting inside a proxy find
+# its sphere, the float64 error bound of sphere hits, no cap on proxy queries, spheres whose
+# proxy holds the origin tested first) are plain tests now.
 
 
 # --- building scenes ------------------------------------------------------------------------
@@ -1049,23 +1043,6 @@ def brute_force_nearest(matrices, origins, directions):
     return exact.min(axis=0), exact.argmin(axis=0)
 
 
-ORIGIN_IN_PROXY_BUG = (
-    "engine/spheres.py SphereSet.nearest_hits still tests a proxy that contains the ray's "
-    "origin only when the walk reaches its exit face, and the walk stops one face past "
-    "the best hit: when other proxies' faces come first, that exit face is never reached "
-    "(measured: 168 of 20 000 rays get a farther sphere than the nearest, e.g. a ray "
-    "starting inside one proxy only, 0.02 from its sphere, returns another sphere at "
-    "0.41); any_hit tests the sphere of the first proxy face only, so when that face is "
-    "another proxy's, a sphere whose proxy holds both ends of a shadow ray does not "
-    "block it (4 of 20 000 shadow rays leak). Fix: test the spheres whose proxies contain "
-    "each origin before the walk (seed best_t; a conservative test is |M^-1 (o - c)| <= "
-    "1.26, the proxy's circumradius, with candidates from a grid of proxy bounds), in "
-    "any_hit too; or start the walk a proxy diameter behind the origin (the exact test "
-    "keeps t_min = 0) and test very large spheres directly. A brute-force prototype of "
-    "the first passes both tests and the rest of this file.")
-
-
-@pytest.mark.xfail(strict=True, reason=ORIGIN_IN_PROXY_BUG)
 def test_nearest_sphere_in_a_cluttered_scene_equals_brute_force():
     """intersect() agrees with every ray tested against every sphere in float64."""
     matrices, accel, origins, directions, t_max = cluttered_scene()
@@ -1078,7 +1055,6 @@ def test_nearest_sphere_in_a_cluttered_scene_equals_brute_force():
     np.testing.assert_allclose(hits.t[seen], nearest_t[seen], rtol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason=ORIGIN_IN_PROXY_BUG)
 def test_occlusion_in_a_cluttered_scene_equals_brute_force():
     """occluded() of the same rays rounded to float32 (as shadow rays are) agrees with
     the brute-force nearest hit against t_max, wherever the two are not within 1e-6."""
@@ -1093,7 +1069,6 @@ def test_occlusion_in_a_cluttered_scene_equals_brute_force():
     assert not wrong.any(), f"{int(wrong.sum())} of {len(wrong)} shadow rays"
 
 
-@QUERY_CAP_XFAIL
 def test_a_ray_past_many_proxies_still_finds_the_sphere_behind():
     """A ray grazing a row of 150 unit spheres (1e-4 outside each, so through every proxy)
     and then meeting a sphere head-on: it hits that sphere, and a shadow ray is blocked."""
