@@ -5,9 +5,36 @@ indexing (or a slice, for a whole band) accumulates without np.add.at. Colours a
 in linear light; Blender's view transform runs afterwards, on the RenderResult.
 """
 
+import os
+
 import numpy as np
 
 from .depth import BACKGROUND_DEPTH
+
+
+# Bytes per pixel of the film: colour sums, alpha, count, depth (16 + 12), the adaptive first
+# pass (object, material, normal: 20), and the float32 RGBA Blender's result keeps (16).
+BYTES_PER_PIXEL = 64
+
+
+def physical_memory():
+    """Bytes of RAM on this machine, or None where the OS does not say."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def check_film_fits(width, height, memory=None):
+    """Raise MemoryError with what to change when the film alone would take more than half
+    of the machine's memory, before anything is allocated."""
+    memory = physical_memory() if memory is None else memory
+    need = int(width) * int(height) * BYTES_PER_PIXEL
+    if memory and need > memory // 2:
+        raise MemoryError(
+            f"a {width} x {height} render needs about {need / 2**30:.1f} GiB for its film, "
+            f"more than half of this machine's {memory / 2**30:.1f} GiB; lower the "
+            "resolution (or its percentage) or render a region")
 
 
 class Film:
@@ -17,6 +44,7 @@ class Film:
         self.region = tuple(int(c) for c in region)
         x0, y0, x1, y1 = self.region
         self.width, self.height = x1 - x0, y1 - y0
+        check_film_fits(self.width, self.height)
         n = self.width * self.height
         self.rgb_sum = np.zeros((3, n), np.float32)
         self.alpha_sum = np.zeros(n, np.float32)

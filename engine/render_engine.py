@@ -81,7 +81,7 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
         self.update_stats("", "Lumina | Building BVH")
         try:
             renderer = TileRenderer(data)
-        except RuntimeError as error:
+        except (RuntimeError, MemoryError) as error:
             self.report({"ERROR"}, f"Lumina: {error}")
             return
         self._trace(depsgraph, renderer, report, encoder)

@@ -17,7 +17,7 @@ import numpy as np
 
 from .accel import Accelerator
 from .camera import tile_pixel_centres
-from .film import Film
+from .film import Film, check_film_fits
 from .integrate import trace_camera_samples
 from .sampling import edge_pixels, jittered_positions
 from .shading import ShadingPlan
@@ -65,6 +65,7 @@ class TileRenderer:
 
     def __init__(self, scene, record_rays=False):
         self.scene = scene
+        check_film_fits(*scene.camera.region_size)  # before the BVH is built
         start = time.perf_counter()
         self.accel = Accelerator(scene, record_rays=record_rays)
         self.build_seconds = time.perf_counter() - start
