@@ -569,3 +569,55 @@ def test_case12_fronto_parallel_plane_depth_map(encoding):
     assert np.abs(depth - z).max() <= 4 * np.spacing(np.float32(z))
     assert (levels == expected_level).all()
     assert err <= bound
+
+
+# --- found by the fuzz test -----------------------------------------------------------------
+
+INFINITE_MISS_NAN_BUG = (
+    "Found by tests/test_fuzz.py (RuntimeWarning at engine/optics.py:64, 'invalid value "
+    "encountered in multiply'): a ray inside clear glass (absorption 0) that misses "
+    "everything in a scene whose misses carry t = inf (no triangles: Accelerator."
+    "_intersect_triangles returns t_max = inf, and the sphere path keeps it) gets "
+    "beer_transmittance(0, inf) = exp(-0 * inf) = NaN as its weight; sanitize() then "
+    "blackens the whole camera sample instead of showing the world. (With triangles, "
+    "Embree's miss t is 1e30, which gives exp(0) = 1, so the open cup below is fine.) Fix "
+    "(engine/optics.py beer_transmittance): `return np.exp(-np.where(sigma > 0.0, sigma * "
+    "distance, 0.0))`.")
+
+
+@pytest.mark.xfail(strict=True, reason=INFINITE_MISS_NAN_BUG)
+def test_clear_medium_ray_that_misses_in_a_sphere_only_scene_keeps_its_weight():
+    from engine.integrate import attenuate_inside_media
+    mats = Materials.from_list([dict(name="glass", ior=1.5, **GLASS)])
+    camera = perspective_camera((0.0, -5.0, 0.0), (0.0, 0.0, 0.0), size=(4, 4))
+    scene = SceneData(vertices=np.zeros((0, 3)), faces=np.zeros((0, 3)),
+                      face_material=np.zeros(0), materials=mats, lights=Lights.empty(),
+                      camera=camera, spheres=Spheres.from_list([dict(centre=(0, 0, 0))]))
+    accel, plan = Accelerator(scene), ShadingPlan(scene)
+    o = np.array([[5.0], [5.0], [5.0]], np.float32)  # inside the glass medium, far away
+    d = np.array([[0.0], [0.0], [1.0]], np.float32)
+    batch = RayBatch(o, d, np.full(1, np.inf, np.float32), np.ones((3, 1), np.float32),
+                     np.arange(1), np.zeros(1, np.int32), np.zeros(1, bool))
+    hits = accel.intersect(batch.origins, batch.directions, batch.t_max)
+    assert not hits.hit.any()
+    with np.errstate(invalid="ignore"):
+        attenuate_inside_media(plan, batch, hits)
+    record("sphere-only miss in a clear medium", "weight (expected 1)",
+           f"{batch.weight[0, 0]}", "1")
+    assert batch.weight[0, 0] == 1.0
+
+
+def test_open_glass_cup_shows_the_world_through_its_hole():
+    """A lossless glass box without its bottom face, seen from straight above in a white
+    world with no lights: R + T = 1 at each face and misses return the world, so every
+    pixel is 1 (the issue's non-closed glass mesh, pure tracer)."""
+    mats = Materials.from_list([dict(name="glass", ior=1.5, **GLASS)])
+    v, f = box((0.0, 0.0, 0.5), (1.0, 1.0, 1.0))
+    mesh = MeshBuilder().add((v, np.asarray(f)[2:]), 0)  # faces 0, 1 are the bottom
+    camera = perspective_camera((0.0, 0.0, 4.0), (0.0, 0.0, 0.0), up=(0, 1, 0),
+                                lens=80.0, size=(16, 12))
+    scene = mesh.scene(mats, Lights.empty(), camera, world=(1.0, 1.0, 1.0),
+                       settings=Settings(fresnel="EXACT"))
+    rgb = image(render_scene(scene))[..., :3]
+    record("open glass cup", "max |pixel - 1|", f"{np.abs(rgb - 1.0).max():.2e}", "1e-4")
+    assert np.abs(rgb - 1.0).max() <= 1e-4
