@@ -62,8 +62,19 @@ def export_scene(depsgraph, report=None):
         world_color=export_world(scene.world, report), corner_normals=corner_normals,
         face_object=face_object, object_names=geometry.object_names,
         settings=export_settings(scene), spheres=geometry.spheres())
+    warn_if_nothing_to_see(data, report)
     report.seconds = time.perf_counter() - start
     return data
+
+
+def warn_if_nothing_to_see(data, report):
+    """Scenes that render only the world, or only black, say so."""
+    if not len(data.faces) and not len(data.spheres):
+        report.warn("the scene has no geometry Lumina renders: only the world is visible")
+    elif (not len(data.lights) and not data.world_color.any()
+          and not data.materials.emission.any()):
+        report.warn("the scene has no lights, no emission and a black world: the image is "
+                    "black; add a light or give the world a colour")
 
 
 def export_settings(scene):

@@ -60,6 +60,9 @@ def fresnel_dielectric(cos_i, cos_t, eta_i, eta_t, tir):
 def beer_transmittance(sigma, distance):
     """Beer-Lambert law T = exp(-sigma s) per channel; sigma (3, N) per unit length, s (N,).
     With sigma = -ln(absorption_color) / absorption_distance this is the issue's
-    I(s) = I(0) absorption_color^(s / absorption_distance)."""
-    return np.exp(-sigma * distance)
+    I(s) = I(0) absorption_color^(s / absorption_distance). A clear medium (sigma 0) passes
+    everything even over an infinite distance (a ray that leaves through a hole)."""
+    with np.errstate(invalid="ignore"):
+        optical_depth = sigma * distance
+    return np.exp(-np.nan_to_num(optical_depth, nan=0.0))
 

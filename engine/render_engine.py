@@ -118,6 +118,10 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
                                   f"{len(renderer.tiles)} | {rays / 1e6:.2f} M rays")
 
         renderer.run(on_tile=write_tile, should_stop=self.test_break)
+        if not renderer.done:
+            # Stopped before any band finished: hand Blender an (empty) frame anyway; a
+            # render result without pixels crashes its still writer.
+            self.end_result(self.begin_result(0, 0, film.width, film.height, layer=layer))
         if encoder is not None and encoder.auto:
             # The automatic range is the whole frame's, known only now: bands shown so far
             # used the range of the bands before them; write every finished band again.

@@ -89,14 +89,8 @@ def test_empty_scene_renders_the_world(tmp_path, capfd):
     print(f"\nBAD INPUT | empty scene | {lines}")
 
 
-EMPTY_SCENE_WARNING_BUG = (
-    "An empty scene (a camera, nothing else) renders the world colour without a word "
-    "(measured: no 'Lumina:' report). Fix: engine/export.py export_scene, after building "
-    "`data`: `if not len(data.faces) and not len(data.spheres): report.warn('the scene has "
-    "no geometry Lumina renders: only the world is visible')`.")
 
 
-@pytest.mark.xfail(strict=True, reason=EMPTY_SCENE_WARNING_BUG)
 def test_empty_scene_says_so(tmp_path, capfd):
     scene = fresh_scene("LUMINA", 32, 24, world=(0.2, 0.3, 0.4))
     camera_above()
@@ -118,16 +112,8 @@ def test_no_camera_is_a_clear_error_and_blender_goes_on(tmp_path):
     check(image, (24, 32, 4))
 
 
-NO_LIGHT_WARNING_BUG = (
-    "A scene with geometry but no lights and a black world renders black without a word "
-    "(measured: no 'Lumina:' report at all). Fix: engine/export.py export_scene, after "
-    "building `data`: `if not len(data.lights) and not data.world_color.any() and not "
-    "data.materials.emission.any(): report.warn('the scene has no lights, no emission and "
-    "a black world: the image is black; add a light or a world colour')` (render_engine "
-    "already reports every export warning).")
 
 
-@pytest.mark.xfail(strict=True, reason=NO_LIGHT_WARNING_BUG)
 def test_no_lights_and_a_black_world_warns(tmp_path, capfd):
     scene = fresh_scene("LUMINA", 32, 24, world=(0.0, 0.0, 0.0))
     plane("Ground", 10.0, grey())
@@ -376,15 +362,6 @@ def escape_at(lumina, monkeypatch, stage):
     return seen
 
 
-ESC_BEFORE_FIRST_BAND_BUG = (
-    "Esc seen before the first band (pressed during export or the BVH build) crashes "
-    "Blender: no begin_result/end_result ever happens, and bpy.ops.render.render("
-    "write_still=True) then segfaults writing a render result without pixels (measured: "
-    "SIGSEGV; with write_still=False the Render Result is 0 x 0). Fix (engine/"
-    "render_engine.py, _trace, right after renderer.run(...)): `if not renderer.done: "
-    "result = self.begin_result(0, 0, film.width, film.height, layer=layer); "
-    "self.end_result(result)` (an empty frame; checked by monkeypatching: the write "
-    "succeeds). Run in a subprocess here so the crash cannot take pytest down.")
 
 ESC_SCRIPT = """
 import sys
@@ -406,7 +383,6 @@ print("ESC OK", image.shape)
 """
 
 
-@pytest.mark.xfail(strict=True, reason=ESC_BEFORE_FIRST_BAND_BUG)
 @pytest.mark.parametrize("stage", ["export", "bvh"])
 def test_escape_before_the_first_band(tmp_path, stage):
     import subprocess

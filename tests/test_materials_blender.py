@@ -28,6 +28,11 @@ def lumina():
     ensure_lumina()
 
 
+def material_warnings(report):
+    """Export warnings about materials (these scenes have no lights on purpose)."""
+    return [w for w in report.warnings if "black world" not in w]
+
+
 def record(case, metric, value, threshold):
     print(f"MATERIALS | {case} | {metric} | {value:.6g} | {threshold}")
 
@@ -99,7 +104,7 @@ def test_principled_metallic_gives_the_mirror_colour(lumina, empty_scene):
     np.testing.assert_allclose(data.materials.diffuse[m], np.multiply(base, 1 - metallic),
                                rtol=1e-6)
     assert data.materials.transmission[m] == 0.0
-    assert not report.warnings
+    assert not material_warnings(report)
 
 
 @pytest.mark.parametrize("weight, glass", [(1.0, True), (0.51, True), (0.5, False),
@@ -128,7 +133,7 @@ def test_glass_bsdf_is_a_dielectric_with_its_ior(lumina, empty_scene):
     assert data.materials.transmission[m] == 1.0
     assert data.materials.ior[m] == pytest.approx(1.62, rel=1e-6)
     np.testing.assert_array_equal(data.materials.diffuse[m], 0.0)
-    assert not report.warnings
+    assert not material_warnings(report)
 
 
 @pytest.mark.parametrize("surface", ["principled", "glass bsdf"])
@@ -185,7 +190,7 @@ def test_custom_source_overrides_the_nodes(lumina, empty_scene):
     assert mats.transmission[m] == 1.0 and mats.ior[m] == pytest.approx(1.33)
     np.testing.assert_allclose(mats.absorption[m],
                                -np.log(CUSTOM["absorption_color"]) / 2.0, rtol=1e-5)
-    assert not report.warnings
+    assert not material_warnings(report)
 
 
 def test_switching_source_takes_effect_on_the_next_render(lumina, tmp_path):

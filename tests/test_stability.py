@@ -573,19 +573,8 @@ def test_case12_fronto_parallel_plane_depth_map(encoding):
 
 # --- found by the fuzz test -----------------------------------------------------------------
 
-INFINITE_MISS_NAN_BUG = (
-    "Found by tests/test_fuzz.py (RuntimeWarning at engine/optics.py:64, 'invalid value "
-    "encountered in multiply'): a ray inside clear glass (absorption 0) that misses "
-    "everything in a scene whose misses carry t = inf (no triangles: Accelerator."
-    "_intersect_triangles returns t_max = inf, and the sphere path keeps it) gets "
-    "beer_transmittance(0, inf) = exp(-0 * inf) = NaN as its weight; sanitize() then "
-    "blackens the whole camera sample instead of showing the world. (With triangles, "
-    "Embree's miss t is 1e30, which gives exp(0) = 1, so the open cup below is fine.) Fix "
-    "(engine/optics.py beer_transmittance): `return np.exp(-np.where(sigma > 0.0, sigma * "
-    "distance, 0.0))`.")
 
 
-@pytest.mark.xfail(strict=True, reason=INFINITE_MISS_NAN_BUG)
 def test_clear_medium_ray_that_misses_in_a_sphere_only_scene_keeps_its_weight():
     from engine.integrate import attenuate_inside_media
     mats = Materials.from_list([dict(name="glass", ior=1.5, **GLASS)])
