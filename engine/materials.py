@@ -134,6 +134,10 @@ def custom_parameters(settings):
         value = getattr(settings, prop)
         params[key] = rgb(value) if hasattr(value, "__len__") else value
     params["transmission"] = bool(params["transmission"])
+    if params["transmission"]:
+        # Glass has no diffuse term in Lumina's model (as with Principled transmission):
+        # ticking Glass makes the material glass, whatever Diffuse was left at.
+        params["diffuse"] = (0.0, 0.0, 0.0)
     return params
 
 

@@ -251,21 +251,13 @@ def test_ior_at_its_minimum(tmp_path, capfd):
     assert lines == []
 
 
-OPAQUE_MEDIUM_BUG = (
-    "Absorption colour 0 (sigma = -ln(1e-30) = 69.1 per unit, exported correctly) still "
-    "shows 0.855 of the white world at the centre of a unit glass cube (measured), where "
-    "only the Fresnel reflection, R = 0.04..0.1, should remain. Root cause not yet "
-    "isolated: the cube's bottom face is coplanar with the ground it rests on, so the "
-    "refracted ray's next hit (cube bottom or ground, engine/accel.py) and the medium it "
-    "carries (engine/integrate.py dielectric_rays / attenuate_inside_media) are the first "
-    "suspects; reproduce with tests/test_bad_input.py::"
-    "test_absorption_colour_zero_is_an_opaque_medium.")
 
 
-@pytest.mark.xfail(strict=True, reason=OPAQUE_MEDIUM_BUG)
 def test_absorption_colour_zero_is_an_opaque_medium(tmp_path, capfd):
     """Nothing gets through: the cube shows only its Fresnel reflection of the (uniform)
-    world, R ~ 0.04..0.1 of it, never NaN from log(0)."""
+    world, R ~ 0.04..0.1 of it, never NaN from log(0). (This caught CUSTOM glass keeping
+    its default 0.8 diffuse colour: 0.855 of the world showed; glass has no diffuse term
+    now.)"""
     scene = glass_scene(lambda: custom_material("Ink", transmission=True, ior=1.5,
                                                 absorption_color=(0.0, 0.0, 0.0)),
                         world=(1.0, 1.0, 1.0))

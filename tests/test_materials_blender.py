@@ -182,7 +182,8 @@ def test_custom_source_overrides_the_nodes(lumina, empty_scene):
     data, report = export(lumina)
     m = material_row(data, "Custom")
     mats = data.materials
-    np.testing.assert_allclose(mats.diffuse[m], CUSTOM["diffuse_color"], rtol=1e-6)
+    # CUSTOM ticks Glass here, and glass has no diffuse term: Diffuse is ignored.
+    np.testing.assert_allclose(mats.diffuse[m], 0.0)
     np.testing.assert_allclose(mats.specular[m], CUSTOM["specular_color"], rtol=1e-6)
     assert mats.shininess[m] == pytest.approx(77.0)
     assert mats.ambient[m] == pytest.approx(0.25)

@@ -35,7 +35,10 @@ class LUMINA_PT_material(bpy.types.Panel):
 
 
 def draw_custom(layout, settings):
-    for name in ("diffuse_color", "specular_color", "shininess", "ambient", "mirror_color"):
+    diffuse = layout.column()
+    diffuse.active = not settings.transmission  # glass has no diffuse term
+    diffuse.prop(settings, "diffuse_color")
+    for name in ("specular_color", "shininess", "ambient", "mirror_color"):
         layout.prop(settings, name)
     layout.prop(settings, "transmission")
     glass = layout.column()
