@@ -136,11 +136,34 @@ class Accelerator:
         if self.recorded is not None:
             self.recorded.append(("INTERSECT", o, d, dists.copy()))
         start = time.perf_counter()
+        limit = dists.copy()
         out = self._scene.run(o, d, dists=dists, output=1)
+        self._retry_vertex_misses(o, d, limit, out)
         seconds = time.perf_counter() - start
         for name, count in (kind.items() if isinstance(kind, dict) else [(kind, n)]):
             self.stats.add(name, count, seconds * count / n)
         return Hits(t=out["tfar"], prim=out["primID"], u=out["u"], v=out["v"]), (o, d)
+
+    # A relative nudge of a few float32 ulps, different per axis.
+    VERTEX_NUDGE = np.array([1.0 + 2.0 ** -20, 1.0 - 2.0 ** -20, 1.0 + 2.0 ** -20])
+
+    def _retry_vertex_misses(self, o, d, limit, out):
+        """Embree's robust mode is watertight across edges but not exactly at vertices: a
+        float32 ray aimed at a shared vertex can slip between its triangles (measured: 4 of
+        2562 vertices of a closed icosphere seen from inside). Rays that missed are traced
+        once more with the direction nudged by a few ulps; a hit there is kept. True misses
+        (the sky) pay one more cheap query."""
+        miss = np.flatnonzero(out["primID"] < 0)
+        if len(miss) == 0:
+            return
+        nudged = d[miss].astype(np.float64) * self.VERTEX_NUDGE
+        nudged /= np.linalg.norm(nudged, axis=1, keepdims=True)
+        again = self._scene.run(np.ascontiguousarray(o[miss]), nudged.astype(np.float32),
+                                dists=limit[miss].copy(), output=1)
+        found = again["primID"] >= 0
+        rows = miss[found]
+        for key in ("primID", "geomID", "tfar", "u", "v"):
+            out[key][rows] = again[key][found]
 
     def occluded(self, origins, directions, t_max, kind="shadow", live=None):
         """True where anything lies along the ray within t_max. Origins and directions are

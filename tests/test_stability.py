@@ -267,21 +267,11 @@ def rays_towards(origin, targets):
         d / np.linalg.norm(d, axis=0)
 
 
-VERTEX_MISS_BUG = (
-    "Embree's robust mode is watertight across edges but not at vertices: from the eye "
-    "(0.13, -0.07, 0.21) the float32 rays aimed exactly at 4 of the 2562 vertices (all of "
-    "valence 6) miss every triangle (0.156 %, the target is <= 0.05 %) and the world shows "
-    "through; a 1e-7 nudge of the direction hits. Fix (engine/accel.py, "
-    "Accelerator._intersect_triangles, after `out = self._scene.run(...)`): re-run the rows "
-    "with out['primID'] < 0 once with the direction nudged by a few float32 ulps (e.g. "
-    "d * (1 + 2**-20 * (1, -1, 1)), renormalised) and take a hit found there when its "
-    "tfar < dists; true misses (the sky) cost one extra cheap query.")
 
 
 @pytest.mark.parametrize("eye", [
     (0.0, 0.0, 0.0),
-    pytest.param((0.13, -0.07, 0.21), marks=pytest.mark.xfail(strict=True,
-                                                              reason=VERTEX_MISS_BUG))])
+    (0.13, -0.07, 0.21)])
 def test_case05_inside_a_closed_icosphere_the_world_is_never_seen(icosphere_5120, eye):
     """Rays from inside at every vertex (2562), at every shared edge (7680 edges, 5 points
     each), and a 160 x 120 render from inside: a miss would show the bright world.
