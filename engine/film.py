@@ -74,11 +74,14 @@ class Film:
         return (index % self.width + x0).astype(np.float64), \
             (index // self.width + y0).astype(np.float64)
 
+    def allocate_first_pass(self):
+        """Buffers of the adaptive first pass; allocated once, before threads write bands
+        (a lazy allocation from the first worker raced with the second)."""
+        self.object_id = np.full(self.pixel_count, -1, np.int32)
+        self.normal = np.zeros((3, self.pixel_count), np.float32)
+        self.material = np.full(self.pixel_count, -1, np.int32)
+
     def keep_first_pass(self, pixels, samples):
-        if self.object_id is None:
-            self.object_id = np.full(self.pixel_count, -1, np.int32)
-            self.normal = np.zeros((3, self.pixel_count), np.float32)
-            self.material = np.full(self.pixel_count, -1, np.int32)
         self.object_id[pixels] = samples.object_id
         self.material[pixels] = samples.material
         self.normal[:, pixels] = samples.normal

@@ -76,7 +76,12 @@ class TileRenderer:
         self.n = max(1, int(settings.samples))
         if self.mode != "NONE" and self.n == 1:
             self.mode = "NONE"
-        self.tiles = split_into_bands(scene.camera.region, settings.chunk_rays)
+        if self.mode == "ADAPTIVE":
+            self.film.allocate_first_pass()
+        # A band is about chunk_rays camera rays: under UNIFORM each pixel takes n x n.
+        per_pixel = self.n * self.n if self.mode == "UNIFORM" else 1
+        self.tiles = split_into_bands(scene.camera.region,
+                                      max(1, settings.chunk_rays // per_pixel))
         self.render_seconds = 0.0
         self.finished_tiles = 0
         self.work_items = len(self.tiles)
