@@ -81,6 +81,7 @@ class SphereSet:
         n = len(spheres)
         self.isolated = isolated_proxies(world)
         self.centre, self.radius = proxy_bounds(world)
+        self.large = large_proxies(self.radius)
         # A convex proxy meets a line in at most two faces: 2 S + 2 queries always finish.
         self.max_queries = 2 * n + 2
         all_faces = (faces[None] + 12 * np.arange(n)[:, None, None]).reshape(-1, 3)
@@ -130,7 +131,7 @@ class SphereSet:
     def _test_containing(self, origins, directions, best_t, best):
         """Spheres whose proxy holds a ray's origin, tested before the walk: the walk meets
         such a proxy only at its exit face, which may lie past a nearer hit."""
-        rays, spheres = containing_candidates(self.centre, self.radius, origins)
+        rays, spheres = containing_candidates(self.centre, self.radius, self.large, origins)
         if len(rays) == 0:
             return
         t = intersect_unit_spheres(origins[:, rays], directions[:, rays],
@@ -213,15 +214,27 @@ def isolated_proxies(world):
     return isolated
 
 
-def containing_candidates(centre, radius, origins, limit=256):
-    """(ray, sphere) pairs where a ray's origin lies inside a proxy's bounding sphere, for
-    the `limit` largest proxies (brute force; a ray starting inside a small proxy is one
-    leaving that small sphere, which the walk handles)."""
-    largest = np.argsort(-radius)[:limit]
-    gap = origins.T[:, None, :] - centre[None, largest]
-    inside = (gap * gap).sum(axis=2) <= radius[largest] ** 2
+def large_proxies(radius, all_below=64, factor=8.0, limit=64):
+    """The proxies whose origin-containment is tested by brute force: all of them in a
+    scene of up to `all_below` spheres, else those `factor` times larger than the median
+    (a ground or a dome among many small spheres), at most `limit`. A ray starting inside
+    a small proxy of a crowd is one leaving that small sphere, which the walk handles."""
+    n = len(radius)
+    if n <= all_below:
+        return np.arange(n)
+    big = np.flatnonzero(radius > factor * np.median(radius))
+    return big[np.argsort(-radius[big])][:limit]
+
+
+def containing_candidates(centre, radius, candidates, origins):
+    """(ray, sphere) pairs where a ray's origin lies inside a candidate proxy's bounding
+    sphere (brute force over the few candidates)."""
+    if len(candidates) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    gap = origins.T[:, None, :] - centre[None, candidates]
+    inside = (gap * gap).sum(axis=2) <= radius[candidates] ** 2
     rays, which = np.nonzero(inside)
-    return rays, largest[which]
+    return rays, candidates[which]
 
 
 def step_past(origins, t_face):
