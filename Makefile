@@ -25,6 +25,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) scripts/bench.py
 	$(PY) scripts/bench_spheres.py
+	$(PY) scripts/bench_aa.py
 
 fuzz: $(STAMP)
 	LUMINA_FUZZ_SCENES=5000 $(PY) -m pytest tests/test_fuzz.py -q

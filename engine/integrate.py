@@ -94,8 +94,13 @@ def object_ids(scene, hits):
     ids[tri] = scene.face_object[hits.prim[tri]]
     sph = hits.sphere >= 0
     if sph.any():
-        ids[sph] = scene.spheres.object_id[hits.sphere[sph]]
+        # Offset so a sphere and a triangle never share an id (hand-built scenes give both
+        # object 0): a change of primitive kind is an edge too.
+        ids[sph] = scene.spheres.object_id[hits.sphere[sph]] + SPHERE_ID_OFFSET
     return ids
+
+
+SPHERE_ID_OFFSET = 1 << 24
 
 
 def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):

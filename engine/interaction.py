@@ -26,7 +26,7 @@ def gamma(n):
 class SurfaceInteraction:
     """Where rays hit triangles, one column per hit ray."""
 
-    p: np.ndarray  # (3, N) float32 hit point from the barycentrics
+    p: np.ndarray  # (3, N) hit point: float32 on triangles, float64 on spheres
     p_error: np.ndarray  # (3, N) float32 conservative absolute error bound of p
     ng: np.ndarray  # (3, N) float32 unit geometric normal, facing the incoming ray
     ns: np.ndarray  # (3, N) float32 unit shading normal, on the same side as ng
@@ -115,7 +115,8 @@ def sphere_interaction(spheres, sphere, origins, directions, t):
     wo = (-directions).astype(np.float32)
     front = dot(n_out, wo) >= 0.0
     ng = n_out * np.where(front, np.float32(1.0), np.float32(-1.0))
-    p = p.astype(np.float32)
+    # p stays float64: a sphere of radius 1e-3 at 1e4 would be one float32 ulp across, and
+    # light vectors formed from a float32 p show bands (docs/spheres.md).
     return SurfaceInteraction(p=p, p_error=p_error.astype(np.float32),
                               ng=ng, ns=ng.copy(), wo=wo,
                               material=spheres.material[sphere], prim=-1 - sphere,
@@ -147,9 +148,9 @@ def merge_interactions(first, first_mask, second):
     values = {}
     for f in fields(SurfaceInteraction):
         a, b = getattr(first, f.name), getattr(second, f.name)
-        out = np.empty(a.shape[:-1] + (n,), a.dtype)
+        out = np.empty(a.shape[:-1] + (n,), np.result_type(a.dtype, b.dtype))
         out[..., first_mask] = a
-        out[..., ~first_mask] = b.astype(a.dtype)
+        out[..., ~first_mask] = b
         values[f.name] = out
     return SurfaceInteraction(**values)
 
@@ -182,7 +183,9 @@ def offset_ray_origin(p, p_error, n, w):
                                  np.finfo(np.float32).tiny))
     d = np.where(dot(w, n) < 0.0, -d, d)
     offset = d * n
-    po = (p + offset).astype(np.float32)
+    # In float64 whatever p's type, then rounded once: the same origin for a hit whether
+    # its batch holds float32 (triangle) or float64 (sphere) points.
+    po = (p.astype(np.float64) + offset).astype(np.float32)
     # Round each component away from p, as pbrt-v4 does with NextFloatUp / NextFloatDown.
     po = np.where(offset > 0, np.nextafter(po, np.float32(np.inf)), po)
     return np.where(offset < 0, np.nextafter(po, np.float32(-np.inf)), po)

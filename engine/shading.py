@@ -39,12 +39,14 @@ def sample_light(lights, index, p):
     if lights.kind[index] == LIGHT_SUN:
         to_light = np.repeat(-direction[:, None], n, axis=1)
         return to_light, np.full(n, np.inf, np.float32), np.ones(n, np.float32)
-    delta = lights.position[index].astype(np.float32)[:, None] - p
+    # Float64 whatever p's type (float32 on triangles, float64 on spheres), so a sample's
+    # value never depends on which other hits share its batch.
+    delta = lights.position[index][:, None] - p.astype(np.float64)
     dist2 = dot(delta, delta)
     dist = np.sqrt(dist2)
-    to_light = delta * (np.float32(1.0) / np.maximum(dist, np.float32(1e-30)))
+    to_light = (delta / np.maximum(dist, 1e-300)).astype(np.float32)
     # Point and spot: intensity I (W/sr) gives irradiance I / d^2 (inverse-square law).
-    scale = np.float32(1.0) / np.maximum(dist2, np.float32(1e-30))
+    scale = (1.0 / np.maximum(dist2, 1e-300)).astype(np.float32)
     if lights.kind[index] == LIGHT_SPOT:
         local = lights.spot_frame[index].astype(np.float32) @ -to_light
         cos_angle = local[2] / np.maximum(np.sqrt(dot(local, local)), np.float32(1e-30))

@@ -22,10 +22,10 @@ from engine.scene import (LIGHT_POINT, LIGHT_SUN, Camera, Lights, Materials, Sce
                           Settings, Spheres)
 from engine.tiles import render_scene
 
-# Engine bugs these tests found that are still open are strict xfails (measured). Fixed ones
+# Engine bugs these tests found were strict xfails (measured) until fixed. Fixed ones
 # (an infinite t_max no longer 'hits' every proxy's sphere, rays starting inside a proxy find
 # its sphere, the float64 error bound of sphere hits, no cap on proxy queries, spheres whose
-# proxy holds the origin tested first) are plain tests now.
+# proxy holds the origin tested first, float64 light vectors) are plain tests now.
 
 
 # --- building scenes ------------------------------------------------------------------------
@@ -714,16 +714,8 @@ def test_tiny_far_sphere_disc_and_depth(variant):
     assert np.abs(depth - exact).max() < tolerance
 
 
-FLOAT32_LIGHT_VECTOR_BUG = (
-    "engine/shading.py sample_light takes the light vector from the float32 hit point "
-    "(position.astype(float32) - si.p): 1e4 from the origin a float32 ulp is 1e-3, the "
-    "tiny sphere's radius, so with a lamp 50 radii away the shading shows float32 bands "
-    "(measured: up to 17/255, mean 0.5/255; 0.7/255 with the lamp 1000 radii away). Fix: "
-    "keep the float64 hit point sphere_interaction computes (e.g. a float64 p beside the "
-    "float32 one) and form position - p in float64 before rounding to float32.")
 
 
-@pytest.mark.xfail(strict=True, reason=FLOAT32_LIGHT_VECTOR_BUG)
 @pytest.mark.parametrize("variant", ["close camera", "telephoto"])
 def test_tiny_far_sphere_shading_under_a_near_lamp(variant):
     """The tiny sphere 1e4 from the origin lit by a lamp 0.05 (50 radii) away: its Lambert
