@@ -8,8 +8,6 @@ and INVERSE, the measured error beside the theoretical bound; and the showcase's
 rendered through Blender (F12) to a PNG whose levels are checked against the encoder."""
 
 import argparse
-import os
-import platform
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -24,6 +22,7 @@ import bpy  # noqa: E402
 
 from blender_support import register_addon  # noqa: E402
 from scenes import build_corridor, build_showcase, build_dense_suzanne  # noqa: E402
+from machine import machine_line  # noqa: E402
 
 
 def replay_floor(accel, threads):
@@ -87,17 +86,6 @@ def print_table(rows):
 
 RAY_KINDS = ("camera", "shadow", "reflection", "refraction", "sphere proxy")
 
-
-def machine_line():
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, bpy {bpy.app.version_string}"
 
 
 # --- the depth map ------------------------------------------------------------------------

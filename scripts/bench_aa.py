@@ -19,8 +19,6 @@ dependency in requirements-dev.txt).
 
 import argparse
 import math
-import os
-import platform
 import sys
 import time
 from dataclasses import replace
@@ -35,6 +33,7 @@ import bpy  # noqa: E402
 
 import scenes  # noqa: E402
 from blender_support import register_addon  # noqa: E402
+from machine import machine_line  # noqa: E402
 
 REPEATS = 2
 THRESHOLDS = (0.02, 0.05, 0.15)
@@ -458,18 +457,6 @@ def crops(infos, all_rows, path, threshold=DEFAULT, n=4, scale=3):
 
 
 # --- main -----------------------------------------------------------------------------------
-
-def machine_line():
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"bpy {bpy.app.version_string}, numpy {np.__version__}")
 
 
 def main():

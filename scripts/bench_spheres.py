@@ -12,8 +12,6 @@ the pixels whose nearest sphere differs from the accelerator's.
 """
 
 import argparse
-import os
-import platform
 import sys
 from pathlib import Path
 
@@ -28,6 +26,7 @@ from engine.camera import (generate_camera_rays, tile_pixel_centres,  # noqa: E4
 from engine.scene import (LIGHT_POINT, Camera, Lights, Materials, SceneData,  # noqa: E402
                           Settings, Spheres)
 from engine.tiles import TileRenderer, thread_count  # noqa: E402
+from machine import machine_line  # noqa: E402
 
 REPEATS = 3
 GRID = 100  # 100 x 100 small spheres
@@ -158,18 +157,6 @@ def brute_force_errors(data, accel, samples=20000, seed=0):
         best_sphere = np.where(closer, start + k, best_sphere)
     return int((hits.sphere != best_sphere).sum()), len(px)
 
-
-def machine_line():
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"numpy {np.__version__}")
 
 
 def main():
