@@ -310,7 +310,10 @@ class MeshCollector:
             if not np.isfinite(matrix).all() or abs(np.linalg.det(matrix[:3, :3])) < 1e-300:
                 keep = np.zeros_like(keep)  # a zero scale flattens every triangle
             dropped += int((~keep).sum())
-            world = local["positions"] @ matrix[:3, :3].T + matrix[:3, 3]
+            with np.errstate(invalid="ignore", over="ignore"):
+                world = local["positions"] @ matrix[:3, :3].T + matrix[:3, 3]
+            # Vertices of dropped triangles may be non-finite; none is left for Embree.
+            world[~np.isfinite(world).all(axis=1)] = 0.0
             local_faces = local["faces"][keep]
             mirrored = np.linalg.det(matrix[:3, :3]) < 0.0
             if mirrored:  # keep the winding (so the geometric normal) outward in world space
