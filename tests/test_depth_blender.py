@@ -261,7 +261,7 @@ def test_progressive_bands_and_a_cancelled_render(tmp_path, lumina, monkeypatch)
     monkeypatch.setattr(tiles.TileRenderer, "run", run_then_escape)
     layers = render_layers(scene, tmp_path / "cancelled.exr")
     renderer = seen["renderer"]
-    assert stats()["cancelled"] and len(renderer.tiles) >= 8
+    assert stats()["cancelled"] and len(renderer.tiles) >= 4
     depth_pass = depth_of(layers)
     combined = layers[f"{LAYER}.Combined.R"]
     rows = renderer.finished_tiles * renderer.tiles[0].size[1]
