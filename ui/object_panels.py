@@ -4,29 +4,19 @@ Properties (mesh or analytic sphere)."""
 import bpy
 
 from ..engine.materials import material_parameters
+from .base import LuminaPanel, split_layout
 
-ENGINE = "LUMINA"
-
-
-class LUMINA_PT_material(bpy.types.Panel):
+class LUMINA_PT_material(LuminaPanel, bpy.types.Panel):
     """Shows what Lumina uses: derived from the nodes (greyed out) or Lumina's own fields."""
 
     bl_label = "Lumina"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
     bl_context = "material"
-    COMPAT_ENGINES = {ENGINE}
-
-    @classmethod
-    def poll(cls, context):
-        return context.material is not None and context.engine in cls.COMPAT_ENGINES
+    context_attribute = "material"
 
     def draw(self, context):
         material = context.material
         settings = material.lumina
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self.layout)
         layout.prop(settings, "source")
         if settings.source == "CUSTOM":
             draw_custom(layout, settings)
@@ -77,23 +67,19 @@ def format_value(value):
     return str(value)
 
 
-class LUMINA_PT_object(bpy.types.Panel):
+class LUMINA_PT_object(LuminaPanel, bpy.types.Panel):
+    """Mesh or analytic sphere (object.lumina.primitive)."""
+
     bl_label = "Lumina"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
     bl_context = "object"
-    COMPAT_ENGINES = {ENGINE}
+    context_attribute = "object"
 
     @classmethod
     def poll(cls, context):
-        obj = context.object
-        return obj is not None and obj.type == "MESH" and context.engine in cls.COMPAT_ENGINES
+        return super().poll(context) and context.object.type == "MESH"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        layout.prop(context.object.lumina, "primitive")
+        split_layout(self.layout).prop(context.object.lumina, "primitive")
 
 
 CLASSES = (LUMINA_PT_material, LUMINA_PT_object)

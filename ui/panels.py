@@ -6,7 +6,7 @@ import bpy
 from ..engine import depth as depth_map
 from ..engine.render_engine import output_colour_management, output_colour_settings
 
-ENGINE = "LUMINA"
+from .base import ENGINE, LuminaPanel
 
 # Blender's built-in panels that draw only what every engine has (output, dimensions, colour
 # management, world, camera, passes...) carry COMPAT_ENGINES; these ones draw EEVEE- or
@@ -19,15 +19,8 @@ EXCLUDED_PANELS = {
 SOURCE_ENGINES = ("BLENDER_RENDER", "BLENDER_EEVEE", "BLENDER_EEVEE_NEXT")
 
 
-class LuminaRenderPanel:
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
+class LuminaRenderPanel(LuminaPanel):
     bl_context = "render"
-    COMPAT_ENGINES = {ENGINE}
-
-    @classmethod
-    def poll(cls, context):
-        return context.engine in cls.COMPAT_ENGINES
 
 
 class LUMINA_PT_sampling(LuminaRenderPanel, bpy.types.Panel):
@@ -73,19 +66,12 @@ class LUMINA_PT_performance(LuminaRenderPanel, bpy.types.Panel):
         layout.prop(context.scene.lumina, "threads")
 
 
-class LUMINA_PT_passes(bpy.types.Panel):
+class LUMINA_PT_passes(LuminaPanel, bpy.types.Panel):
     """Lumina's own passes, under View Layer Properties > Passes."""
 
     bl_label = "Lumina"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
     bl_context = "view_layer"
     bl_parent_id = "VIEWLAYER_PT_layer_passes"
-    COMPAT_ENGINES = {ENGINE}
-
-    @classmethod
-    def poll(cls, context):
-        return context.engine in cls.COMPAT_ENGINES
 
     def draw(self, context):
         layout = self.layout
@@ -153,18 +139,12 @@ class LUMINA_OT_depth_exact_output(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class LUMINA_PT_light(bpy.types.Panel):
+class LUMINA_PT_light(LuminaPanel, bpy.types.Panel):
     """Light settings Lumina uses (Blender's DATA_PT_light draws only the type for us)."""
 
     bl_label = "Light"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
     bl_context = "data"
-    COMPAT_ENGINES = {ENGINE}
-
-    @classmethod
-    def poll(cls, context):
-        return context.light is not None and context.engine in cls.COMPAT_ENGINES
+    context_attribute = "light"
 
     def draw(self, context):
         light = context.light
