@@ -6,7 +6,7 @@ import bpy
 from ..engine import depth as depth_map
 from ..engine.render_engine import output_colour_management, output_colour_settings
 
-from .base import ENGINE, LuminaPanel
+from .base import ENGINE, LuminaPanel, split_layout
 
 # Blender's built-in panels that draw only what every engine has (output, dimensions, colour
 # management, world, camera, passes...) carry COMPAT_ENGINES; these ones draw EEVEE- or
@@ -27,9 +27,7 @@ class LUMINA_PT_sampling(LuminaRenderPanel, bpy.types.Panel):
     bl_label = "Sampling"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self.layout)
         settings = context.scene.lumina
         layout.prop(settings, "antialiasing")
         col = layout.column()
@@ -45,9 +43,7 @@ class LUMINA_PT_light_paths(LuminaRenderPanel, bpy.types.Panel):
     bl_label = "Light Paths"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self.layout)
         settings = context.scene.lumina
         layout.prop(settings, "max_depth")
         layout.prop(settings, "min_throughput")
@@ -60,9 +56,7 @@ class LUMINA_PT_performance(LuminaRenderPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self.layout)
         layout.prop(context.scene.lumina, "threads")
 
 
@@ -74,9 +68,7 @@ class LUMINA_PT_passes(LuminaPanel, bpy.types.Panel):
     bl_parent_id = "VIEWLAYER_PT_layer_passes"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self.layout)
         layout.prop(context.view_layer.lumina, "use_pass_samples")
 
 
@@ -87,9 +79,7 @@ class LUMINA_PT_depth(LuminaRenderPanel, bpy.types.Panel):
     bl_label = "Depth"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self.layout)
         scene = context.scene
         settings = scene.lumina
         layout.prop(settings, "output")
