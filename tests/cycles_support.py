@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parent
@@ -67,6 +68,20 @@ def ensure_lumina():
 
 def render_engine_module():
     return ensure_lumina().engine.render_engine
+
+
+@pytest.fixture(autouse=True)
+def lumina():
+    """The registered add-on; re-registered after the test whatever the test did to it.
+    Importing it into a test module makes it that module's autouse fixture."""
+    addon = ensure_lumina()
+    yield addon
+    ensure_lumina()
+
+
+def stats():
+    """The statistics of the latest Lumina render in this process."""
+    return ensure_lumina().engine.render_engine.LAST_RENDER_STATS
 
 
 def fresh_scene(engine="LUMINA", width=160, height=120, world=(0.0, 0.0, 0.0)):

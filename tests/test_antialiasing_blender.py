@@ -7,8 +7,9 @@ the tracer's own render of the exported scene."""
 import numpy as np
 import pytest
 
+from cycles_support import lumina, stats  # noqa: E402,F401  (the autouse fixture, shared)
 from cycles_support import ensure_lumina, fresh_scene, plane, render_to, scenes
-from test_depth_exr import read_exr, set_multilayer_exr, set_single_layer_exr
+from test_depth_exr import read_exr, render_layers, set_multilayer_exr, set_single_layer_exr
 
 import bpy  # noqa: E402
 
@@ -17,15 +18,8 @@ LAYER = "ViewLayer"
 SAMPLES = f"{LAYER}.Lumina Samples.X"
 
 
-@pytest.fixture(autouse=True)
-def lumina():
-    addon = ensure_lumina()
-    yield addon
-    ensure_lumina()
 
 
-def stats():
-    return ensure_lumina().engine.render_engine.LAST_RENDER_STATS
 
 
 def small_scene(mode="ADAPTIVE", samples=4):
@@ -45,13 +39,6 @@ def small_scene(mode="ADAPTIVE", samples=4):
     return scene
 
 
-def render_layers(scene, path):
-    """F12 into a 32-bit multilayer EXR; every channel, rows top to bottom."""
-    set_multilayer_exr(scene)
-    scene.render.filepath = str(path)
-    scene.render.use_file_extension = False
-    bpy.ops.render.render(write_still=True)
-    return read_exr(path)
 
 
 def combined(layers):

@@ -12,21 +12,15 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import blender_support  # noqa: E402
+from cycles_support import lumina, stats  # noqa: E402,F401  (the autouse fixture, shared)
 from cycles_support import (assert_finite, diffuse_bsdf_material, ensure_lumina,  # noqa: E402
                             fresh_scene, plane, render_linear, scenes)
 
 blender_support.register_addon()
 
 
-@pytest.fixture(autouse=True)
-def lumina():
-    addon = ensure_lumina()
-    yield addon
-    ensure_lumina()
 
 
-def stats():
-    return ensure_lumina().engine.render_engine.LAST_RENDER_STATS
 
 
 def render(scene, path, capfd):

@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from cycles_support import lumina, stats  # noqa: E402,F401  (the autouse fixture, shared)
 from cycles_support import (assert_finite, diffuse_bsdf_material, ensure_lumina, fresh_scene,
                             linear_colour_management, lumina_engine_available, plane,
                             render_linear, render_to, scenes, srgb_encode)
@@ -19,16 +20,8 @@ from cycles_support import (assert_finite, diffuse_bsdf_material, ensure_lumina,
 import bpy  # noqa: E402  (cycles_support puts scripts/ on sys.path first)
 
 
-@pytest.fixture(autouse=True)
-def lumina():
-    """The registered add-on; re-registered after the test whatever the test did to it."""
-    addon = ensure_lumina()
-    yield addon
-    ensure_lumina()
 
 
-def stats():
-    return ensure_lumina().engine.render_engine.LAST_RENDER_STATS
 
 
 def top_down_camera(scale, height=10.0):

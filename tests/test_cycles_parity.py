@@ -22,6 +22,7 @@ import os
 import numpy as np
 import pytest
 
+from cycles_support import lumina  # noqa: E402,F401  (the autouse fixture, shared)
 from cycles_support import (alpha_mask, assert_finite, comparison_mask, diffuse_bsdf_material,
                             ensure_lumina, fresh_scene, per_pixel_relative_difference, plane,
                             relative_difference, render_linear, scenes, set_cycles)
@@ -32,11 +33,6 @@ TARGET = 0.02
 MASK_AGREEMENT = 0.995
 
 
-@pytest.fixture(autouse=True)
-def lumina():
-    addon = ensure_lumina()
-    yield addon
-    ensure_lumina()
 
 
 def record(scene, metric, value, threshold):

@@ -12,9 +12,10 @@ import math
 import numpy as np
 import pytest
 
+from cycles_support import lumina, stats  # noqa: E402,F401  (the autouse fixture, shared)
 from cycles_support import (dilate, ensure_lumina, erode, fresh_scene, local_contrast, plane,
                             render_to, scenes, set_cycles, srgb_encode)
-from test_depth_exr import read_exr, set_multilayer_exr, set_png_output, set_single_layer_exr
+from test_depth_exr import read_exr, render_layers, set_multilayer_exr, set_png_output, set_single_layer_exr
 
 import bpy  # noqa: E402
 
@@ -23,19 +24,12 @@ RELATIVE = 1e-4
 LAYER = "ViewLayer"
 
 
-@pytest.fixture(autouse=True)
-def lumina():
-    addon = ensure_lumina()
-    yield addon
-    ensure_lumina()
 
 
 def depth_module():
     return ensure_lumina().engine.depth
 
 
-def stats():
-    return ensure_lumina().engine.render_engine.LAST_RENDER_STATS
 
 
 def flush_c_stdout():
@@ -72,13 +66,6 @@ def tilted_planes_and_sphere(engine, camera_settings=None, width=WIDTH, height=H
     return scene
 
 
-def render_layers(scene, path):
-    """Render to a multilayer EXR; every channel, rows top to bottom."""
-    set_multilayer_exr(scene)
-    scene.render.filepath = str(path)
-    scene.render.use_file_extension = False
-    bpy.ops.render.render(write_still=True)
-    return read_exr(path)
 
 
 def depth_of(layers):

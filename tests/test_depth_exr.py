@@ -120,6 +120,17 @@ def set_multilayer_exr(scene, codec="ZIP"):
     settings.exr_codec = codec
 
 
+def render_layers(scene, path):
+    """F12 into a 32-bit multilayer EXR; every channel, rows top to bottom."""
+    import bpy
+
+    set_multilayer_exr(scene)
+    scene.render.filepath = str(path)
+    scene.render.use_file_extension = False
+    bpy.ops.render.render(write_still=True)
+    return read_exr(path)
+
+
 def set_single_layer_exr(scene):
     """32-bit single-layer OpenEXR output (the Combined pass), after any media type."""
     from cycles_support import set_exr_output

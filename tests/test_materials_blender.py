@@ -15,17 +15,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from cycles_support import lumina  # noqa: E402,F401  (the autouse fixture, shared)
 from cycles_support import (assert_finite, diffuse_bsdf_material, ensure_lumina,  # noqa: E402
                             erode, fresh_scene, plane, render_linear, scenes, set_cycles)
 
 TARGET = 0.03  # mean relative difference to Cycles over the glass sphere's interior
 
 
-@pytest.fixture(autouse=True)
-def lumina():
-    addon = ensure_lumina()
-    yield addon
-    ensure_lumina()
 
 
 def material_warnings(report):
