@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cksum < requirements-dev.txt | cut -d' ' -f1)
 
-.PHONY: demo test bench fuzz venv clean
+.PHONY: demo test bench fuzz venv clean extension
 
 venv: $(STAMP)
 
@@ -29,6 +29,11 @@ bench: $(STAMP)
 
 fuzz: $(STAMP)
 	LUMINA_FUZZ_SCENES=5000 $(PY) -m pytest tests/test_fuzz.py -q
+
+# One zip per platform in dist/ (lumina-<version>-<platform>.zip), built by Blender's own
+# extension builder; downloads the embreex wheels into wheels/ the first time.
+extension: $(STAMP)
+	$(PY) scripts/build_extension.py --output-dir dist
 
 clean:
 	rm -rf out dist

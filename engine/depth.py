@@ -48,7 +48,8 @@ def check_range(near, far, encoding):
     if not (np.isfinite(near) and np.isfinite(far)):
         raise ValueError("the depth map's near and far must be finite")
     if encoding == "INVERSE" and near <= 0.0:
-        raise ValueError(f"the inverse depth map's near ({near:g}) must be greater than 0")
+        raise ValueError(f"the inverse depth map's near ({near:g}) must be greater than 0; "
+                         "raise Render Properties > Depth > Near or turn Automatic Range on")
     if far < near:
         raise ValueError(f"the depth map's far ({far:g}) must not be nearer than its near "
                          f"({near:g}); swap them or turn Automatic Range on")

@@ -70,7 +70,8 @@ def export_scene(depsgraph, report=None):
 def warn_if_nothing_to_see(data, report):
     """Scenes that render only the world, or only black, say so."""
     if not len(data.faces) and not len(data.spheres):
-        report.warn("the scene has no geometry Lumina renders: only the world is visible")
+        report.warn("the scene has no geometry Lumina renders: only the world is visible; "
+                    "add a mesh, or turn on Object Properties > Visibility > Renders")
     elif (not len(data.lights) and not data.world_color.any()
           and not data.materials.emission.any()):
         report.warn("the scene has no lights, no emission and a black world: the image is "
@@ -178,12 +179,16 @@ def export_world(world, report):
             if node.bl_idname == "ShaderNodeBackground":
                 colour = node.inputs["Color"]
                 if colour.is_linked:
-                    report.warn("the world colour is driven by a texture; Lumina uses the "
-                                "Background node's own colour")
+                    report.warn(f"the world colour comes from node "
+                                f"'{colour.links[0].from_node.name}', which Lumina does not "
+                                "evaluate: it renders the Background node's own Color; "
+                                "unlink that input to see and set it")
                 strength = float(node.inputs["Strength"].default_value)
                 return np.array(colour.default_value[:3], np.float32) * strength
-            report.warn(f"world shader '{node.name}' is not a Background node; Lumina uses "
-                        "the world's viewport colour")
+            report.warn(f"world shader '{node.name}' is not a Background node, so Lumina "
+                        "renders the world's viewport colour; connect a Background node to "
+                        "the World Output, or set World Properties > Viewport Display > "
+                        "Color")
         elif surface is not None:
             return np.zeros(3, np.float32)
     return np.array(world.color[:3], np.float32)
@@ -231,7 +236,7 @@ class MeshCollector:
         m = sphere_matrix(obj, matrix)
         if not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-300:
             self.report.warn(f"sphere '{obj.name}' has a zero scale or size and is not "
-                             "rendered")
+                             "rendered; give it a non-zero scale")
             return
         slots = [slot.material for slot in getattr(obj, "material_slots", [])]
         material = self._material_row(slots[0]) if slots else 0

@@ -183,9 +183,9 @@ def checked(params, material):
     """Raise ValueError with what to fix for values the tracer cannot use."""
     colours = params["diffuse"] + params["specular"] + params["mirror"]
     if not all(math.isfinite(c) for c in colours):
-        raise ValueError(f"material '{material.name}' has a non-finite colour; set its colours "
-                         "to finite numbers")
+        raise ValueError(f"material '{material.name}' has a non-finite colour and renders "
+                         "grey; set its colours to finite numbers")
     if params["transmission"] and not params["ior"] > 0.0:
-        raise ValueError(f"material '{material.name}' has IOR {params['ior']}; a dielectric "
-                         "needs an IOR above 0")
+        raise ValueError(f"material '{material.name}' has IOR {params['ior']:g} and renders "
+                         "grey; set its IOR above 0 (glass is 1.5)")
     return params
