@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cksum < requirements-dev.txt | cut -d' ' -f1)
 
-.PHONY: demo test bench fuzz venv clean extension
+.PHONY: demo test bench fuzz venv clean extension gallery
 
 venv: $(STAMP)
 
@@ -34,6 +34,10 @@ fuzz: $(STAMP)
 # extension builder; downloads the embreex wheels into wheels/ the first time.
 extension: $(STAMP)
 	$(PY) scripts/build_extension.py --output-dir dist
+
+# docs/gallery/*.png and docs/gallery.md: one small render per feature, built in code.
+gallery: $(STAMP)
+	$(PY) scripts/gallery.py
 
 clean:
 	rm -rf out dist
