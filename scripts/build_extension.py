@@ -118,7 +118,8 @@ def download_wheels(wheels, log=print):
         log(f"downloading {name}")
         with tempfile.TemporaryDirectory(dir=WHEELS) as scratch:
             command = [sys.executable, "-m", "pip", "download", "--quiet",
-                       "--disable-pip-version-check", "--no-deps", "--only-binary=:all:",
+                       "--disable-pip-version-check", "--retries", "2", "--timeout", "30",
+                       "--no-deps", "--only-binary=:all:",
                        *pip_download_arguments(fields), "--dest", scratch,
                        f"{fields['name']}=={fields['version']}"]
             result = subprocess.run(command, capture_output=True, text=True)
