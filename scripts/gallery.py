@@ -522,13 +522,17 @@ def page(entries, seconds, renders):
 def main():
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--only", nargs="*", help="feature functions to render")
+    parser.add_argument("--output-dir", type=Path, default=GALLERY,
+                        help="where the PNGs go (default docs/gallery); the page is written "
+                             "only for the default")
     args = parser.parse_args()
     addon = register_addon()
-    GALLERY.mkdir(parents=True, exist_ok=True)
+    gallery = args.output_dir
+    gallery.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     entries = []
     with tempfile.TemporaryDirectory() as scratch:
-        renderer = Renderer(addon, scratch, GALLERY)
+        renderer = Renderer(addon, scratch, gallery)
         for feature in FEATURES:
             if args.only and feature.__name__ not in args.only:
                 continue
@@ -536,11 +540,11 @@ def main():
             result = feature(renderer)
             for entry in result if isinstance(result, list) else [result]:
                 entries.append(entry)
-                size = (GALLERY / f"{entry[0]}.png").stat().st_size / 1024
+                size = (gallery / f"{entry[0]}.png").stat().st_size / 1024
                 print(f"{entry[0]:28s} {size:6.1f} KiB  {entry[2]}")
             print(f"  ({time.perf_counter() - t0:.1f} s)")
         seconds = time.perf_counter() - start
-        if not args.only:
+        if not args.only and gallery == GALLERY:
             PAGE.write_text(page(entries, seconds, renderer.count))
             print(f"{PAGE.relative_to(ROOT)}: {len(entries)} images, {renderer.count} renders "
                   f"in {seconds:.1f} s")
