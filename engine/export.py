@@ -61,7 +61,7 @@ def export_scene(depsgraph, report=None):
         lights=Lights.from_list(light_rows), camera=camera,
         world_color=export_world(scene.world, report), corner_normals=corner_normals,
         face_object=face_object, object_names=geometry.object_names,
-        settings=export_settings(scene), spheres=geometry.spheres())
+        settings=export_settings(scene, depsgraph.view_layer), spheres=geometry.spheres())
     warn_if_nothing_to_see(data, report)
     report.seconds = time.perf_counter() - start
     return data
@@ -77,13 +77,21 @@ def warn_if_nothing_to_see(data, report):
                     "black; add a light or give the world a colour")
 
 
-def export_settings(scene):
+def export_settings(scene, view_layer=None):
     props = getattr(scene, "lumina", None)
-    settings = Settings(film_transparent=bool(scene.render.film_transparent))
+    settings = Settings(film_transparent=bool(scene.render.film_transparent),
+                        passes=requested_passes(view_layer))
     if props is not None:
         for name, kind in SETTINGS_FIELDS.items():
             setattr(settings, name, kind(getattr(props, name)))
     return settings
+
+
+def requested_passes(view_layer):
+    """The optional passes the view layer asks for, in Settings.passes' names."""
+    if view_layer is None:
+        return frozenset()
+    return frozenset({"NORMAL"} if view_layer.use_pass_normal else ())
 
 
 # scene.lumina properties copied into Settings, with their types.

@@ -38,9 +38,12 @@ def check_film_fits(width, height, memory=None):
 
 
 class Film:
-    """Pixel buffers of a rectangle (x0, y0, x1, y1) of the frame, rows bottom to top."""
+    """Pixel buffers of a rectangle (x0, y0, x1, y1) of the frame, rows bottom to top.
 
-    def __init__(self, region):
+    passes: the optional passes to accumulate (Settings.passes); "NORMAL" keeps the sum of
+    the camera samples' shading normals."""
+
+    def __init__(self, region, passes=frozenset()):
         self.region = tuple(int(c) for c in region)
         x0, y0, x1, y1 = self.region
         self.width, self.height = x1 - x0, y1 - y0
@@ -50,6 +53,10 @@ class Film:
         self.alpha_sum = np.zeros(n, np.float32)
         self.count = np.zeros(n, np.float32)
         self.depth = np.full(n, np.inf, np.float32)
+        # Cycles' Normal pass (kernel/film/data_passes.h) adds each sample's world-space
+        # shading normal at the first hit and nothing for a miss, then divides by the
+        # sample count: averaged over anti-aliasing samples, shorter than 1 at silhouettes.
+        self.normal_sum = np.zeros((3, n), np.float32) if "NORMAL" in passes else None
         # The first pass of adaptive sampling, what edge detection compares (allocated by
         # keep_first_pass only when anti-aliasing is adaptive).
         self.object_id = None
@@ -93,6 +100,8 @@ class Film:
         self.rgb_sum[:, pixels] = 0.0
         self.alpha_sum[pixels] = 0.0
         self.count[pixels] = 0.0
+        if self.normal_sum is not None:
+            self.normal_sum[:, pixels] = 0.0
 
     def mean_rgb(self):
         return self.rgb_sum / np.maximum(self.count, 1.0)
@@ -115,6 +124,8 @@ class Film:
         self.rgb_sum[:, pixels] += samples.rgb
         self.alpha_sum[pixels] += samples.alpha
         self.count[pixels] += 1.0
+        if self.normal_sum is not None:
+            self.normal_sum[:, pixels] += samples.normal
         # A pixel's depth is its nearest sample: never a blend of a foreground and a
         # background depth into a value that is neither (docs/depth.md).
         self.depth[pixels] = np.minimum(self.depth[pixels], samples.depth)
@@ -128,6 +139,12 @@ class Film:
         camera axis, and BACKGROUND_DEPTH (1e10, what Cycles writes) where nothing was hit."""
         depth = self.depth[pixels]
         return np.where(np.isfinite(depth), depth, np.float32(BACKGROUND_DEPTH))[:, None]
+
+    def normal_pass(self, pixels=slice(None)):
+        """Blender's Normal pass of the given pixels, (N, 3) float32: the mean world-space
+        shading normal of the pixel's samples, a miss counting as zero (as Cycles)."""
+        inv = 1.0 / np.maximum(self.count[pixels], 1.0)
+        return np.ascontiguousarray((self.normal_sum[:, pixels] * inv).T)
 
     def samples_pass(self, pixels=slice(None)):
         """The `Lumina Samples` pass: samples each pixel received, (N, 1) float32."""

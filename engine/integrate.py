@@ -82,6 +82,12 @@ def trace_camera_samples(scene, accel, px, py, plan=None):
         if first is not None:
             normal[:, hit] = first.ns
             material[hit] = first.material
+    elif "NORMAL" in scene.settings.passes and hit.any():
+        # The depth map traces no shading, but a requested Normal pass still needs the
+        # first hit's shading normal.
+        first = surface_interaction(scene, accel, hits, np.flatnonzero(hit), origins,
+                                    directions)
+        normal[:, hit] = first.ns
     return CameraSamples(rgb=sanitize(rgb), alpha=alpha, depth=depth, prim=hits.prim,
                          sphere=hits.sphere, object_id=object_ids(scene, hits),
                          normal=normal, material=material)

@@ -4,7 +4,8 @@ F12 and background renders come here. Bands finish in order of completion and ar
 with begin_result / end_result, so the image fills in; test_break is polled between bands,
 so Esc stops within the time of the bands in flight and keeps what is finished.
 
-Passes: Combined always, and Blender's Depth pass when the view layer's Z pass is on. With
+Passes: Combined always; Blender's Depth and Normal passes when the view layer's Z and
+Normal passes are on; Lumina Samples when view_layer.lumina.use_pass_samples is. With
 scene.lumina.output == 'DEPTH' the Combined pass is the 8-bit depth map (engine/depth.py,
 docs/depth.md).
 """
@@ -40,10 +41,13 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
 
     def update_render_passes(self, scene=None, renderlayer=None):
         """The passes Lumina fills, for the compositor's Render Layers node and the
-        multilayer EXR: Combined, and Depth (one float, channel Z) when the Z pass is on."""
+        multilayer EXR: Combined; Depth (one float, channel Z) with the Z pass; Normal
+        (world-space XYZ, as Cycles writes it) with the Normal pass; Lumina Samples."""
         self.register_pass(scene, renderlayer, "Combined", 4, "RGBA", "COLOR")
         if renderlayer.use_pass_z:
             self.register_pass(scene, renderlayer, "Depth", 1, "Z", "VALUE")
+        if renderlayer.use_pass_normal:
+            self.register_pass(scene, renderlayer, "Normal", 3, "XYZ", "VECTOR")
         settings = getattr(renderlayer, "lumina", None)
         if settings is not None and settings.use_pass_samples:
             self.register_pass(scene, renderlayer, SAMPLES_PASS, 1, "X", "VALUE")
@@ -103,6 +107,9 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
             depth_pass = passes.find_by_name("Depth", "")
             if depth_pass is not None:
                 depth_pass.rect = film.depth_pass(pixels)
+            normal_pass = passes.find_by_name("Normal", "")
+            if normal_pass is not None:
+                normal_pass.rect = film.normal_pass(pixels)
             samples_pass = passes.find_by_name(SAMPLES_PASS, "")
             if samples_pass is not None:
                 samples_pass.rect = film.samples_pass(pixels)

@@ -262,6 +262,9 @@ class Settings:
     depth_near: float = 0.1
     depth_far: float = 100.0
     depth_invert: bool = False  # False: near is white, far is black
+    # Passes beyond Combined, Depth and Lumina Samples that the film accumulates, by name
+    # ("NORMAL"); a pass nobody asked for costs nothing.
+    passes: frozenset = frozenset()
 
 
 @dataclass

@@ -70,7 +70,7 @@ class TileRenderer:
         self.accel = Accelerator(scene, record_rays=record_rays)
         self.build_seconds = time.perf_counter() - start
         self.plan = ShadingPlan(scene)
-        self.film = Film(scene.camera.region)
+        self.film = Film(scene.camera.region, scene.settings.passes)
         settings = scene.settings
         self.mode = settings.antialiasing if settings.output != "DEPTH" else "NONE"
         self.n = max(1, int(settings.samples))

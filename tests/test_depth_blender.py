@@ -128,18 +128,20 @@ def test_no_depth_pass_without_the_z_pass(tmp_path):
 
 def test_depth_pass_in_the_compositor(tmp_path):
     """Lumina's registered passes drive the Render Layers node's sockets (Depth with the Z
-    pass on; Normal stays off, though the view layer asks for it, because Lumina does not
-    fill it), and the node hands the compositor the Depth pass's values."""
+    pass on, Normal with the Normal pass; Mist stays off, though the view layer asks for
+    it, because Lumina does not fill it), and the node hands the compositor the Depth
+    pass's values."""
     scene = tilted_planes_and_sphere("LUMINA")
     expected = depth_of(render_layers(scene, tmp_path / "passes.exr"))
     view_layer = scene.view_layers[0]
     view_layer.use_pass_normal = True
+    view_layer.use_pass_mist = True
     tree = bpy.data.node_groups.new("Depth Compositing", "CompositorNodeTree")
     scene.compositing_node_group = tree
     node = tree.nodes.new("CompositorNodeRLayers")
     outputs = {o.name: o.enabled for o in node.outputs}
-    assert outputs["Image"] and outputs["Depth"]
-    assert not outputs["Normal"]
+    assert outputs["Image"] and outputs["Depth"] and outputs["Normal"]
+    assert not outputs["Mist"]
     # Depth -> the compositor's output: the composited image is the depth, in every channel.
     tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
     output = tree.nodes.new("NodeGroupOutput")
