@@ -103,16 +103,26 @@ SETTINGS_FIELDS = {"max_depth": int, "shadows": bool, "threads": int, "seed": in
 
 
 def render_resolution(render):
-    scale = render.resolution_percentage / 100.0
-    return max(1, int(render.resolution_x * scale)), max(1, int(render.resolution_y * scale))
+    """The frame in pixels after the resolution percentage, in Blender's integer arithmetic
+    (BKE_render_resolution: size * percentage / 100; a float scale gives 28 for 29 % of
+    100, because 100 * 0.29 = 28.999...)."""
+    percentage = render.resolution_percentage
+    return (max(1, render.resolution_x * percentage // 100),
+            max(1, render.resolution_y * percentage // 100))
 
 
 def render_region(render, width, height):
-    """The render region (border) in pixels, y from the bottom, or the whole frame."""
+    """The render region (border) in pixels, y from the bottom, or the whole frame. Pixel
+    edges are Blender's own (render_init_from_main: float border x int size, truncated to
+    int), so the region fills exactly the render result Blender hands the engine."""
     if not render.use_border:
         return (0, 0, width, height)
-    x0, x1 = int(round(render.border_min_x * width)), int(round(render.border_max_x * width))
-    y0, y1 = int(round(render.border_min_y * height)), int(round(render.border_max_y * height))
+
+    def edge(fraction, size):
+        return int(np.float32(fraction) * np.float32(size))
+
+    x0, x1 = edge(render.border_min_x, width), edge(render.border_max_x, width)
+    y0, y1 = edge(render.border_min_y, height), edge(render.border_max_y, height)
     if x1 <= x0 or y1 <= y0:
         return (0, 0, width, height)
     return (x0, y0, x1, y1)
