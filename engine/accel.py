@@ -15,6 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from types import SimpleNamespace
+
+from .scene import VISIBLE_CAMERA, VISIBLE_SHADOW, Spheres
 from .spheres import SphereSet
 from .vec import aos, cross, normalize
 
@@ -89,29 +92,39 @@ class RayStats:
 class Accelerator:
     """One Embree BVH over all triangles of a SceneData (robust mode: watertight edges)."""
 
-    def __init__(self, scene, record_rays=False):
+    def __init__(self, scene, record_rays=False, stats=None):
+        """stats: the RayStats to count into (a visibility view shares its parent's)."""
         if EmbreeScene is None:
             raise RuntimeError(
                 "Lumina needs the embreex package; install the Lumina extension zip, which "
                 f"bundles it (import failed: {_EMBREE_IMPORT_ERROR})")
-        self.stats = RayStats()
+        view = stats is not None
+        self.stats = stats if view else RayStats()
         self.recorded = [] if record_rays else None
         self._scene = None
         self.triangles = None
         start = time.perf_counter()
         self.spheres = SphereSet(scene.spheres, self.recorded) if len(scene.spheres) else None
         if len(scene.faces):
-            self.triangles = TriangleTable(scene.vertices, scene.faces, scene.corner_normals)
+            if not view:  # a view only finds hits; its parent's table shades them
+                self.triangles = TriangleTable(scene.vertices, scene.faces,
+                                               scene.corner_normals)
             self._scene = EmbreeScene(robust=True)
             self._mesh = TriangleMesh(self._scene, scene.vertices, scene.faces)
             self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
                             dists=np.full(1, 1e-30, np.float32))
+        # Camera and shadow rays that must skip some objects trace their own BVH.
+        self.views = {} if view else visibility_views(scene, self.stats)
         self.build_seconds = time.perf_counter() - start
 
     def intersect(self, origins, directions, t_max, kind="camera"):
         """Nearest hit of a triangle or a sphere along each ray ((3, N) origins and unit
         directions) within t_max. kind names the rays for the statistics, or is a
-        {kind: count} dict for a mixed batch."""
+        {kind: count} dict for a mixed batch; camera rays skip objects hidden from the
+        camera."""
+        view = self.views.get(kind) if isinstance(kind, str) else None
+        if view is not None:
+            return view.intersect(origins, directions, t_max, kind)
         hits, embree_rays = self._intersect_triangles(origins, directions, t_max, kind)
         if self.spheres is not None and len(hits.t):
             t, sphere, traced = self.spheres.nearest_hits(
@@ -168,7 +181,11 @@ class Accelerator:
     def occluded(self, origins, directions, t_max, kind="shadow", live=None):
         """True where anything lies along the ray within t_max. Origins and directions are
         (N, 3) rows here (shadow rays are built in Embree's layout); a ray with t_max < 0 is
-        inactive and costs Embree almost nothing; `live` counts the active ones."""
+        inactive and costs Embree almost nothing; `live` counts the active ones. Shadow rays
+        pass objects that cast no shadow."""
+        view = self.views.get(kind)
+        if view is not None:
+            return view.accel.occluded(origins, directions, t_max, kind, live)
         blocked = self._occluded_triangles(origins, directions, t_max, kind, live)
         if self.spheres is not None and len(blocked):
             rows = np.flatnonzero(~blocked & (np.asarray(t_max) > 0))
@@ -210,3 +227,47 @@ class Accelerator:
         n = origins.shape[1]
         dists = np.minimum(np.asarray(t_max, np.float64), T_INFINITY).astype(np.float32)
         return aos(origins), aos(directions), np.array(np.broadcast_to(dists, (n,)))
+
+
+class VisibilityView:
+    """The objects one kind of ray sees, in a BVH of their own; hits are mapped back to the
+    scene's triangle and sphere indices, so shading never knows a view was used."""
+
+    def __init__(self, scene, faces, spheres, stats):
+        self.faces, self.spheres = faces, spheres
+        subset = SimpleNamespace(
+            vertices=scene.vertices, faces=scene.faces[faces], corner_normals=None,
+            spheres=Spheres(scene.spheres.object_to_world[spheres],
+                            scene.spheres.material[spheres],
+                            scene.spheres.object_id[spheres]))
+        self.accel = Accelerator(subset, stats=stats)
+
+    def intersect(self, origins, directions, t_max, kind):
+        hits = self.accel.intersect(origins, directions, t_max, kind)
+        hits.prim = scene_index(hits.prim, self.faces)
+        hits.sphere = scene_index(hits.sphere, self.spheres)
+        return hits
+
+
+def scene_index(view_index, table):
+    """View indices (-1: none) to the scene's indices through table."""
+    if len(table) == 0:
+        return view_index
+    return np.where(view_index >= 0, table[np.maximum(view_index, 0)], -1).astype(np.int32)
+
+
+def visibility_views(scene, stats):
+    """{"camera": view, "shadow": view} for the ray kinds that some object is hidden from;
+    empty (nothing to build, nothing to pay per ray) when every object is visible."""
+    visibility = getattr(scene, "object_visibility", None)
+    if visibility is None:
+        return {}
+    face_bits = visibility[scene.face_object]
+    sphere_bits = visibility[scene.spheres.object_id]
+    views = {}
+    for kind, bit in (("camera", VISIBLE_CAMERA), ("shadow", VISIBLE_SHADOW)):
+        if (face_bits & bit).all() and (sphere_bits & bit).all():
+            continue
+        views[kind] = VisibilityView(scene, np.flatnonzero(face_bits & bit),
+                                     np.flatnonzero(sphere_bits & bit), stats)
+    return views

@@ -12,8 +12,8 @@ import numpy as np
 
 from .camera import view_plane
 from .materials import DEFAULT_MATERIAL, material_parameters, uses_nodes
-from .scene import (LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, Camera, Lights, Materials, SceneData,
-                    Settings, Spheres)
+from .scene import (LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, VISIBLE_ALL, VISIBLE_CAMERA,
+                    VISIBLE_SHADOW, Camera, Lights, Materials, SceneData, Settings, Spheres)
 
 MESH_LIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
 
@@ -47,9 +47,9 @@ def export_scene(depsgraph, report=None):
             continue
         matrix = np.array(instance.matrix_world, dtype=np.float64)
         if is_analytic_sphere(obj):
-            geometry.add_sphere(obj, matrix)
+            geometry.add_sphere(obj, matrix, ray_visibility(instance))
         elif obj.type in MESH_LIKE:
-            geometry.add(obj, matrix, instance.is_instance)
+            geometry.add(obj, matrix, instance.is_instance, ray_visibility(instance))
         elif obj.type == "LIGHT":
             row = export_light(obj.data, matrix, report)
             if row is not None:
@@ -61,7 +61,8 @@ def export_scene(depsgraph, report=None):
         lights=Lights.from_list(light_rows), camera=camera,
         world_color=export_world(scene.world, report), corner_normals=corner_normals,
         face_object=face_object, object_names=geometry.object_names,
-        settings=export_settings(scene, depsgraph.view_layer), spheres=geometry.spheres())
+        settings=export_settings(scene, depsgraph.view_layer), spheres=geometry.spheres(),
+        object_visibility=geometry.visibility())
     warn_if_nothing_to_see(data, report)
     report.seconds = time.perf_counter() - start
     return data
@@ -207,6 +208,21 @@ def export_world(world, report):
     return np.array(world.color[:3], np.float32)
 
 
+def ray_visibility(instance):
+    """VISIBLE_* bits of an object instance: its object's visible_camera / visible_shadow,
+    and an instance's also its instancer's, as Cycles combines them (blender/object.cpp:
+    visibility &= object_ray_visibility(b_parent))."""
+    def bits(obj):
+        return ((VISIBLE_CAMERA if getattr(obj, "visible_camera", True) else 0)
+                | (VISIBLE_SHADOW if getattr(obj, "visible_shadow", True) else 0))
+
+    visibility = bits(instance.object)
+    parent = instance.parent if instance.is_instance else None
+    if parent is not None:
+        visibility &= bits(parent)
+    return visibility
+
+
 def is_analytic_sphere(obj):
     """A mesh marked object.lumina.primitive = 'SPHERE', or an Empty displayed as a sphere."""
     if obj.type == "EMPTY":
@@ -244,8 +260,14 @@ class MeshCollector:
         self._parts = []
         self._spheres = []
         self.object_names = []
+        self.object_visibility = []  # VISIBLE_* bits, one per object name
 
-    def add_sphere(self, obj, matrix):
+    def visibility(self):
+        """(O,) uint8 visibility bits per object, or None when every object is visible."""
+        bits = np.array(self.object_visibility, np.uint8)
+        return None if (bits == VISIBLE_ALL).all() else bits
+
+    def add_sphere(self, obj, matrix, visibility=VISIBLE_ALL):
         m = sphere_matrix(obj, matrix)
         if not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-300:
             self.report.warn(f"sphere '{obj.name}' has a zero scale or size and is not "
@@ -255,6 +277,7 @@ class MeshCollector:
         material = self._material_row(slots[0]) if slots else 0
         self._spheres.append((m, material, len(self.object_names), obj.name))
         self.object_names.append(obj.name)
+        self.object_visibility.append(visibility)
 
     def spheres(self):
         if not self._spheres:
@@ -263,7 +286,7 @@ class MeshCollector:
         return Spheres(np.array(matrices), np.array(materials, np.int32),
                        np.array(ids, np.int32), list(names))
 
-    def add(self, obj, matrix, is_instance):
+    def add(self, obj, matrix, is_instance, visibility=VISIBLE_ALL):
         mesh, temporary = self._mesh_of(obj)
         if mesh is None:
             return
@@ -277,6 +300,7 @@ class MeshCollector:
         slots = self._slot_materials(obj, mesh)
         self._parts.append((local, matrix, slots, len(self.object_names)))
         self.object_names.append(obj.name)
+        self.object_visibility.append(visibility)
 
     def _mesh_of(self, obj):
         if obj.type == "MESH":

@@ -12,6 +12,12 @@ LIGHT_POINT = 0
 LIGHT_SPOT = 1
 LIGHT_SUN = 2
 
+# Ray visibility bits of an object (Blender's Object.visible_camera / visible_shadow): which
+# rays see it. Reflection and refraction rays see every object.
+VISIBLE_CAMERA = 1
+VISIBLE_SHADOW = 2
+VISIBLE_ALL = VISIBLE_CAMERA | VISIBLE_SHADOW
+
 
 @dataclass
 class Camera:
@@ -284,6 +290,9 @@ class SceneData:
     object_names: list = field(default_factory=list)
     settings: Settings = field(default_factory=Settings)
     spheres: Spheres = field(default_factory=Spheres.empty)
+    # (O,) uint8 VISIBLE_* bits per object id (face_object, spheres.object_id), or None when
+    # every object is seen by every ray (then no ray pays for visibility).
+    object_visibility: np.ndarray = None
 
     def __post_init__(self):
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float32).reshape(-1, 3)
@@ -294,6 +303,8 @@ class SceneData:
             self.face_object = np.zeros(len(self.faces), np.int32)
         if self.corner_normals is not None:
             self.corner_normals = np.ascontiguousarray(self.corner_normals, np.float32)
+        if self.object_visibility is not None:
+            self.object_visibility = np.asarray(self.object_visibility, np.uint8).reshape(-1)
         self.validate()
 
     def validate(self):
@@ -312,5 +323,10 @@ class SceneData:
         if len(self.spheres) and (self.spheres.material.min() < 0 or
                                   self.spheres.material.max() >= len(self.materials)):
             raise ValueError("a sphere refers to a material index outside the material table")
+        if self.object_visibility is not None:
+            ids = np.concatenate([self.face_object, self.spheres.object_id])
+            if len(ids) and (ids.min() < 0 or ids.max() >= len(self.object_visibility)):
+                raise ValueError("object_visibility needs one entry for every object id of "
+                                 "the faces and spheres")
         if self.camera.width <= 0 or self.camera.height <= 0:
             raise ValueError("the render resolution must be at least 1 x 1 pixel")
