@@ -127,8 +127,9 @@ def test_hidden_from_camera_is_seen_in_a_mirror(name):
     full = outputs(scene(mirror=True))
     hidden = outputs(scene(visibility(**{name: VISIBLE_CAMERA}), mirror=True))
     removed = outputs(scene(without=(HIDDEN[name],), mirror=True))
-    on_mirror = hidden["depth"][:, 0] == removed["depth"][:, 0]
-    mirror_pixels = on_mirror & (full["depth"][:, 0] == removed["depth"][:, 0])
+    np.testing.assert_array_equal(hidden["depth"], removed["depth"])  # camera rays pass it
+    # The mirror (normal -y, towards the camera) where the camera sees it in every scene.
+    mirror_pixels = (full["normal"][:, 1] < -0.999) & (removed["normal"][:, 1] < -0.999)
     # Mirror pixels showing the object: the same as with the object visible.
     reflected = mirror_pixels & (full["rgba"] != removed["rgba"]).any(axis=1)
     assert reflected.sum() >= 20, reflected.sum()
