@@ -12,6 +12,7 @@ import numpy as np
 
 from .camera import view_plane
 from .materials import DEFAULT_MATERIAL, material_parameters, uses_nodes
+from .sampling import frame_seed
 from .scene import (LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, VISIBLE_ALL, VISIBLE_CAMERA,
                     VISIBLE_SHADOW, Camera, Lights, Materials, SceneData, Settings, Spheres)
 
@@ -85,6 +86,8 @@ def export_settings(scene, view_layer=None):
     if props is not None:
         for name, kind in SETTINGS_FIELDS.items():
             setattr(settings, name, kind(getattr(props, name)))
+    # Each frame of an animation gets its own jitter (Cycles' use_animated_seed, always on).
+    settings.seed = frame_seed(settings.seed, scene.frame_current)
     return settings
 
 

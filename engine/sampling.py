@@ -28,6 +28,17 @@ def hash_uniform(seed, pixel, stratum, dimension):
     return (x >> np.uint64(40)).astype(np.float64) * (1.0 / (1 << 24))
 
 
+def frame_seed(seed, frame):
+    """The seed of one frame of an animation: (seed, frame) mixed by SplitMix64's finaliser
+    (as hash_uniform), so consecutive frames get unrelated jitter and a frame renders the
+    same whenever it is rendered. Negative frames wrap to 64 bits."""
+    mask = (1 << 64) - 1
+    x = (int(seed) * 0x9E3779B97F4A7C15 + (int(frame) & mask) * 0xD1B54A32D192ED03) & mask
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & mask
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & mask
+    return x ^ (x >> 31)
+
+
 def jittered_positions(px0, py0, pixel_ids, n, seed):
     """Film positions of n x n jittered samples in each pixel (lower-left corner px0, py0,
     pixel_ids identifying the pixel in the frame), one per stratum: stratum (i, j) covers
