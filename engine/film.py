@@ -25,11 +25,16 @@ def physical_memory():
         return None
 
 
-def check_film_fits(width, height, memory=None):
+# The Normal pass: its float32 XYZ sums, and Blender's copy of the pass.
+NORMAL_BYTES_PER_PIXEL = 24
+
+
+def check_film_fits(width, height, memory=None, passes=frozenset()):
     """Raise MemoryError with what to change when the film alone would take more than half
     of the machine's memory, before anything is allocated."""
     memory = physical_memory() if memory is None else memory
-    need = int(width) * int(height) * BYTES_PER_PIXEL
+    per_pixel = BYTES_PER_PIXEL + (NORMAL_BYTES_PER_PIXEL if "NORMAL" in passes else 0)
+    need = int(width) * int(height) * per_pixel
     if memory and need > memory // 2:
         raise MemoryError(
             f"a {width} x {height} render needs about {need / 2**30:.1f} GiB for its film, "
@@ -47,7 +52,7 @@ class Film:
         self.region = tuple(int(c) for c in region)
         x0, y0, x1, y1 = self.region
         self.width, self.height = x1 - x0, y1 - y0
-        check_film_fits(self.width, self.height)
+        check_film_fits(self.width, self.height, passes=passes)
         n = self.width * self.height
         self.rgb_sum = np.zeros((3, n), np.float32)
         self.alpha_sum = np.zeros(n, np.float32)

@@ -122,3 +122,12 @@ def test_film_normal_sum_and_reset():
     np.testing.assert_allclose(film.normal_pass(), [[0.0, 0.0, 0.5], [0.5, 0.0, 0.5]])
     film.reset(np.array([1]))
     np.testing.assert_array_equal(film.normal_pass()[1], 0.0)
+
+
+def test_the_normal_pass_counts_in_the_film_memory_check():
+    from engine.film import BYTES_PER_PIXEL, NORMAL_BYTES_PER_PIXEL, check_film_fits
+
+    memory = 2 * 1000 * 1000 * (BYTES_PER_PIXEL + NORMAL_BYTES_PER_PIXEL // 2)
+    check_film_fits(1000, 1000, memory=memory)
+    with pytest.raises(MemoryError, match="lower the resolution"):
+        check_film_fits(1000, 1000, memory=memory, passes={"NORMAL"})

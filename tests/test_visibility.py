@@ -127,3 +127,37 @@ def test_export_reads_visibility_and_an_instancers():
     assert bits == {"Ground": scene_module.VISIBLE_ALL,
                     "Cube": scene_module.VISIBLE_CAMERA,
                     "Ball": scene_module.VISIBLE_SHADOW}
+
+
+# --- the panel ---------------------------------------------------------------------------
+
+class Layout:
+    """Records what a panel draws."""
+
+    def __init__(self):
+        self.props = []
+
+    def column(self, **_):
+        return self
+
+    def prop(self, data, name, **_):
+        self.props.append((data, name))
+
+
+def test_ray_visibility_panel_under_blenders_visibility_panel():
+    from types import SimpleNamespace
+
+    ensure_lumina()
+    panel = bpy.types.LUMINA_PT_ray_visibility
+    assert panel.bl_parent_id == "OBJECT_PT_visibility"
+    assert "LUMINA" in bpy.types.OBJECT_PT_visibility.COMPAT_ENGINES  # its parent shows
+    fresh_scene("LUMINA", 8, 8)
+    bpy.ops.mesh.primitive_cube_add()
+    cube = bpy.context.active_object
+    light = scenes.add_light("POINT", "Lamp", (0.0, 0.0, 3.0), 10.0)
+    assert panel.poll(SimpleNamespace(object=cube, engine="LUMINA"))
+    assert not panel.poll(SimpleNamespace(object=cube, engine="CYCLES"))
+    assert not panel.poll(SimpleNamespace(object=light, engine="LUMINA"))
+    layout = Layout()
+    panel.draw(SimpleNamespace(layout=layout), SimpleNamespace(object=cube))
+    assert layout.props == [(cube, "visible_camera"), (cube, "visible_shadow")]

@@ -151,8 +151,29 @@ class LUMINA_PT_light(LuminaPanel, bpy.types.Panel):
             layout.label(text="Area lights are not supported by Lumina yet", icon="ERROR")
 
 
+class LUMINA_PT_ray_visibility(LuminaPanel, bpy.types.Panel):
+    """Object Properties > Visibility > Ray Visibility: the rays that see the object, as
+    Cycles draws it (Blender's own Visibility panel draws these for EEVEE only)."""
+
+    bl_label = "Ray Visibility"
+    bl_context = "object"
+    bl_parent_id = "OBJECT_PT_visibility"
+    context_attribute = "object"
+    OBJECT_TYPES = {"MESH", "CURVE", "SURFACE", "FONT", "META", "EMPTY"}
+
+    @classmethod
+    def poll(cls, context):
+        return super().poll(context) and context.object.type in cls.OBJECT_TYPES
+
+    def draw(self, context):
+        column = split_layout(self.layout).column()
+        column.prop(context.object, "visible_camera", text="Camera", toggle=False)
+        column.prop(context.object, "visible_shadow", text="Shadow", toggle=False)
+
+
 CLASSES = (LUMINA_PT_sampling, LUMINA_PT_light_paths, LUMINA_PT_depth, LUMINA_PT_performance,
-           LUMINA_PT_light, LUMINA_OT_depth_exact_output, LUMINA_PT_passes)
+           LUMINA_PT_light, LUMINA_OT_depth_exact_output, LUMINA_PT_passes,
+           LUMINA_PT_ray_visibility)
 
 
 def compatible_panels():
