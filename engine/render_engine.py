@@ -108,7 +108,7 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
             if depth_pass is not None:
                 depth_pass.rect = film.depth_pass(pixels)
             normal_pass = passes.find_by_name("Normal", "")
-            if normal_pass is not None:
+            if normal_pass is not None and film.normal_sum is not None:
                 normal_pass.rect = film.normal_pass(pixels)
             samples_pass = passes.find_by_name(SAMPLES_PASS, "")
             if samples_pass is not None:
