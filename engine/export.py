@@ -12,8 +12,9 @@ import numpy as np
 
 from .camera import view_plane
 from .materials import DEFAULT_MATERIAL, material_parameters, uses_nodes
-from .scene import (LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, Camera, Lights, Materials, SceneData,
-                    Settings, Spheres)
+from .sampling import frame_seed
+from .scene import (LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, VISIBLE_ALL, VISIBLE_CAMERA,
+                    VISIBLE_SHADOW, Camera, Lights, Materials, SceneData, Settings, Spheres)
 
 MESH_LIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
 
@@ -47,9 +48,9 @@ def export_scene(depsgraph, report=None):
             continue
         matrix = np.array(instance.matrix_world, dtype=np.float64)
         if is_analytic_sphere(obj):
-            geometry.add_sphere(obj, matrix)
+            geometry.add_sphere(obj, matrix, ray_visibility(instance))
         elif obj.type in MESH_LIKE:
-            geometry.add(obj, matrix, instance.is_instance)
+            geometry.add(obj, matrix, instance.is_instance, ray_visibility(instance))
         elif obj.type == "LIGHT":
             row = export_light(obj.data, matrix, report)
             if row is not None:
@@ -61,7 +62,8 @@ def export_scene(depsgraph, report=None):
         lights=Lights.from_list(light_rows), camera=camera,
         world_color=export_world(scene.world, report), corner_normals=corner_normals,
         face_object=face_object, object_names=geometry.object_names,
-        settings=export_settings(scene), spheres=geometry.spheres())
+        settings=export_settings(scene, depsgraph.view_layer), spheres=geometry.spheres(),
+        object_visibility=geometry.visibility())
     warn_if_nothing_to_see(data, report)
     report.seconds = time.perf_counter() - start
     return data
@@ -78,13 +80,23 @@ def warn_if_nothing_to_see(data, report):
                     "black; add a light or give the world a colour")
 
 
-def export_settings(scene):
+def export_settings(scene, view_layer=None):
     props = getattr(scene, "lumina", None)
-    settings = Settings(film_transparent=bool(scene.render.film_transparent))
+    settings = Settings(film_transparent=bool(scene.render.film_transparent),
+                        passes=requested_passes(view_layer))
     if props is not None:
         for name, kind in SETTINGS_FIELDS.items():
             setattr(settings, name, kind(getattr(props, name)))
+    # Each frame of an animation gets its own jitter (Cycles' use_animated_seed, always on).
+    settings.seed = frame_seed(settings.seed, scene.frame_current)
     return settings
+
+
+def requested_passes(view_layer):
+    """The optional passes the view layer asks for, in Settings.passes' names."""
+    if view_layer is None:
+        return frozenset()
+    return frozenset({"NORMAL"} if view_layer.use_pass_normal else ())
 
 
 # scene.lumina properties copied into Settings, with their types.
@@ -96,16 +108,26 @@ SETTINGS_FIELDS = {"max_depth": int, "shadows": bool, "threads": int, "seed": in
 
 
 def render_resolution(render):
-    scale = render.resolution_percentage / 100.0
-    return max(1, int(render.resolution_x * scale)), max(1, int(render.resolution_y * scale))
+    """The frame in pixels after the resolution percentage, in Blender's integer arithmetic
+    (BKE_render_resolution: size * percentage / 100; a float scale gives 28 for 29 % of
+    100, because 100 * 0.29 = 28.999...)."""
+    percentage = render.resolution_percentage
+    return (max(1, render.resolution_x * percentage // 100),
+            max(1, render.resolution_y * percentage // 100))
 
 
 def render_region(render, width, height):
-    """The render region (border) in pixels, y from the bottom, or the whole frame."""
+    """The render region (border) in pixels, y from the bottom, or the whole frame. Pixel
+    edges are Blender's own (render_init_from_main: float border x int size, truncated to
+    int), so the region fills exactly the render result Blender hands the engine."""
     if not render.use_border:
         return (0, 0, width, height)
-    x0, x1 = int(round(render.border_min_x * width)), int(round(render.border_max_x * width))
-    y0, y1 = int(round(render.border_min_y * height)), int(round(render.border_max_y * height))
+
+    def edge(fraction, size):
+        return int(np.float32(fraction) * np.float32(size))
+
+    x0, x1 = edge(render.border_min_x, width), edge(render.border_max_x, width)
+    y0, y1 = edge(render.border_min_y, height), edge(render.border_max_y, height)
     if x1 <= x0 or y1 <= y0:
         return (0, 0, width, height)
     return (x0, y0, x1, y1)
@@ -194,6 +216,21 @@ def export_world(world, report):
     return np.array(world.color[:3], np.float32)
 
 
+def ray_visibility(instance):
+    """VISIBLE_* bits of an object instance: its object's visible_camera / visible_shadow,
+    and an instance's also its instancer's, as Cycles combines them (blender/object.cpp:
+    visibility &= object_ray_visibility(b_parent))."""
+    def bits(obj):
+        return ((VISIBLE_CAMERA if getattr(obj, "visible_camera", True) else 0)
+                | (VISIBLE_SHADOW if getattr(obj, "visible_shadow", True) else 0))
+
+    visibility = bits(instance.object)
+    parent = instance.parent if instance.is_instance else None
+    if parent is not None:
+        visibility &= bits(parent)
+    return visibility
+
+
 def is_analytic_sphere(obj):
     """A mesh marked object.lumina.primitive = 'SPHERE', or an Empty displayed as a sphere."""
     if obj.type == "EMPTY":
@@ -231,8 +268,14 @@ class MeshCollector:
         self._parts = []
         self._spheres = []
         self.object_names = []
+        self.object_visibility = []  # VISIBLE_* bits, one per object name
 
-    def add_sphere(self, obj, matrix):
+    def visibility(self):
+        """(O,) uint8 visibility bits per object, or None when every object is visible."""
+        bits = np.array(self.object_visibility, np.uint8)
+        return None if (bits == VISIBLE_ALL).all() else bits
+
+    def add_sphere(self, obj, matrix, visibility=VISIBLE_ALL):
         m = sphere_matrix(obj, matrix)
         if not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-300:
             self.report.warn(f"sphere '{obj.name}' has a zero scale or size and is not "
@@ -242,6 +285,7 @@ class MeshCollector:
         material = self._material_row(slots[0]) if slots else 0
         self._spheres.append((m, material, len(self.object_names), obj.name))
         self.object_names.append(obj.name)
+        self.object_visibility.append(visibility)
 
     def spheres(self):
         if not self._spheres:
@@ -250,7 +294,7 @@ class MeshCollector:
         return Spheres(np.array(matrices), np.array(materials, np.int32),
                        np.array(ids, np.int32), list(names))
 
-    def add(self, obj, matrix, is_instance):
+    def add(self, obj, matrix, is_instance, visibility=VISIBLE_ALL):
         mesh, temporary = self._mesh_of(obj)
         if mesh is None:
             return
@@ -264,6 +308,7 @@ class MeshCollector:
         slots = self._slot_materials(obj, mesh)
         self._parts.append((local, matrix, slots, len(self.object_names)))
         self.object_names.append(obj.name)
+        self.object_visibility.append(visibility)
 
     def _mesh_of(self, obj):
         if obj.type == "MESH":
