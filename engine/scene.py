@@ -11,6 +11,7 @@ import numpy as np
 LIGHT_POINT = 0
 LIGHT_SPOT = 1
 LIGHT_SUN = 2
+LIGHT_AREA = 3
 
 
 @dataclass
@@ -124,14 +125,19 @@ def absorption_coefficient(absorption_color, absorption_distance):
 
 @dataclass
 class Lights:
-    """Point, spot and sun lights, one row per light.
+    """Point, spot, sun and area lights, one row per light (docs/lights.md).
 
-    intensity is radiant intensity in W/sr per channel (point, spot: colour * power / (4 pi),
-    which is what makes a diffuse plane match Cycles) or irradiance in W/m^2 (sun: colour *
-    strength). direction is where a spot points, or where sunlight travels.
+    intensity, per channel, in the unit each kind's light is measured by (Cycles' units):
+    - point, spot: radiant intensity I in W/sr (colour * power / (4 pi), which is what makes
+      a diffuse plane match Cycles); one of radius r > 0 has radiance I / (pi r^2);
+    - sun: irradiance E in W/m^2 (colour * strength); one of half angle h > 0 has radiance
+      E / (pi sin^2 h) over its cone of directions;
+    - area: the on-axis intensity I = L * A in W/sr of the emitter of radiance L and area A
+      (colour * power / pi when normalised: Cycles' L = P / (pi A)).
+    direction is where a spot or an area light points, or where sunlight travels.
     """
 
-    kind: np.ndarray  # (L,) int8: LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN
+    kind: np.ndarray  # (L,) int8: LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, LIGHT_AREA
     position: np.ndarray  # (L, 3) float64
     direction: np.ndarray  # (L, 3) float64, unit
     intensity: np.ndarray  # (L, 3) float32
@@ -142,6 +148,17 @@ class Lights:
     # spot has an elliptical cone, as in Cycles (kernel/light/spot.h).
     spot_frame: np.ndarray = None
     names: list = field(default_factory=list)
+    # Soft lights. Point and spot: radius > 0 makes a disk facing the shaded point (Cycles'
+    # Soft Falloff) or, with sphere, a sphere. Sun: half_angle > 0 is a cone of directions.
+    # Area: the full edge vectors extent_u, extent_v (the object's scaled X and Y axes times
+    # the light's size) of a rectangle, or of the ellipse inscribed in it.
+    radius: np.ndarray = None  # (L,) float64
+    sphere: np.ndarray = None  # (L,) bool
+    half_angle: np.ndarray = None  # (L,) float64, radians
+    extent_u: np.ndarray = None  # (L, 3) float64
+    extent_v: np.ndarray = None  # (L, 3) float64
+    ellipse: np.ndarray = None  # (L,) bool
+    cast_shadow: np.ndarray = None  # (L,) bool: False traces no shadow rays (light.use_shadow)
 
     @classmethod
     def empty(cls):
@@ -149,7 +166,8 @@ class Lights:
 
     @classmethod
     def from_list(cls, rows):
-        """rows: dicts with kind, position, direction, intensity, spot_cos_half, spot_smooth."""
+        """rows: dicts with kind, position, direction, intensity, spot_cos_half, spot_smooth,
+        spot_frame, radius, sphere, half_angle, extent_u, extent_v, ellipse, cast_shadow."""
         def column(key, default, dtype):
             return np.array([r.get(key, default) for r in rows], dtype=dtype)
         direction = column("direction", (0.0, 0.0, -1.0), np.float64).reshape(-1, 3)
@@ -166,15 +184,61 @@ class Lights:
             spot_smooth=column("spot_smooth", 0.0, np.float64),
             spot_frame=np.array(frames, np.float64).reshape(-1, 3, 3),
             names=[r.get("name", f"light{i}") for i, r in enumerate(rows)],
+            radius=column("radius", 0.0, np.float64),
+            sphere=column("sphere", False, bool),
+            half_angle=column("half_angle", 0.0, np.float64),
+            extent_u=column("extent_u", (0.0, 0.0, 0.0), np.float64).reshape(-1, 3),
+            extent_v=column("extent_v", (0.0, 0.0, 0.0), np.float64).reshape(-1, 3),
+            ellipse=column("ellipse", False, bool),
+            cast_shadow=column("cast_shadow", True, bool),
         )
 
     def __post_init__(self):
+        n = len(self.kind)
         if self.spot_frame is None:
             self.spot_frame = np.array([orthonormal_frame(d) for d in self.direction],
                                        np.float64).reshape(-1, 3, 3)
+        defaults = {"radius": (np.zeros, np.float64), "sphere": (np.zeros, bool),
+                    "half_angle": (np.zeros, np.float64), "ellipse": (np.zeros, bool),
+                    "cast_shadow": (np.ones, bool)}
+        for name, (make, dtype) in defaults.items():
+            if getattr(self, name) is None:
+                setattr(self, name, make(n, dtype))
+        for name in ("extent_u", "extent_v"):
+            if getattr(self, name) is None:
+                setattr(self, name, np.zeros((n, 3), np.float64))
+        self.validate()
+
+    def validate(self):
+        """Raise ValueError with a sentence that says what to fix."""
+        if not (np.isfinite(self.radius).all() and (self.radius >= 0).all()):
+            raise ValueError("a light's radius must be a finite number >= 0")
+        if not (np.isfinite(self.half_angle).all() and (self.half_angle >= 0).all()
+                and (self.half_angle <= np.pi / 2).all()):
+            raise ValueError("a sun's angle must be between 0 and 180 degrees")
+        area = self.kind == LIGHT_AREA
+        if area.any() and not (self.area(np.flatnonzero(area)) > 0).all():
+            raise ValueError("an area light has zero size; give it a size and a scale above 0")
 
     def __len__(self):
         return len(self.kind)
+
+    def area(self, index):
+        """Area of area light(s) `index`: |u| |v| for a rectangle, pi/4 of it for an ellipse
+        (Cycles' Light::area, scene/light.cpp)."""
+        rect = (np.linalg.norm(self.extent_u[index], axis=-1)
+                * np.linalg.norm(self.extent_v[index], axis=-1))
+        return np.where(self.ellipse[index], np.pi / 4.0 * rect, rect)
+
+    def is_soft(self, index):
+        """Whether light `index` has a size (area lights always; points and spots with a
+        radius; suns with an angle) and so is sampled with several shadow rays."""
+        kind = self.kind[index]
+        if kind == LIGHT_AREA:
+            return True
+        if kind == LIGHT_SUN:
+            return bool(self.half_angle[index] > 0.0)
+        return bool(self.radius[index] > 0.0)
 
 
 def orthonormal_frame(w):
@@ -251,6 +315,8 @@ class Settings:
     # (what the reference tests compare); scene.lumina defaults to ADAPTIVE for users.
     antialiasing: str = "NONE"
     samples: int = 4  # n: n x n jittered strata per pixel where samples are spent
+    # k: k x k stratified shadow rays per soft light (area, radius or angle > 0) per hit.
+    light_samples: int = 4
     adaptive_threshold: float = 0.05  # per-channel colour contrast that makes an edge
     fresnel: str = "SCHLICK"  # or "EXACT": the dielectric Fresnel equations
     min_throughput: float = 1.0 / 512.0  # rays that cannot change an 8-bit pixel stop

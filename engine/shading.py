@@ -1,6 +1,8 @@
-"""Direct lighting: light sampling, shadow rays and the Blinn-Phong reflection model.
+"""Direct lighting: shadow rays towards every light and the Blinn-Phong reflection model.
 
-Vectors are (3, N) rows (engine/vec.py); colours are (3, N) float32 rows too.
+Where lights are sampled (hard lights: one direction; lights with a size: k x k stratified
+samples) is engine/lights.py. Vectors are (3, N) rows (engine/vec.py); colours are (3, N)
+float32 rows too.
 """
 
 from dataclasses import dataclass
@@ -8,51 +10,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .interaction import offset_ray_origin
-from .scene import LIGHT_SPOT, LIGHT_SUN
+from .lights import (point_key, sample_light, sample_soft_light,  # noqa: F401
+                     spot_attenuation, stratum_sample)
 from .vec import dot
 
 # A shadow ray ends this fraction short of the light, as pbrt-v4's SpawnRayTo does
 # (ShadowEpsilon), so geometry at the light's own position never occludes it.
 SHADOW_EPSILON = 1e-4
 INV_PI = np.float32(1.0 / np.pi)
-
-
-def smoothstep(x):
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
-def spot_attenuation(cos_angle, cos_half, smooth):
-    """Cycles' spot cone (kernel/light/spot.h): smoothstep((cos - cos_half) / smooth), where
-    smooth = (1 - cos_half) * blend; a hard cut when blend is 0."""
-    if smooth <= 0.0:
-        return (cos_angle > cos_half).astype(np.float32)
-    return smoothstep((cos_angle - cos_half) / smooth)
-
-
-def sample_light(lights, index, p):
-    """Unit direction to light `index` (3, N), the distance to it (N,; inf for a sun), and
-    the irradiance scale (N,) that multiplies the light's colour (3,) on a surface facing it.
-    """
-    n = p.shape[1]
-    direction = lights.direction[index].astype(np.float32)
-    if lights.kind[index] == LIGHT_SUN:
-        to_light = np.repeat(-direction[:, None], n, axis=1)
-        return to_light, np.full(n, np.inf, np.float32), np.ones(n, np.float32)
-    # Float64 whatever p's type (float32 on triangles, float64 on spheres), so a sample's
-    # value never depends on which other hits share its batch.
-    delta = lights.position[index][:, None] - p.astype(np.float64)
-    dist2 = dot(delta, delta)
-    dist = np.sqrt(dist2)
-    to_light = (delta / np.maximum(dist, 1e-300)).astype(np.float32)
-    # Point and spot: intensity I (W/sr) gives irradiance I / d^2 (inverse-square law).
-    scale = (1.0 / np.maximum(dist2, 1e-300)).astype(np.float32)
-    if lights.kind[index] == LIGHT_SPOT:
-        local = lights.spot_frame[index].astype(np.float32) @ -to_light
-        cos_angle = local[2] / np.maximum(np.sqrt(dot(local, local)), np.float32(1e-30))
-        scale *= spot_attenuation(cos_angle, np.float32(lights.spot_cos_half[index]),
-                                  np.float32(lights.spot_smooth[index]))
-    return to_light, dist, scale
 
 
 @dataclass
@@ -108,6 +73,10 @@ class ShadingPlan:
         self.absorption = np.ascontiguousarray(mats.absorption.T, np.float32)
         self.lights = [i for i in range(len(scene.lights)) if scene.lights.intensity[i].max() > 0]
         self.shadows = bool(scene.settings.shadows)
+        # Lights with a size take light_samples^2 stratified samples; hard lights one.
+        self.soft_lights = {i for i in self.lights if scene.lights.is_soft(i)}
+        self.light_samples = max(1, int(scene.settings.light_samples))
+        self.seed = int(scene.settings.seed)
 
 
 def blinn_phong_specular(mat, si, l):
@@ -157,34 +126,58 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit):
 
 def direct_lighting(scene, accel, si, plan):
     """Emission, ambient (albedo x world colour: what a uniform world gives an unoccluded
-    diffuse surface) and, for every light, Blinn-Phong times unoccluded irradiance.
+    diffuse surface) and, for every light, Blinn-Phong times unoccluded irradiance: one
+    shadow ray for a hard light, the mean of k x k stratified samples for one with a size.
 
-    Per light only scalars per ray are accumulated (cosine x irradiance scale x visibility);
-    the light's colour and the material's colours multiply once per channel."""
+    Per light sample only scalars per ray are accumulated (cosine x irradiance scale x
+    visibility); the light's colour and the material's colours multiply once per channel."""
     mat = SurfaceMaterial.gather(plan.table, si.material, plan.shading_rows)
     n = si.p.shape[1]
-    diffuse_irradiance = np.zeros((3, n), np.float32)
-    specular_irradiance = np.zeros((3, n), np.float32) if mat.specular is not None else None
+    light = LightAccumulator(accel, si, mat, n)
     origins = spawn_shadow_origins(si) if plan.shadows and plan.lights else None
     lights = scene.lights
+    key = point_key(si.p) if plan.soft_lights else None
     for index in plan.lights:
         colour = lights.intensity[index][:, None]
-        to_light, dist, scale = sample_light(lights, index, si.p)
-        # Only lights in front of the shading normal, with light to give, get a ray. (On a
-        # smooth mesh a light may be behind a facet's plane yet in front of its shading
-        # normal: the lifted shadow origin decides whether it is seen.)
-        lit = (dot(si.ns, to_light) > 0.0) & (scale > 0.0)
-        if origins is not None:
-            lit = trace_shadow_rays(accel, origins, to_light, dist, lit)
-        weight = np.maximum(dot(si.ns, to_light), np.float32(0.0)) * scale * lit
-        diffuse_irradiance += colour * weight
-        if specular_irradiance is not None:
-            specular_irradiance += colour * (weight * blinn_phong_specular(mat, si, to_light))
-    radiance = mat.diffuse * INV_PI * diffuse_irradiance
-    if specular_irradiance is not None:
-        radiance += mat.specular * specular_irradiance
+        shadow_origins = origins if lights.cast_shadow[index] else None
+        if index not in plan.soft_lights:
+            light.add(shadow_origins, colour, *sample_light(lights, index, si.p))
+            continue
+        k = plan.light_samples
+        share = np.float32(1.0 / (k * k))
+        for stratum in range(k * k):
+            u, v = stratum_sample(plan.seed, key, index, stratum, k)
+            to_light, dist, scale = sample_soft_light(lights, index, si.p, si.ns, u, v)
+            light.add(shadow_origins, colour, to_light, dist, scale * share)
+    radiance = mat.diffuse * INV_PI * light.diffuse
+    if light.specular is not None:
+        radiance += mat.specular * light.specular
     if mat.emission is not None:
         radiance += mat.emission
     if mat.ambient is not None:
         radiance += (mat.ambient * mat.diffuse) * scene.world_color[:, None]
     return radiance
+
+
+class LightAccumulator:
+    """Diffuse and specular irradiance (3, N) summed over light samples."""
+
+    def __init__(self, accel, si, mat, n):
+        self.accel, self.si, self.mat = accel, si, mat
+        self.diffuse = np.zeros((3, n), np.float32)
+        self.specular = np.zeros((3, n), np.float32) if mat.specular is not None else None
+
+    def add(self, origins, colour, to_light, dist, scale):
+        """One sample per hit: direction, distance and irradiance scale (engine/lights.py);
+        origins None traces no shadow rays."""
+        si = self.si
+        # Only lights in front of the shading normal, with light to give, get a ray. (On a
+        # smooth mesh a light may be behind a facet's plane yet in front of its shading
+        # normal: the lifted shadow origin decides whether it is seen.)
+        lit = (dot(si.ns, to_light) > 0.0) & (scale > 0.0)
+        if origins is not None:
+            lit = trace_shadow_rays(self.accel, origins, to_light, dist, lit)
+        weight = np.maximum(dot(si.ns, to_light), np.float32(0.0)) * scale * lit
+        self.diffuse += colour * weight
+        if self.specular is not None:
+            self.specular += colour * (weight * blinn_phong_specular(self.mat, si, to_light))
