@@ -87,19 +87,42 @@ def orthonormal_basis(w):
     return b1, b2
 
 
+class Cone:
+    """Directions uniform in the cones of half angle theta_max about the unit axes w (3, N)
+    or (3,) (pbrt-v4 SampleUniformCone; Cycles sample_uniform_cone): cos theta = 1 - u
+    (1 - cos theta_max), with sin^2 theta from (1 - cos)(1 + cos), so cones of 1e-4 rad
+    stay exact. The frames about w are built once."""
+
+    def __init__(self, w, one_minus_cos_max):
+        self.w = w if w.ndim == 2 else w[:, None]
+        b1, b2 = orthonormal_basis(w)
+        self.b1 = b1 if w.ndim == 2 else b1[:, None]
+        self.b2 = b2 if w.ndim == 2 else b2[:, None]
+        self.one_minus_cos_max = one_minus_cos_max
+
+    def sample(self, u, v):
+        """Directions (3, N), and cos theta, sin theta to the axes."""
+        one_minus_cos = u * self.one_minus_cos_max
+        cos_theta = 1.0 - one_minus_cos
+        sin_theta = np.sqrt(np.maximum(one_minus_cos * (2.0 - one_minus_cos), 0.0))
+        phi = 2.0 * np.pi * v
+        return (cos_theta * self.w + (sin_theta * np.cos(phi)) * self.b1
+                + (sin_theta * np.sin(phi)) * self.b2, cos_theta, sin_theta)
+
+
 def cone_directions(w, one_minus_cos_max, u, v):
-    """Uniform directions in the cone of half angle theta_max around the unit vectors w
-    (pbrt-v4 SampleUniformCone; Cycles sample_uniform_cone). cos theta = 1 - u (1 - cos
-    theta_max), with sin^2 theta from (1 - cos)(1 + cos), so cones of 1e-4 rad stay exact."""
-    one_minus_cos = u * one_minus_cos_max
-    cos_theta = 1.0 - one_minus_cos
-    sin_theta = np.sqrt(np.maximum(one_minus_cos * (2.0 - one_minus_cos), 0.0))
-    phi = 2.0 * np.pi * v
-    b1, b2 = orthonormal_basis(w)
-    if w.ndim == 1:
-        w, b1, b2 = w[:, None], b1[:, None], b2[:, None]
-    return (cos_theta * w + (sin_theta * np.cos(phi)) * b1 + (sin_theta * np.sin(phi)) * b2,
-            cos_theta, sin_theta)
+    """Uniform directions in cones about w (see Cone)."""
+    return Cone(w, one_minus_cos_max).sample(u, v)
+
+
+def cosine_hemisphere(n, u, v, basis=None):
+    """Cosine-weighted directions about the unit normals n (3, N) (Malley's method: the
+    concentric disk lifted to the hemisphere; pbrt-v4 SampleCosineHemisphere), and their
+    cosines to n. basis: orthonormal_basis(n), if already built."""
+    x, y = concentric_disk(u, v)
+    cos_theta = np.sqrt(np.maximum(1.0 - x * x - y * y, 0.0))
+    b1, b2 = basis if basis is not None else orthonormal_basis(n)
+    return x * b1 + y * b2 + cos_theta * n, cos_theta
 
 
 def sin_sqr_to_one_minus_cos(sin_sqr):
@@ -152,106 +175,229 @@ def sample_light(lights, index, p):
 
 
 def _towards(points, p):
-    """Unit float32 directions from p to points (both float64 (3, N)), and the distances."""
+    """Unit directions from p to points (both float64 (3, N)), the distances and their
+    squares."""
     delta = points - p
     dist2 = dot(delta, delta)
     dist = np.sqrt(dist2)
     return delta / np.maximum(dist, 1e-300), dist, dist2
 
 
-def sample_area_light(lights, index, p, u, v):
-    """A point uniform over the area light's rectangle (u, v directly) or ellipse (the
-    concentric disk map), pdf 1 / A. The light is one-sided, emitting along its direction
-    (the object's -Z) with radiance L = I / A (Cycles area.h: eval_fac = 1 / (pi A) of the
-    power); so the estimate is L cos' A / d^2 = I cos' / d^2, cos' at the light. Cycles'
-    spread is taken at 180 degrees (export warns about others)."""
-    if lights.ellipse[index]:
-        x, y = concentric_disk(u, v)
-        a, b = 0.5 * x, 0.5 * y
-    else:
-        a, b = u - 0.5, v - 0.5
-    centre = lights.position[index][:, None]
-    q = centre + lights.extent_u[index][:, None] * a + lights.extent_v[index][:, None] * b
-    to_light, dist, dist2 = _towards(q, p)
-    cos_light = -dot(lights.direction[index][:, None], to_light)
-    scale = np.maximum(cos_light, 0.0) / np.maximum(dist2, 1e-300)
+def soft_light_sampler(lights, index, p, ns):
+    """The sampler of soft light `index` for the shaded points p (3, N) with shading
+    normals ns: an object whose sample(u, v) gives (to_light float32 (3, N), dist (N,),
+    scale float32 (N,)) for one stratified sample per point. What does not depend on (u, v)
+    (frames, solid angles) is computed here, once per light and batch."""
+    p = p.astype(np.float64)
+    kind = lights.kind[index]
+    if kind == LIGHT_AREA:
+        if lights.ellipse[index]:
+            return EllipseLight(lights, index, p)
+        return RectangleLight(lights, index, p)
+    if kind == LIGHT_SUN:
+        return SunCone(lights, index, p.shape[1])
+    sampler = (SphereLight(lights, index, p, ns) if lights.sphere[index]
+               else FacingDiskLight(lights, index, p))
+    return SpotCone(lights, index, sampler) if kind == LIGHT_SPOT else sampler
+
+
+def sample_soft_light(lights, index, p, ns, u, v):
+    """One sample (u, v) of soft light `index` for every shaded point (see
+    soft_light_sampler)."""
+    return soft_light_sampler(lights, index, p, ns).sample(u, v)
+
+
+def _result(to_light, dist, scale):
     return to_light.astype(np.float32), dist, scale.astype(np.float32)
 
 
-def sample_disk_facing_point(lights, index, p, u, v):
+class EllipseLight:
+    """An area light's ellipse (or disk), sampled uniformly over its area through the
+    concentric map (pdf 1 / A), as Cycles samples ellipses (kernel/light/area.h). Area
+    lights are one-sided, emitting along their direction (the object's -Z) with radiance
+    L = I / A (Cycles: eval_fac = 1 / (pi A) of the power P, and I = P / pi), so the
+    estimate is L cos' A / d^2 = I cos' / d^2, cos' at the light. Cycles' spread is taken
+    at its default, 180 degrees (export warns about others)."""
+
+    def __init__(self, lights, index, p):
+        self.p = p
+        self.centre = lights.position[index][:, None]
+        self.half_u = 0.5 * lights.extent_u[index][:, None]
+        self.half_v = 0.5 * lights.extent_v[index][:, None]
+        self.normal = lights.direction[index][:, None]
+
+    def sample(self, u, v):
+        x, y = concentric_disk(u, v)
+        q = self.centre + self.half_u * x + self.half_v * y
+        to_light, dist, dist2 = _towards(q, self.p)
+        cos_light = -dot(self.normal, to_light)
+        return _result(to_light, dist, np.maximum(cos_light, 0.0) / np.maximum(dist2, 1e-300))
+
+
+class RectangleLight:
+    """An area light's rectangle, sampled uniformly in the solid angle S it subtends
+    (pdf 1 / S; Cycles' area_light_rect_sample): the estimate is L S = I S / A. One-sided
+    and of radiance I / A, as EllipseLight. Where the parametrisation is not finite (points
+    in the light's plane, which it does not light) the point is taken over the area."""
+
+    def __init__(self, lights, index, p):
+        self.p = p
+        self.centre = lights.position[index][:, None]
+        self.extent_u = lights.extent_u[index][:, None]
+        self.extent_v = lights.extent_v[index][:, None]
+        self.rectangle = SphericalRectangle(p, lights.position[index], lights.extent_u[index],
+                                            lights.extent_v[index])
+        front = dot(lights.direction[index][:, None], p - self.centre) > 0.0
+        area = float(lights.area(index))
+        self.scale = np.where(front & self.rectangle.valid, self.rectangle.solid_angle / area,
+                              0.0)
+
+    def sample(self, u, v):
+        q = self.rectangle.point(u, v)
+        bad = ~np.isfinite(q).all(axis=0)
+        if bad.any():
+            flat = self.centre + self.extent_u * (u - 0.5) + self.extent_v * (v - 0.5)
+            q = np.where(bad, flat, q)
+        to_light, dist, _ = _towards(q, self.p)
+        return _result(to_light, dist, np.where(bad, 0.0, self.scale))
+
+
+class SphericalRectangle:
+    """Urena, Fajardo and King, "An Area-Preserving Parametrization for Spherical
+    Rectangles" (EGSR 2013), in the arcsine form of Cycles' area_light_rect_sample
+    (kernel/light/area.h, 4.2+), which has no cancellation for small rectangles: the
+    rectangle (centre, edge vectors extent_u, extent_v) seen from each of the points p
+    (3, N), its solid angle S, and point(u, v): (u, v) in [0, 1)^2 -> the rectangle's point
+    in that direction, uniform in solid angle. Float64."""
+
+    def __init__(self, p, centre, extent_u, extent_v):
+        len_u, len_v = np.linalg.norm(extent_u), np.linalg.norm(extent_v)
+        self.x, self.y = extent_u / len_u, extent_v / len_v
+        z = np.cross(self.x, self.y)
+        to_centre = centre[:, None] - p
+        z0 = z @ to_centre
+        side = np.where(z0 > 0.0, -1.0, 1.0)  # z turned, per point, to face away from it
+        self.z = z[:, None] * side
+        self.z0 = -np.abs(z0)
+        xc, yc = self.x @ to_centre, self.y @ to_centre
+        self.x0, self.x1 = xc - 0.5 * len_u, xc + 0.5 * len_u
+        self.y0, self.y1 = yc - 0.5 * len_v, yc + 0.5 * len_v
+        self.p = p
+        with np.errstate(divide="ignore", invalid="ignore"):
+            nz = np.stack([-self.y0, self.x1, self.y1, -self.x0])
+            nz = nz / np.sqrt(nz * nz + self.z0 * self.z0)
+            g = [np.arcsin(np.clip(-nz[i] * nz[(i + 1) % 4], -1.0, 1.0)) for i in range(4)]
+        self.solid_angle = -(g[0] + g[1] + g[2] + g[3])
+        self.valid = np.isfinite(self.solid_angle) & (self.solid_angle > 0.0)
+        self.b0, self.b1 = nz[0], nz[2]
+        self.k = g[2] + g[3]
+
+    def point(self, u, v):
+        z0 = self.z0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            au = u * self.solid_angle + self.k
+            fu = (np.cos(au) * self.b0 + self.b1) / np.sin(au)
+            cu = np.clip(np.copysign(1.0 / np.sqrt(fu * fu + self.b0 * self.b0), fu), -1.0, 1.0)
+            xu = np.clip(-(cu * z0) / np.maximum(np.sqrt(1.0 - cu * cu), 1e-15),
+                         self.x0, self.x1)
+            d2 = xu * xu + z0 * z0
+            h0 = self.y0 / np.sqrt(d2 + self.y0 * self.y0)
+            h1 = self.y1 / np.sqrt(d2 + self.y1 * self.y1)
+            hv = h0 + v * (h1 - h0)
+            hv2 = hv * hv
+            yv = np.where(hv2 < 1.0 - 1e-12, hv * np.sqrt(d2 / (1.0 - hv2)), self.y1)
+        return self.p + xu * self.x[:, None] + yv * self.y[:, None] + z0 * self.z
+
+
+class FacingDiskLight:
     """Cycles' point and spot light with a radius r and Soft Falloff on (the default): a
     disk of radius r at the light, turned to face each shaded point, of radiance
     I / (pi r^2) (kernel/light/point.h, "ad-hoc radius based on oriented disk"; eval_fac =
     1 / (pi 4 pi r^2) of the power). Uniform over the disk (pdf 1 / (pi r^2)), the estimate
     is I cos' / d^2."""
-    centre = lights.position[index][:, None]
-    axis = p - centre  # the disk's normal: from the light to the shaded point
-    axis /= np.maximum(np.sqrt(dot(axis, axis)), 1e-300)
-    b1, b2 = orthonormal_basis(axis)
-    x, y = concentric_disk(u, v)
-    q = centre + lights.radius[index] * (x * b1 + y * b2)
-    to_light, dist, dist2 = _towards(q, p)
-    cos_light = -dot(axis, to_light)
-    scale = np.maximum(cos_light, 0.0) / np.maximum(dist2, 1e-300)
-    return to_light.astype(np.float32), dist, scale.astype(np.float32)
+
+    def __init__(self, lights, index, p):
+        self.p = p
+        self.centre = lights.position[index][:, None]
+        axis = p - self.centre  # the disk's normal: from the light to the shaded point
+        self.axis = axis / np.maximum(np.sqrt(dot(axis, axis)), 1e-300)
+        b1, b2 = orthonormal_basis(self.axis)
+        self.radius = float(lights.radius[index])
+        self.b1, self.b2 = self.radius * b1, self.radius * b2
+        self.inside = None  # the spot cone applies everywhere
+
+    def sample(self, u, v):
+        x, y = concentric_disk(u, v)
+        q = self.centre + x * self.b1 + y * self.b2
+        to_light, dist, dist2 = _towards(q, self.p)
+        cos_light = -dot(self.axis, to_light)
+        return _result(to_light, dist, np.maximum(cos_light, 0.0) / np.maximum(dist2, 1e-300))
 
 
-def sample_sphere_light(lights, index, p, ns, u, v):
+class SphereLight:
     """A sphere light of radius r (Soft Falloff off) and radiance I / (pi r^2): outside the
     sphere, directions uniform in the cone of the visible cap (pdf 1 / (2 pi (1 - cos
-    theta_max))), the hit distance by the law of cosines (Cycles kernel/light/point.h; pbrt-v4
-    Sphere::Sample); inside it, uniform over the hemisphere around the shading normal ns
-    (pdf 1 / (2 pi); Cycles takes the cosine-weighted one: the same integral)."""
-    centre = lights.position[index][:, None]
-    r = float(lights.radius[index])
-    to_centre, d, d2 = _towards(centre, p)
-    outside = d2 > r * r
-    one_minus_cos_max = sin_sqr_to_one_minus_cos(np.minimum(r * r / np.maximum(d2, 1e-300),
-                                                            1.0))
-    cone, cos_theta, sin_theta = cone_directions(to_centre, one_minus_cos_max, u, v)
-    hemisphere, _, _ = cone_directions(ns.astype(np.float64), np.ones_like(u), u, v)
-    direction = np.where(outside, cone, hemisphere)
-    cos_c = np.where(outside, cos_theta, dot(direction, to_centre))
-    sin2_c = np.where(outside, sin_theta * sin_theta, np.maximum(1.0 - cos_c * cos_c, 0.0))
-    chord = np.sqrt(np.maximum(r * r - d2 * sin2_c, 0.0))
-    dist = np.where(outside, d * cos_c - chord, d * cos_c + chord)
-    solid_angle = np.where(outside, 2.0 * np.pi * one_minus_cos_max, 2.0 * np.pi)
-    scale = solid_angle / (np.pi * r * r)
-    return direction.astype(np.float32), np.maximum(dist, 0.0), scale.astype(np.float32)
+    theta_max))), the hit distance by the law of cosines (Cycles kernel/light/point.h;
+    pbrt-v4 Sphere::Sample); inside it, cosine-weighted over the hemisphere around the
+    shading normal ns (pdf cos / pi, as Cycles: the estimate is pi L for every sample)."""
+
+    def __init__(self, lights, index, p, ns):
+        centre = lights.position[index][:, None]
+        self.r2 = float(lights.radius[index]) ** 2
+        self.to_centre, self.d, self.d2 = _towards(centre, p)
+        self.inside = self.d2 <= self.r2
+        self.one_minus_cos_max = sin_sqr_to_one_minus_cos(
+            np.minimum(self.r2 / np.maximum(self.d2, 1e-300), 1.0))
+        self.cone = Cone(self.to_centre, self.one_minus_cos_max)
+        self.ns = ns.astype(np.float64)
+        self.hemisphere_basis = orthonormal_basis(self.ns) if self.inside.any() else None
+        self.radiance = 1.0 / (np.pi * self.r2)  # per unit intensity
+
+    def sample(self, u, v):
+        direction, cos_c, sin_c = self.cone.sample(u, v)
+        sin2_c = sin_c * sin_c
+        inverse_pdf = 2.0 * np.pi * self.one_minus_cos_max
+        if self.hemisphere_basis is not None:
+            hemisphere, cos_normal = cosine_hemisphere(self.ns, u, v, self.hemisphere_basis)
+            direction = np.where(self.inside, hemisphere, direction)
+            cos_c = np.where(self.inside, dot(direction, self.to_centre), cos_c)
+            sin2_c = np.where(self.inside, np.maximum(1.0 - cos_c * cos_c, 0.0), sin2_c)
+            # Inside: L pi / cos (the receiver's cosine, applied by the caller, cancels it).
+            inverse_pdf = np.where(self.inside, np.pi / np.maximum(cos_normal, 1e-12),
+                                   inverse_pdf)
+        chord = np.sqrt(np.maximum(self.r2 - self.d2 * sin2_c, 0.0))
+        dist = self.d * cos_c + np.where(self.inside, chord, -chord)
+        return _result(direction, np.maximum(dist, 0.0), inverse_pdf * self.radiance)
 
 
-def sample_sun_cone(lights, index, n, u, v):
+class SunCone:
     """A sun of half angle h: directions uniform in the cone of half angle h around the
     direction to the sun (pdf 1 / (2 pi (1 - cos h))), radiance E / (pi sin^2 h) (Cycles
     kernel/light/distant.h, scene/light.cpp: eval_fac = 1 / (pi sin^2 h)); the estimate
     E 2 (1 - cos h) / sin^2 h = 2 E / (1 + cos h), so a fully visible cone gives E cos
     theta_0 on a surface, as a hard sun does."""
-    h = float(lights.half_angle[index])
-    one_minus_cos_h = 2.0 * np.sin(0.5 * h) ** 2
-    w = -lights.direction[index]
-    direction, _, _ = cone_directions(w, np.full(n, one_minus_cos_h), u, v)
-    scale = np.full(n, 2.0 / (2.0 - one_minus_cos_h), np.float32)
-    return direction.astype(np.float32), np.full(n, np.inf), scale
+
+    def __init__(self, lights, index, n):
+        one_minus_cos_h = 2.0 * np.sin(0.5 * float(lights.half_angle[index])) ** 2
+        self.cone = Cone(-lights.direction[index], one_minus_cos_h)
+        self.dist = np.full(n, np.inf)
+        self.scale = np.full(n, 2.0 / (2.0 - one_minus_cos_h))
+
+    def sample(self, u, v):
+        return _result(self.cone.sample(u, v)[0], self.dist, self.scale)
 
 
-def sample_soft_light(lights, index, p, ns, u, v):
-    """One stratified sample of soft light `index` for every shaded point: (to_light,
-    dist, scale) as the samplers above return them, with a spot's cone applied."""
-    kind = lights.kind[index]
-    p = p.astype(np.float64)
-    if kind == LIGHT_AREA:
-        return sample_area_light(lights, index, p, u, v)
-    if kind == LIGHT_SUN:
-        return sample_sun_cone(lights, index, p.shape[1], u, v)
-    if lights.sphere[index]:
-        to_light, dist, scale = sample_sphere_light(lights, index, p, ns, u, v)
-        inside = dot(lights.position[index][:, None] - p, lights.position[index][:, None] - p
-                     ) <= lights.radius[index] ** 2
-    else:
-        to_light, dist, scale = sample_disk_facing_point(lights, index, p, u, v)
-        inside = None
-    if kind == LIGHT_SPOT:
-        cone = spot_cone(lights, index, -to_light)
-        # Inside a sphere spot Cycles applies no cone (spot.h: only when d^2 > r^2).
-        scale = scale * (cone if inside is None else np.where(inside, np.float32(1.0), cone))
-    return to_light, dist, scale
+class SpotCone:
+    """A spot's cone on the samples of its facing disk or sphere, taken along each sample's
+    direction from the light to the shaded point (Cycles spot.h; inside a sphere spot there
+    is no cone: only when d^2 > r^2)."""
+
+    def __init__(self, lights, index, light):
+        self.lights, self.index, self.light = lights, index, light
+
+    def sample(self, u, v):
+        to_light, dist, scale = self.light.sample(u, v)
+        cone = spot_cone(self.lights, self.index, -to_light)
+        if self.light.inside is not None:
+            cone = np.where(self.light.inside, np.float32(1.0), cone)
+        return to_light, dist, scale * cone

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .interaction import offset_ray_origin
-from .lights import (point_key, sample_light, sample_soft_light,  # noqa: F401
+from .lights import (point_key, sample_light, soft_light_sampler,  # noqa: F401
                      spot_attenuation, stratum_sample)
 from .vec import dot
 
@@ -145,9 +145,10 @@ def direct_lighting(scene, accel, si, plan):
             continue
         k = plan.light_samples
         share = np.float32(1.0 / (k * k))
+        sampler = soft_light_sampler(lights, index, si.p, si.ns)
         for stratum in range(k * k):
             u, v = stratum_sample(plan.seed, key, index, stratum, k)
-            to_light, dist, scale = sample_soft_light(lights, index, si.p, si.ns, u, v)
+            to_light, dist, scale = sampler.sample(u, v)
             light.add(shadow_origins, colour, to_light, dist, scale * share)
     radiance = mat.diffuse * INV_PI * light.diffuse
     if light.specular is not None:
