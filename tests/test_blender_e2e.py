@@ -6,7 +6,6 @@ registered, so the order of tests (and of other test files in the same process) 
 matter.
 """
 
-import ctypes
 import math
 
 import numpy as np
@@ -55,11 +54,6 @@ def export_reports(monkeypatch):
 
     monkeypatch.setattr(module, "export_scene", export_and_keep_report)
     return reports
-
-
-def flush_c_stdout():
-    """Blender prints reports with C stdio; flush it so capfd sees them."""
-    ctypes.CDLL(None).fflush(None)
 
 
 # --- registration ------------------------------------------------------------------------
@@ -284,27 +278,6 @@ def test_scene_without_camera_reports_a_clear_error(tmp_path):
     scenes.add_camera((0.0, -4.0, 3.0), (0.0, 0.0, 0.0))
     image = render_to(scene, tmp_path / "camera.png")
     assert image.shape == (48, 64, 4)
-
-
-def test_area_light_is_reported_and_the_render_completes(tmp_path, capfd, export_reports):
-    scene = fresh_scene("LUMINA", 64, 48)
-    plane("Ground", 10.0, diffuse_bsdf_material("Ground", (0.8, 0.8, 0.8)))
-    scenes.add_light("AREA", "Panel", (0.0, 0.0, 2.0), 500.0)
-    scenes.add_light("POINT", "Lamp", (0.0, 0.0, 2.0), 300.0)
-    top_down_camera(4.0)
-    capfd.readouterr()
-    image = render_linear(scene, tmp_path / "area.exr", "LUMINA")
-    flush_c_stdout()
-    printed = capfd.readouterr()
-
-    assert len(export_reports) == 1
-    warnings = [w for w in export_reports[0].warnings if "Area" in w]
-    assert len(warnings) == 1 and "Panel" in warnings[0] and "not supported" in warnings[0]
-    # The warning reaches the user through RenderEngine.report (printed in background mode).
-    assert "Area lights are not supported" in printed.out + printed.err
-    assert (tmp_path / "area.exr").exists() and not stats()["cancelled"]
-    assert_finite(image)
-    assert image[24, 32, 0] > 0.1  # the point light still lights the ground
 
 
 def test_hostile_geometry_gives_no_nan(tmp_path, export_reports):

@@ -136,13 +136,6 @@ def test_lights_in_cycles_units(export):
     np.testing.assert_allclose(lights.intensity[k], 3.0)
 
 
-def test_area_lights_are_reported_not_silently_dropped(export):
-    scenes.add_light("AREA", "Panel", (0, 0, 3), 100.0)
-    data, report = export()
-    assert len(data.lights) == 0
-    assert any("Area lights are not supported" in w and "Panel" in w for w in report.warnings)
-
-
 def test_world_colour_is_background_colour_times_strength(export):
     scenes.set_world_color(bpy.context.scene, (0.2, 0.3, 0.4), strength=2.0)
     data, _ = export()

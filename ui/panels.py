@@ -39,6 +39,17 @@ class LUMINA_PT_sampling(LuminaRenderPanel, bpy.types.Panel):
         layout.prop(settings, "seed")
 
 
+class LUMINA_PT_sampling_lights(LuminaRenderPanel, bpy.types.Panel):
+    """Sampling > Lights, as Cycles' own sub-panel: soft shadows' shadow rays."""
+
+    bl_label = "Lights"
+    bl_parent_id = "LUMINA_PT_sampling"
+
+    def draw(self, context):
+        layout = split_layout(self.layout)
+        layout.prop(context.scene.lumina, "light_samples")
+
+
 class LUMINA_PT_light_paths(LuminaRenderPanel, bpy.types.Panel):
     bl_label = "Light Paths"
 
@@ -130,7 +141,9 @@ class LUMINA_OT_depth_exact_output(bpy.types.Operator):
 
 
 class LUMINA_PT_light(LuminaPanel, bpy.types.Panel):
-    """Light settings Lumina uses (Blender's DATA_PT_light draws only the type for us)."""
+    """Light settings Lumina uses, laid out as Cycles' light panel (Blender's DATA_PT_light
+    draws only the type for us; the spot's cone is Blender's Spot Shape panel): colour and
+    power, the light's size (radius, angle, area shape and size), shadows."""
 
     bl_label = "Light"
     bl_context = "data"
@@ -138,21 +151,44 @@ class LUMINA_PT_light(LuminaPanel, bpy.types.Panel):
 
     def draw(self, context):
         light = context.light
-        layout = self.layout
-        layout.row().prop(light, "type", expand=True)
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        layout.prop(light, "color")
-        layout.prop(light, "energy", text="Strength" if light.type == "SUN" else "Power")
-        if light.type == "SPOT":
-            layout.prop(light, "spot_size", text="Spot Size")
-            layout.prop(light, "spot_blend", text="Blend")
-        if light.type == "AREA":
-            layout.label(text="Area lights are not supported by Lumina yet", icon="ERROR")
+        self.layout.row().prop(light, "type", expand=True)
+        layout = split_layout(self.layout)
+        col = layout.column()
+        if hasattr(light, "use_temperature"):  # Blender 4.5+
+            row = col.column(align=True, heading="Temperature").row(align=True)
+            row.prop(light, "use_temperature", text="")
+            sub = row.row()
+            sub.active = light.use_temperature
+            sub.prop(light, "temperature", text="")
+            col.prop(light, "color", text="Tint" if light.use_temperature else "Color")
+        else:
+            col.prop(light, "color")
+        col = layout.column()
+        col.prop(light, "energy", text="Strength" if light.type == "SUN" else "Power")
+        for name in ("exposure", "normalize"):  # Blender 4.2+
+            if hasattr(light, name):
+                col.prop(light, name)
+        col = layout.column()
+        if light.type in {"POINT", "SPOT"}:
+            col.prop(light, "shadow_soft_size", text="Radius")
+            if hasattr(light, "use_soft_falloff"):  # Blender 4.1+
+                col.prop(light, "use_soft_falloff")
+        elif light.type == "SUN":
+            col.prop(light, "angle")
+        elif light.type == "AREA":
+            col.prop(light, "shape")
+            sub = col.column(align=True)
+            if light.shape in {"SQUARE", "DISK"}:
+                sub.prop(light, "size")
+            else:
+                sub.prop(light, "size", text="Size X")
+                sub.prop(light, "size_y", text="Y")
+        layout.prop(light, "use_shadow", text="Cast Shadow")
 
 
-CLASSES = (LUMINA_PT_sampling, LUMINA_PT_light_paths, LUMINA_PT_depth, LUMINA_PT_performance,
-           LUMINA_PT_light, LUMINA_OT_depth_exact_output, LUMINA_PT_passes)
+CLASSES = (LUMINA_PT_sampling, LUMINA_PT_sampling_lights, LUMINA_PT_light_paths,
+           LUMINA_PT_depth, LUMINA_PT_performance, LUMINA_PT_light,
+           LUMINA_OT_depth_exact_output, LUMINA_PT_passes)
 
 
 def compatible_panels():

@@ -33,6 +33,11 @@ class LuminaSceneSettings(bpy.types.PropertyGroup):
         name="Samples", default=4, min=1, soft_max=16, max=64,
         description="Strata per side of a pixel: Samples x Samples jittered rays where "
                     "anti-aliasing is spent")
+    light_samples: IntProperty(
+        name="Light Samples", default=4, min=1, soft_max=8, max=32,
+        description="Strata per side of a light with a size (area lights, point and spot "
+                    "lights with a radius, suns with an angle): Light Samples x Light "
+                    "Samples shadow rays per shaded point; lights of size 0 take one")
     adaptive_threshold: FloatProperty(
         name="Edge Threshold", default=0.05, min=0.0, max=1.0, precision=3,
         description="Colour difference between neighbouring pixels, in any channel (linear, "
