@@ -1,17 +1,16 @@
-"""Sampling lights with a size: area lights, point and spot lights with a radius, suns with an
-angle (docs/lights.md).
+"""Where light comes from: sampling hard lights (one direction) and lights with a size
+(area lights, point and spot lights with a radius, suns with an angle; docs/lights.md).
 
-Each sampler takes the shaded points p (3, N) and one stratified sample (u, v) in [0, 1)^2
-per point, and returns, as sample_light in engine/shading.py does for a hard light:
-the unit direction to the sampled point of the light (3, N) float32, the distance to it
-(N,) float64 (inf for a sun), and the irradiance scale (N,) float32: what multiplies the
-light's `intensity` (Lights, engine/scene.py) and the receiver's cosine to give this sample's
-estimate of the irradiance, radiance x cos' / (d^2 pdf) with the pdf in area measure, or
-radiance / pdf in solid angle. Averaged over the k x k strata it estimates the light's
-integral. Light vectors are float64, as for hard lights (a sample's value does not depend on
-the other hits of its batch). Radiance, pdf and units follow Cycles 4.2-5.0
-(intern/cycles/kernel/light/{area,point,spot,distant}.h, scene/light.cpp); each was checked
-against Cycles numerically (tests/test_lights_cycles.py).
+sample_light (a hard light) and the samplers of soft_light_sampler (one stratified sample
+(u, v) in [0, 1)^2 per shaded point) return the unit direction to the light's sampled point
+(3, N) float32, the distance to it (N,) (inf for a sun), and the irradiance scale (N,)
+float32: what multiplies the light's `intensity` (Lights, engine/scene.py) and the
+receiver's cosine to give the sample's estimate of the irradiance, radiance x cos' /
+(d^2 pdf) with the pdf in area measure, or radiance / pdf in solid angle. Averaged over the
+k x k strata it estimates the light's integral. Light vectors are float64 (a sample's value
+does not depend on the other hits of its batch). Radiance, pdf and units follow Cycles
+4.2-5.0 (intern/cycles/kernel/light/{area,point,spot,distant}.h, scene/light.cpp), each
+checked against Cycles numerically (tests/test_lights_cycles.py). No bpy here.
 """
 
 import numpy as np

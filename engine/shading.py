@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .interaction import offset_ray_origin
-from .lights import (point_key, sample_light, soft_light_sampler,  # noqa: F401
-                     spot_attenuation, stratum_sample)
+from .lights import point_key, sample_light, soft_light_sampler, stratum_sample
+from .lights import spot_attenuation  # noqa: F401  (moved to lights.py; still importable here)
 from .vec import dot
 
 # A shadow ray ends this fraction short of the light, as pbrt-v4's SpawnRayTo does

@@ -18,7 +18,7 @@ from engine.lights import (concentric_disk, cone_directions, orthonormal_basis, 
                            sample_soft_light, stratum_sample)
 from engine.scene import LIGHT_AREA, LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, Lights, Materials
 from engine.tiles import render_scene
-from scenes_pure import MeshBuilder, ground, look_at, orthographic_camera, quad
+from scenes_pure import MeshBuilder, ground, orthographic_camera, quad
 
 ALBEDO = 0.5
 WIDTH, HEIGHT, SCALE = 64, 48, 8.0  # the camera sees 8 x 6 scene units of ground
