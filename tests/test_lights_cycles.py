@@ -5,10 +5,10 @@ and parity with Cycles' direct lighting of a diffuse plane for every light type
 Parity scene: a diffuse ground (albedo 0.7) with a square occluder 1 m above it, so a
 penumbra crosses the view; one light above; an orthographic camera 0.5 m above the ground
 looking down (under the occluder, so it sees only the ground), 64 x 64 px over 4 m.
-Cycles: bounces 0, 0.01 px filter, CPU, no denoiser, 1024 samples; Lumina: one ray per
+Cycles: bounces 0, 0.01 px filter, CPU, no denoiser, 256 samples; Lumina: one ray per
 pixel, light_samples 8. Metric: mean relative difference sum |L - C| / sum C over 4 x 4
 pixel blocks (which averages Cycles' noise down) of the whole image, penumbra and umbra
-included. The issue's target is <= 3 %; every case measures below 0.3 %, so the test
+included. The issue's target is <= 3 %; every case measures below 0.5 %, so the test
 asserts 1 %, which catches a 1 % error of units or model (a 3 % brighter area light, the
 facing disk taken for a sphere, each made a case fail). The per-pixel figure and the bias
 are reported too.
