@@ -91,11 +91,15 @@ def set_world_color(scene, colour, strength=1.0):
 
 
 def add_light(kind, name, location, energy, colour=(1.0, 1.0, 1.0), rotation=(0, 0, 0),
-              radius=0.0):
+              radius=0.0, angle=0.0):
+    """A light; hard by default (radius 0, sun angle 0), unlike Blender's new lights (0.1 m
+    radius, 0.526 degree sun), whose soft shadows take light_samples^2 shadow rays each."""
     light = bpy.data.lights.new(name, kind)
     light.energy = energy
     light.color = colour
-    if kind != "SUN":
+    if kind == "SUN":
+        light.angle = angle
+    else:
         light.shadow_soft_size = radius
     obj = bpy.data.objects.new(name, light)
     obj.location = location
