@@ -11,7 +11,7 @@ import os
 import numpy as np
 import pytest
 
-from engine.scene import (LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, Lights, Materials, SceneData,
+from engine.scene import (LIGHT_AREA, LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, Lights, Materials, SceneData,
                           Settings, Spheres)
 from engine.tiles import render_scene
 from scenes_pure import perspective_camera, orthographic_camera
@@ -93,14 +93,7 @@ def random_scene(seed):
                 Spheres.from_list([dict(matrix=m)])
             continue
         spheres.append(dict(matrix=m, material=int(rng.integers(len(rows)))))
-    lights = []
-    for _ in range(int(rng.integers(0, 4))):
-        kind = int(rng.choice([LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN]))
-        lights.append(dict(kind=kind, position=rng.normal(size=3) * 10.0 ** rng.uniform(-1, 4),
-                           direction=rng.normal(size=3),
-                           intensity=[edge(rng, 0, 1e4, [0.0, 1e4])] * 3,
-                           spot_cos_half=math.cos(rng.uniform(0.01, math.pi)),
-                           spot_smooth=edge(rng, 0, 1, [0.0])))
+    lights = [random_light(rng) for _ in range(int(rng.integers(0, 4)))]
     eye = rng.normal(size=3) * 10.0 ** rng.uniform(-1, 4)
     target = eye + rng.normal(size=3)
     up = (0.0, 1.0, 0.0) if abs(target[2] - eye[2]) > 0.99 * np.linalg.norm(target - eye) \
@@ -114,6 +107,7 @@ def random_scene(seed):
     settings = Settings(max_depth=int(rng.integers(0, 12)),
                         antialiasing=str(rng.choice(["NONE", "UNIFORM", "ADAPTIVE"])),
                         samples=int(rng.integers(1, 4)),
+                        light_samples=int(rng.integers(1, 4)),
                         fresnel=str(rng.choice(["SCHLICK", "EXACT"])),
                         min_throughput=float(rng.choice([0.0, 1 / 512, 0.5])), threads=1,
                         film_transparent=bool(rng.random() < 0.3))
@@ -124,6 +118,25 @@ def random_scene(seed):
         materials=materials, lights=Lights.from_list(lights), camera=camera,
         world_color=[edge(rng, 0, 2, [0.0, 2.0])] * 3, settings=settings,
         spheres=Spheres.from_list(spheres) if spheres else Spheres.empty())
+
+
+def random_light(rng):
+    """Hard point / spot / sun lights, and soft ones: radius (disk or sphere), sun cones and
+    area rectangles / ellipses of any size and orientation, tiny ones included."""
+    kind = int(rng.choice([LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, LIGHT_AREA]))
+    light = dict(kind=kind, position=rng.normal(size=3) * 10.0 ** rng.uniform(-1, 4),
+                 direction=rng.normal(size=3), intensity=[edge(rng, 0, 1e4, [0.0, 1e4])] * 3,
+                 spot_cos_half=math.cos(rng.uniform(0.01, math.pi)),
+                 spot_smooth=edge(rng, 0, 1, [0.0]), cast_shadow=bool(rng.random() < 0.9))
+    if kind == LIGHT_AREA:
+        light.update(extent_u=rng.normal(size=3) * 10.0 ** rng.uniform(-6, 3),
+                     extent_v=rng.normal(size=3) * 10.0 ** rng.uniform(-6, 3),
+                     ellipse=bool(rng.random() < 0.5))
+    elif kind == LIGHT_SUN and rng.random() < 0.5:
+        light.update(half_angle=edge(rng, 0, math.pi / 2, [1e-9, math.pi / 2]))
+    elif rng.random() < 0.5:
+        light.update(radius=edge(rng, 0, 10, [1e-9, 1e4]), sphere=bool(rng.random() < 0.5))
+    return light
 
 
 def test_random_scenes_finish_with_finite_non_negative_pixels():
