@@ -63,11 +63,13 @@ class TileRenderer:
     first-pass sample.
     """
 
-    def __init__(self, scene, record_rays=False):
+    def __init__(self, scene, record_rays=False, accel=None):
+        """accel: an Accelerator already built for this scene's geometry (the viewport
+        renders many views of one BVH); None builds one."""
         self.scene = scene
         check_film_fits(*scene.camera.region_size)  # before the BVH is built
         start = time.perf_counter()
-        self.accel = Accelerator(scene, record_rays=record_rays)
+        self.accel = accel if accel is not None else Accelerator(scene, record_rays=record_rays)
         self.build_seconds = time.perf_counter() - start
         self.plan = ShadingPlan(scene)
         self.film = Film(scene.camera.region)
