@@ -5,18 +5,16 @@ faces), once per distinct evaluated mesh, and placed by each instance's world ma
 It uses only the objects it is handed, so it does not import bpy itself.
 """
 
+import copy
 import math
 import time
 
 import numpy as np
 
-from .camera import view_plane
+from .camera import camera_zoom_factor, view_plane, window_camera
 from .materials import DEFAULT_MATERIAL, material_parameters, uses_nodes
 from .scene import (LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, Camera, Lights, Materials, SceneData,
                     Settings, Spheres)
-
-MESH_LIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
-
 
 class ExportReport:
     """Warnings collected during export, each reported once to the user."""
@@ -30,40 +28,62 @@ class ExportReport:
             self.warnings.append(message)
 
 
-def export_scene(depsgraph, report=None):
-    """Read the evaluated depsgraph into a SceneData."""
+def export_scene(depsgraph, report=None, skip=None):
+    """Read the evaluated depsgraph into a SceneData (without the objects `skip(obj)`
+    names, when given)."""
     report = report or ExportReport()
     start = time.perf_counter()
     scene = depsgraph.scene
     camera = export_camera(scene, depsgraph)
     geometry = MeshCollector(report)
+    light_rows = gather_instances(depsgraph, geometry, report, skip=skip)
+    data = scene_data(scene, camera, geometry.arrays(), geometry.spheres(),
+                      geometry.object_names, geometry.material_rows, light_rows, report)
+    report.seconds = time.perf_counter() - start
+    return data
+
+
+def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=None):
+    """Hand every visible mesh-like instance and sphere to `geometry` (a MeshCollector);
+    return the light rows. The viewport shows what its own visibility shows, as Cycles does,
+    so it passes honour_hide_render=False."""
     light_rows = []
     for instance in depsgraph.object_instances:
         obj = instance.object
         # Instances render even where their source object is hidden (a geometry-nodes or
-        # collection source is usually hidden), as in Cycles.
-        hidden = obj.original.hide_render and not instance.is_instance
-        if hidden or not instance.show_self:
+        # collection source is usually hidden), as in Cycles: what hides them is their
+        # instancer's hide_render.
+        owner = instance.parent if instance.is_instance and instance.parent else obj
+        hidden = honour_hide_render and owner.original.hide_render
+        if hidden or not instance.show_self or (skip is not None and skip(obj)):
             continue
         matrix = np.array(instance.matrix_world, dtype=np.float64)
         if is_analytic_sphere(obj):
             geometry.add_sphere(obj, matrix)
-        elif obj.type in MESH_LIKE:
+        elif obj.type == "MESH":
+            # Curves, surfaces, text and metaballs arrive twice: as their own object (curve
+            # data) and as a MESH instance of their evaluated geometry, the one rendered
+            # (Cycles too renders only Mesh data: blender/object.cpp, object_is_geometry).
             geometry.add(obj, matrix, instance.is_instance)
         elif obj.type == "LIGHT":
             row = export_light(obj.data, matrix, report)
             if row is not None:
                 light_rows.append(row)
-    vertices, faces, face_material, corner_normals, face_object = geometry.arrays()
+    return light_rows
+
+
+def scene_data(scene, camera, arrays, spheres, object_names, material_rows, light_rows,
+               report, world=None):
+    """The SceneData of gathered geometry (MeshCollector.arrays()), materials and lights."""
+    vertices, faces, face_material, corner_normals, face_object = arrays
     data = SceneData(
         vertices=vertices, faces=faces, face_material=face_material,
-        materials=Materials.from_list(geometry.material_rows),
+        materials=Materials.from_list(material_rows),
         lights=Lights.from_list(light_rows), camera=camera,
-        world_color=export_world(scene.world, report), corner_normals=corner_normals,
-        face_object=face_object, object_names=geometry.object_names,
-        settings=export_settings(scene), spheres=geometry.spheres())
+        world_color=export_world(scene.world, report) if world is None else world,
+        corner_normals=corner_normals, face_object=face_object,
+        object_names=list(object_names), settings=export_settings(scene), spheres=spheres)
     warn_if_nothing_to_see(data, report)
-    report.seconds = time.perf_counter() - start
     return data
 
 
@@ -251,12 +271,14 @@ class MeshCollector:
             return
         try:
             local = self._local_arrays(mesh, temporary)
+            # Before a temporary mesh is cleared: a slotless text or curve reads its
+            # materials from it (read after to_mesh_clear, it raised ReferenceError).
+            slots = self._slot_materials(obj, mesh) if local is not None else None
         finally:
             if temporary:
                 obj.to_mesh_clear()
         if local is None:
             return
-        slots = self._slot_materials(obj, mesh)
         self._parts.append((local, matrix, slots, len(self.object_names)))
         self.object_names.append(obj.name)
 
@@ -288,14 +310,13 @@ class MeshCollector:
             return 0
         key = material.original.as_pointer()
         if key not in self._material_index:
-            try:
-                params = material_parameters(material)
-            except ValueError as error:
-                self.report.warn(str(error))
-                params = dict(DEFAULT_MATERIAL, name=material.name)
+            params = self._material_params(material)
             self._material_index[key] = len(self.material_rows)
             self.material_rows.append(params)
         return self._material_index[key]
+
+    def _material_params(self, material):
+        return read_material(material, self.report)
 
     def arrays(self):
         """Concatenate all instances into world space, without degenerate triangles."""
@@ -332,6 +353,16 @@ class MeshCollector:
         return (np.concatenate(verts), np.concatenate(faces).astype(np.int32),
                 np.concatenate(mats), np.concatenate(normals) if any_smooth else None,
                 np.concatenate(objects))
+
+
+def read_material(material, report):
+    """A material's parameters, or the default material's with a warning when they cannot
+    be read."""
+    try:
+        return material_parameters(material)
+    except ValueError as error:
+        report.warn(str(error))
+        return dict(DEFAULT_MATERIAL, name=material.name)
 
 
 def read_mesh_triangles(mesh):
@@ -432,3 +463,317 @@ def valid_triangles(positions, faces):
     nz = e1[0] * e2[1] - e1[1] * e2[0]
     area2 = nx * nx + ny * ny + nz * nz
     return finite[a] & finite[b] & finite[c] & (area2 > 0.0)
+
+
+# --- previews, the viewport's camera, and an export kept between depsgraph updates -------
+
+def hidden_from_camera_by_shader(obj):
+    """True for an object all of whose materials drive their BSDF's Alpha from a Light
+    Path node: the trick that hides Blender's preview floor from camera rays in Cycles
+    and EEVEE. Lumina has no alpha, so previews leave such objects out."""
+    materials = [slot.material for slot in getattr(obj, "material_slots", [])]
+    return bool(materials) and all(alpha_from_light_path(m) for m in materials)
+
+
+def alpha_from_light_path(material):
+    tree = getattr(material, "node_tree", None) if material is not None else None
+    if tree is None:
+        return False
+    has_light_path = any(n.bl_idname == "ShaderNodeLightPath" for n in tree.nodes)
+    return has_light_path and any(
+        n.bl_idname == "ShaderNodeBsdfPrincipled" and n.inputs.get("Alpha") is not None
+        and n.inputs["Alpha"].is_linked for n in tree.nodes)
+
+
+def export_view_camera(depsgraph, space, region_data, width, height):
+    """The Camera of a 3D viewport region of width x height pixels: in camera view the scene
+    camera (or the view's local camera) framed with the view's zoom and offset, as Cycles'
+    blender_camera_from_view does; otherwise the free view's view and window matrices, with
+    the View3D's clip distances (an orthographic view clips from -end / 2 to end / 2,
+    BKE_camera_params_from_view3d)."""
+    if region_data.view_perspective == "CAMERA":
+        local = getattr(space, "use_local_camera", False) and space.camera is not None
+        obj = space.camera if local else depsgraph.scene.camera
+        if obj is not None and obj.type == "CAMERA":
+            return camera_view(depsgraph, obj, region_data, width, height)
+    if region_data.is_perspective:
+        clip = (space.clip_start, space.clip_end)
+    else:
+        clip = (-space.clip_end / 2.0, space.clip_end / 2.0)
+    return window_camera(np.array(region_data.view_matrix, np.float64),
+                         np.array(region_data.window_matrix, np.float64), width, height,
+                         clip=clip)
+
+
+def camera_view(depsgraph, obj, region_data, width, height):
+    """A camera object seen through a viewport's camera view: its own projection over the
+    whole region, scaled by the view's zoom and moved by its offset (engine/camera.py)."""
+    cam_ob = obj.evaluated_get(depsgraph)
+    cam = cam_ob.data
+    orthographic = cam.type == "ORTHO"
+    plane_min, plane_max = view_plane(
+        width, height, cam.sensor_width, cam.sensor_height, cam.sensor_fit, lens=cam.lens,
+        ortho_scale=cam.ortho_scale if orthographic else None,
+        shift=(cam.shift_x, cam.shift_y),
+        zoom=camera_zoom_factor(region_data.view_camera_zoom),
+        offset=tuple(region_data.view_camera_offset))
+    return Camera(cam_to_world=np.array(cam_ob.matrix_world, np.float64), width=int(width),
+                  height=int(height), plane_min=plane_min, plane_max=plane_max,
+                  orthographic=orthographic, clip_start=cam.clip_start,
+                  clip_end=cam.clip_end)
+
+
+# ID types whose updates never change what Lumina exports (the view reads cameras itself).
+VIEW_ONLY_IDS = {"CAMERA"}
+GEOMETRY_IDS = {"MESH", "CURVE", "CURVES", "METABALL", "LATTICE", "POINTCLOUD", "VOLUME",
+                "GREASEPENCIL", "GREASEPENCIL_V3", "ARMATURE"}
+
+
+class SceneChanges:
+    """What a list of depsgraph updates (DepsgraphUpdate: id, is_updated_geometry,
+    is_updated_transform, is_updated_shading) asks the export to read again.
+
+    walk: the instances are gathered again (a transform, visibility, a light, an object
+    added or removed: anything but a material, the world or a camera); only the meshes of
+    `objects` / `data` (original datablock addresses) whose geometry changed are read.
+    materials: evaluated materials to read again (all of them with all_materials: a node
+    group changed). world: the world colour.
+    """
+
+    def __init__(self):
+        self.walk = False
+        self.objects = set()
+        self.data = set()
+        self.materials = []
+        self.all_materials = False
+        self.world = False
+        self.everything = False
+
+    @classmethod
+    def full(cls):
+        changes = cls()
+        changes.walk = changes.all_materials = changes.world = changes.everything = True
+        return changes
+
+    @classmethod
+    def from_updates(cls, updates):
+        changes = cls()
+        for update in updates:
+            changes.add(update)
+        return changes
+
+    def add(self, update):
+        datablock = update.id
+        kind = datablock.id_type
+        if kind in VIEW_ONLY_IDS:
+            return
+        if kind == "OBJECT":
+            if datablock.type == "CAMERA":
+                return
+            if update.is_updated_geometry:
+                self.objects.add(datablock.original.as_pointer())
+            # Shading alone is a material's change, which arrives as its own update.
+            if update.is_updated_geometry or update.is_updated_transform or \
+                    not update.is_updated_shading:
+                self.walk = True
+        elif kind == "MATERIAL":
+            self.materials.append(datablock)
+        elif kind == "NODETREE":
+            # A material's or the world's own tree arrives with its owner's update; a node
+            # group may be used by any material or the world.
+            if not getattr(datablock, "is_embedded_data", False):
+                self.all_materials = self.world = True
+        elif kind == "WORLD":
+            self.world = True
+        elif kind in GEOMETRY_IDS:
+            if update.is_updated_geometry:
+                self.data.add(datablock.original.as_pointer())
+                self.walk = True
+        else:  # scene, collection, light, view layer...: instances, visibility, lights
+            self.walk = True
+
+    @property
+    def nothing(self):
+        return not (self.walk or self.materials or self.all_materials or self.world)
+
+    def geometry_changed(self, obj):
+        """True when an object's own geometry or its data's was updated."""
+        if self.everything:
+            return True
+        if obj.original.as_pointer() in self.objects:
+            return True
+        data = getattr(obj.original, "data", None)
+        return data is not None and data.as_pointer() in self.data
+
+    def material_changed(self, key):
+        return self.everything or self.all_materials or \
+            any(m.original.as_pointer() == key for m in self.materials)
+
+
+class CachedMeshCollector(MeshCollector):
+    """A MeshCollector that takes object-space arrays and material parameters from an
+    ExportCache, reading only those the SceneChanges name."""
+
+    def __init__(self, report, cache, changes):
+        super().__init__(report)
+        self.cache = cache
+        self.changes = changes
+        self.used = set()  # cache keys read or reused in this walk
+        self._object = None
+
+    def add(self, obj, matrix, is_instance):
+        self._object = obj
+        super().add(obj, matrix, is_instance)
+
+    def _key(self, obj, mesh=None):
+        if mesh is not None:
+            return ("mesh", mesh.as_pointer())  # evaluated meshes are shared by instances
+        return ("object", obj.original.as_pointer())  # a temporary to_mesh() result
+
+    def _reusable(self, key, obj, stamp=None):
+        entry = self.cache.meshes.get(key)
+        if entry is None:
+            return False
+        if key in self.used:  # read in this walk already (a shared mesh, an instance)
+            return True
+        return not self.changes.geometry_changed(obj) and (stamp is None or
+                                                           entry[0] == stamp)
+
+    def _local_arrays(self, mesh, temporary):
+        obj = self._object
+        key = self._key(obj, None if temporary else mesh)
+        # A cheap fingerprint: a change of topology the updates did not name still reads.
+        stamp = (len(mesh.vertices), len(mesh.polygons))
+        if not self._reusable(key, obj, stamp):
+            self.cache.meshes[key] = (stamp, read_mesh_triangles(mesh))
+            self.cache.mesh_reads += 1
+        self.used.add(key)
+        return self.cache.meshes[key][1]
+
+    def _material_params(self, material):
+        return self.cache.material(material, self.report, self.changes)
+
+
+def same_value(a, b):
+    """Equality for the fields of MeshCollector parts: arrays by value, object-space
+    arrays (dicts) by identity, tuples field by field."""
+    if a is b:
+        return True
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return (isinstance(a, np.ndarray) and isinstance(b, np.ndarray)
+                and a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b))
+    if isinstance(a, dict) or isinstance(b, dict):
+        return False
+    if isinstance(a, (tuple, list)) and isinstance(b, (tuple, list)):
+        return len(a) == len(b) and all(same_value(x, y) for x, y in zip(a, b))
+    return type(a) is type(b) and a == b
+
+
+class ExportCache:
+    """The viewport's export, kept between depsgraph updates.
+
+    `sync(depsgraph, updates, camera)` gives the SceneData of the scene seen through
+    `camera`, re-reading only what the updates changed: the meshes whose geometry changed
+    (a moved object re-places its kept object-space arrays), the materials that changed,
+    the world; a camera's update reads nothing. When no mesh moved or changed, the
+    geometry arrays are the previous ones (the same objects), so the viewport keeps its
+    BVH. mesh_reads / material_reads count the reads, for the tests.
+    """
+
+    def __init__(self):
+        self.meshes = {}  # key -> ((vertices, polygons), object-space arrays)
+        self.materials = {}  # original material address -> parameters
+        self.mesh_reads = 0
+        self.material_reads = 0
+        self.geometry_builds = 0
+        self.data = None
+        self.last_changes = None
+        self._parts = None
+        self._spheres = None
+        self._names = None
+        self._geometry = None  # (arrays(), spheres()) of the parts above
+        self._material_index = {}
+        self._material_rows = []
+        self._light_rows = []
+        self._world = None
+
+    def material(self, material, report, changes):
+        """A material's parameters, read again only when `changes` names it."""
+        key = material.original.as_pointer()
+        if key not in self.materials or changes.material_changed(key):
+            self.materials[key] = read_material(material, report)
+            self.material_reads += 1
+        return self.materials[key]
+
+    def sync(self, depsgraph, camera, updates=None, report=None):
+        """The SceneData after these updates (None: read everything)."""
+        report = report or ExportReport()
+        start = time.perf_counter()
+        if updates is None or self.data is None:
+            changes = SceneChanges.full()
+        else:
+            changes = SceneChanges.from_updates(updates)
+        self.last_changes = changes
+        scene = depsgraph.scene
+        if changes.walk:
+            self._walk(depsgraph, changes, report)
+        elif changes.materials or changes.all_materials:
+            self._read_materials(depsgraph, changes, report)
+        if changes.world or self._world is None:
+            self._world = export_world(scene.world, report)
+        if changes.nothing and self.data is not None:
+            self.update_settings(scene)
+            self.data = self._with(camera=camera)
+        else:
+            vertices_etc, spheres = self._geometry
+            self.data = scene_data(scene, camera, vertices_etc, spheres, self._names,
+                                   self._material_rows, self._light_rows, report,
+                                   world=self._world)
+        report.seconds = time.perf_counter() - start
+        return self.data
+
+    def update_settings(self, scene):
+        """The SceneData with the scene's current settings (edits of scene.lumina reach no
+        depsgraph update; the viewport compares them at each draw)."""
+        settings = export_settings(scene)
+        if self.data is not None and settings != self.data.settings:
+            self.data = self._with(settings=settings)
+        return self.data
+
+    def _with(self, **fields):
+        data = copy.copy(self.data)
+        for name, value in fields.items():
+            setattr(data, name, value)
+        return data
+
+    def _walk(self, depsgraph, changes, report):
+        collector = CachedMeshCollector(report, self, changes)
+        self._light_rows = gather_instances(depsgraph, collector, report,
+                                            honour_hide_render=False)
+        self.meshes = {key: self.meshes[key] for key in collector.used}
+        unchanged = (self._geometry is not None
+                     and same_value(collector._parts, self._parts)
+                     and same_value(collector._spheres, self._spheres)
+                     and collector.object_names == self._names)
+        if not unchanged:
+            self._geometry = (collector.arrays(), collector.spheres())
+            self._parts, self._spheres = collector._parts, collector._spheres
+            self._names = list(collector.object_names)
+            self.geometry_builds += 1
+        self._material_index = collector._material_index
+        self._material_rows = collector.material_rows
+        self.materials = {key: self.materials[key] for key in self._material_index}
+
+    def _read_materials(self, depsgraph, changes, report):
+        """Materials changed and nothing else: their rows are read again in place (the
+        geometry's material indices stay valid)."""
+        if changes.all_materials:
+            materials = [d for d in depsgraph.ids if d.id_type == "MATERIAL"]
+        else:
+            materials = changes.materials
+        rows = list(self._material_rows)
+        for material in materials:
+            row = self._material_index.get(material.original.as_pointer())
+            if row is not None:
+                rows[row] = self.material(material, report, changes)
+        self._material_rows = rows
