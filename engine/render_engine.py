@@ -14,8 +14,11 @@ import traceback
 import bpy
 
 from . import depth as depth_map
-from .export import ExportReport, export_scene
+from .display import ViewportDisplay
+from .export import (ExportCache, ExportReport, export_scene, export_view_camera,
+                     hidden_from_camera_by_shader)
 from .tiles import TileRenderer
+from .viewport import ProgressiveRenderer, ViewportSession, preview_settings
 
 
 SAMPLES_PASS = "Lumina Samples"
@@ -24,7 +27,8 @@ SAMPLES_PASS = "Lumina Samples"
 class LuminaRenderEngine(bpy.types.RenderEngine):
     bl_idname = "LUMINA"
     bl_label = "Lumina"
-    bl_use_preview = False
+    # Material, world and light preview thumbnails render with Lumina (_render_preview).
+    bl_use_preview = True
     # Users keep Blender's own shader nodes; Lumina reads them (docs/materials.md).
     bl_use_shading_nodes_custom = False
     bl_use_postprocess = True
@@ -32,8 +36,14 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.last_stats = None
+        self.viewport = None  # ViewportState while the engine serves a Rendered viewport
 
     def __del__(self):
+        # Blender deletes the engine when the viewport leaves Rendered shading: stop its
+        # tracing thread (a daemon, so an unfinished work item never blocks exiting).
+        viewport = getattr(self, "viewport", None)
+        if viewport is not None:
+            viewport.free()
         parent = getattr(super(), "__del__", None)
         if parent is not None:
             parent()
@@ -58,6 +68,9 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
                                    "with the console output")
 
     def _render(self, depsgraph):
+        if self.is_preview:
+            self._render_preview(depsgraph)
+            return
         report = ExportReport()
         self.update_stats("", "Lumina | Exporting scene")
         try:
@@ -85,6 +98,52 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
             self.report({"ERROR"}, f"Lumina: {error}")
             return
         self._trace(depsgraph, renderer, report, encoder)
+
+    def _render_preview(self, depsgraph):
+        """A preview thumbnail: fast (preview_settings) and quiet: the preview scene's
+        lights and floor are Blender's, not the user's, so nothing there is worth a
+        warning. The floor hides itself from camera rays through its shader's alpha, which
+        Lumina does not read: it is left out."""
+        report = ExportReport()
+        try:
+            data = export_scene(depsgraph, report, skip=hidden_from_camera_by_shader)
+            data.settings = preview_settings(data.settings)
+            renderer = TileRenderer(data)
+        except (ValueError, RuntimeError, MemoryError) as error:
+            self.report({"ERROR"}, f"Lumina: {error}")
+            return
+        self._trace(depsgraph, renderer, report)
+
+    # --- the viewport (Rendered shading) -----------------------------------------------
+
+    def view_update(self, context, depsgraph):
+        """The scene changed (or the viewport just switched to Rendered): export what the
+        depsgraph's updates changed and restart the progressive render."""
+        try:
+            if self.viewport is None:
+                self.viewport = ViewportState(depsgraph.scene)
+            self.viewport.update(self, context, depsgraph)
+        except Exception as error:  # a bug must end in a message, never a broken viewport
+            traceback.print_exc()
+            self.report({"ERROR"}, f"Lumina: the viewport render failed ({type(error).__name__}: "
+                                   f"{error}); please report it with the console output")
+
+    def view_draw(self, context, depsgraph):
+        """Draw the latest image (never waits for tracing); redraw again while passes are
+        pending."""
+        if self.viewport is None:
+            return
+        try:
+            busy = self.viewport.draw(self, context, depsgraph)
+        except Exception as error:
+            traceback.print_exc()
+            self.report({"ERROR"}, f"Lumina: drawing the viewport failed "
+                                   f"({type(error).__name__}: {error})")
+            return
+        if busy:
+            # Blender draws again soon: the thread's next band or pass shows then. Only the
+            # drawing thread tags redraws (the engine may be freed under a tracing thread).
+            self.tag_redraw()
 
     def _trace(self, depsgraph, renderer, report, encoder=None):
         film = renderer.film
@@ -153,6 +212,75 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
 
 # The statistics of the latest render in this process (read by the demo and the tests).
 LAST_RENDER_STATS = {}
+
+
+class ViewportState:
+    """What a Rendered viewport keeps: the export cache, the progressive render of the
+    current view (engine/viewport.py) and the texture on show (engine/display.py)."""
+
+    def __init__(self, scene):
+        transfer = depth_map.display_transfer(scene.view_settings.view_transform,
+                                              scene.display_settings.display_device)
+        self.cache = ExportCache()
+        self.session = ViewportSession(ProgressiveRenderer(depth_transfer=transfer))
+        self.display = ViewportDisplay()
+        self.reported = set()
+
+    def update(self, engine, context, depsgraph):
+        camera = self.camera(engine, context, depsgraph)
+        if camera is None:
+            return
+        report = ExportReport()
+        updates = depsgraph.updates if self.cache.data is not None else None
+        data = self.cache.sync(depsgraph, camera, updates, report)
+        for warning in report.warnings:
+            self.report_once(engine, "WARNING", warning)
+        self.session.show(data, camera)
+
+    def draw(self, engine, context, depsgraph):
+        """Draw; True while the renderer has passes to come."""
+        region = context.region
+        camera = self.camera(engine, context, depsgraph)
+        if camera is not None:
+            # Edits of scene.lumina send no depsgraph update: compare the settings here.
+            data = self.cache.update_settings(depsgraph.scene)
+            self.session.show(data, camera)
+        renderer = self.session.renderer
+        if renderer.error is not None:
+            message, details = renderer.error
+            if message not in self.reported:
+                print(details)
+            self.report_once(engine, "ERROR", f"the viewport render failed: {message}")
+        self.display.update(renderer.snapshot(self.display.generation))
+        engine.bind_display_space_shader(depsgraph.scene)
+        try:
+            self.display.draw(region.width, region.height)
+        finally:
+            engine.unbind_display_space_shader()
+        busy = renderer.busy
+        engine.update_stats("", "Lumina | " + ("Rendering" if busy else "Done"))
+        return busy
+
+    def camera(self, engine, context, depsgraph):
+        """The view's Camera, or None (with a message) for a region Lumina cannot draw."""
+        region = context.region
+        if region.width < 1 or region.height < 1:
+            return None
+        try:
+            return export_view_camera(depsgraph, context.space_data, context.region_data,
+                                      region.width, region.height)
+        except ValueError as error:
+            self.report_once(engine, "WARNING", str(error))
+            return None
+
+    def report_once(self, engine, level, message):
+        if message not in self.reported:
+            self.reported.add(message)
+            engine.report({level}, f"Lumina: {message}")
+
+    def free(self):
+        self.session.close(timeout=0.2)
+        self.display.free()
 
 
 def output_colour_settings(scene):

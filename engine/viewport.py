@@ -128,6 +128,13 @@ def same_view(a, b):
             and a.clip_start == b.clip_start and a.clip_end == b.clip_end)
 
 
+def same_scene(a, b):
+    """True when two SceneData hold the very same arrays, materials, lights and settings
+    (their cameras aside): shallow copies of one export."""
+    return all(getattr(a, f.name) is getattr(b, f.name)
+               for f in dataclasses.fields(a) if f.name != "camera")
+
+
 class Snapshot:
     """The image on show: (height, width, 4) float32 RGBA, linear, rows bottom to top."""
 
@@ -263,6 +270,7 @@ class ProgressiveRenderer:
         return self._accel
 
     def _render_view(self, view, scene, started):
+        self.error = None
         accel = self._accelerator(scene)
         for view_pass in pass_plan(scene.settings, self.coarse_scale):
             if self._cancel.is_set():
@@ -370,15 +378,15 @@ class ViewportSession:
         if scene is None or camera is None:
             return False
         self.scene, self.camera = scene, camera
-        if self._shown is not None and self._shown[0] is scene and \
+        if self._shown is not None and same_scene(self._shown[0], scene) and \
                 same_view(self._shown[1], camera):
             return False
         self._shown = (scene, camera)
         self.renderer.restart(with_camera(scene, camera))
         return True
 
-    def close(self):
-        return self.renderer.close()
+    def close(self, timeout=1.0):
+        return self.renderer.close(timeout)
 
 
 # Material preview thumbnails (RenderEngine.is_preview): a few hundred pixels, drawn while
