@@ -10,6 +10,7 @@ offset, into the rays Blender and Cycles would trace.
 import copy
 import dataclasses
 import math
+import time
 
 import numpy as np
 import pytest
@@ -138,8 +139,12 @@ def test_a_restart_cancels_the_work_in_flight(renderer):
                                                     lens=28.0, size=(320, 240)))
     r = renderer()
     first = r.restart(slow)
-    while not any(v == first and name == "full" for v, name, _ in r.passes):
+    while True:  # until the first bands of the anti-aliasing pass are on show
+        snapshot = r.snapshot()
+        if snapshot is not None and snapshot.pass_name == "antialiased":
+            break
         assert r.busy and r.error is None
+        time.sleep(0.001)
     second = r.restart(other)
     assert r.wait(120) and r.error is None
     cancelled = [h for h in r.history if h[0] == first and h[1] == "antialiased"]
@@ -189,7 +194,6 @@ def test_a_bad_setting_is_an_error_message_not_a_dead_thread(renderer):
     r.restart(scene)
     assert r.wait(60)
     assert r.error is not None and "near" in r.error[0].lower()
-    r.error = None
     r.restart(boxes("NONE"))
     assert r.wait(60) and r.error is None and r.snapshot().pass_name == "full"
 
@@ -215,7 +219,8 @@ def test_the_session_restarts_only_on_a_change():
         moved = copy.deepcopy(scene.camera)
         moved.cam_to_world[0, 3] += 1e-3
         assert session.show(camera=moved)
-        assert session.show(scene=copy.copy(scene))  # a new export
+        assert not session.show(scene=with_camera(scene, moved))  # the same export
+        assert session.show(scene=dataclasses.replace(scene))  # a new export
         assert session.renderer.wait(60)
         assert session.renderer.view == 3
     finally:
