@@ -171,7 +171,8 @@ class ProgressiveRenderer:
         self._image = None  # (view, pass name, (h, w, 4) array) on show
         self.generation = 0
         self.passes = []
-        # (view, pass, work items finished, work items, cancelled) of every pass traced.
+        # (view, pass, work items finished, work items, cancelled, time it returned) of
+        # every pass traced.
         self.history = []
         self.bvh_builds = 0
         self.error = None
@@ -292,7 +293,7 @@ class ProgressiveRenderer:
 
         renderer.run(on_tile=on_tile, should_stop=self._cancel.is_set)
         self.history.append((view, view_pass.name, renderer.finished_tiles,
-                             renderer.work_items, renderer.cancelled))
+                             renderer.work_items, renderer.cancelled, time.perf_counter()))
         if renderer.cancelled or self._cancel.is_set():
             return
         image = colours.image()

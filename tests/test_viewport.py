@@ -149,7 +149,7 @@ def test_a_restart_cancels_the_work_in_flight(renderer):
     assert r.wait(120) and r.error is None
     cancelled = [h for h in r.history if h[0] == first and h[1] == "antialiased"]
     assert cancelled, "the first view's anti-aliasing pass never started"
-    _, _, finished, items, was_cancelled = cancelled[0]
+    _, _, finished, items, was_cancelled, _ = cancelled[0]
     assert was_cancelled and finished < items
     assert (first, "antialiased") not in r.images
     assert [name for v, name, _ in r.passes if v == second] == ["coarse", "full",

@@ -282,6 +282,20 @@ def test_text_objects_keep_their_tessellation(viewport_updates, mesh_reads):
     assert_same_as_a_full_export(data, mesh_reads)
 
 
+def test_hide_render_hides_a_text_and_the_instances_of_a_hidden_instancer():
+    """A text's geometry is an instance of the text object: hidden with it. A collection
+    instancer hidden from render hides its instances; its hidden source still shows
+    through a visible instancer."""
+    scenes.build_showcase(64, 36)
+    bpy.ops.object.text_add(location=(0.0, -3.0, 0.5))
+    bpy.data.objects["Text"].hide_render = True
+    bpy.data.objects["Pillars.0"].hide_render = True
+    bpy.context.view_layer.update()
+    data = export_module().export_scene(bpy.context.evaluated_depsgraph_get())
+    assert "Text" not in data.object_names
+    assert data.object_names.count("Pillar") == 1  # Pillars.1's instance only
+
+
 # --- the viewport camera from real region structs -----------------------------------------
 
 def view3d():
