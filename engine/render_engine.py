@@ -7,6 +7,9 @@ so Esc stops within the time of the bands in flight and keeps what is finished.
 Passes: Combined always, and Blender's Depth pass when the view layer's Z pass is on. With
 scene.lumina.output == 'DEPTH' the Combined pass is the 8-bit depth map (engine/depth.py,
 docs/depth.md).
+
+The viewport's Rendered shading (view_update / view_draw, ViewportState) and preview
+thumbnails (is_preview) are described in docs/viewport.md.
 """
 
 import traceback

@@ -9,7 +9,7 @@ anti-aliasing differ, so the last pass is the F12 image of that view.
 One background thread (the driver) runs the passes; TileRenderer's own pool traces bands on
 it. `restart(scene)` hands over a new view and asks the work in flight to stop: TileRenderer
 polls `should_stop` between work items, so a restart waits at most for the items in flight
-(small here: `VIEWPORT_CHUNK_RAYS` camera rays). The BVH is kept while the geometry arrays
+(`VIEWPORT_CHUNK_RAYS` camera rays each). The BVH is kept while the geometry arrays
 are the same ones (a camera or material change keeps them; engine/export.py's ExportCache
 hands the same arrays back when no mesh or transform changed).
 
@@ -30,9 +30,10 @@ from .accel import Accelerator
 from .depth import DepthMapEncoder
 from .tiles import TileRenderer
 
-# Work items of 2^14 camera rays: a restart waits for the items in flight, so smaller items
-# stop sooner (F12 uses 2^16, measured 8 % faster; the viewport trades that for latency).
-VIEWPORT_CHUNK_RAYS = 1 << 14
+# Work items of 2^15 camera rays: a restart waits for the items in flight. On the showcase
+# at 1280 x 720 (docs/viewport.md) the median cancel latency was 0.17 s against 0.57 s with
+# F12's 2^16, and 2^14 gained little more (0.15 s) for more per-item overhead.
+VIEWPORT_CHUNK_RAYS = 1 << 15
 COARSE_SCALE = 8
 
 

@@ -134,7 +134,7 @@ def test_upscale_of_a_size_not_divisible_by_the_scale():
 # --- restarts -----------------------------------------------------------------------------
 
 def test_a_restart_cancels_the_work_in_flight(renderer):
-    slow = boxes("UNIFORM", samples=4, size=(320, 240))  # 1.2 M rays in 75 work items
+    slow = boxes("UNIFORM", samples=4, size=(320, 240))  # 1.2 M rays in 38 work items
     other = with_camera(slow, sp.perspective_camera((-3.0, -4.0, 2.5), (0.0, 0.0, 0.5),
                                                     lens=28.0, size=(320, 240)))
     r = renderer()
