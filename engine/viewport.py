@@ -35,6 +35,7 @@ from .tiles import TileRenderer
 # F12's 2^16, and 2^14 gained little more (0.15 s) for more per-item overhead.
 VIEWPORT_CHUNK_RAYS = 1 << 15
 COARSE_SCALE = 8
+HISTORY = 256
 
 
 @dataclasses.dataclass(frozen=True)
@@ -171,9 +172,10 @@ class ProgressiveRenderer:
         self._view = 0
         self._image = None  # (view, pass name, (h, w, 4) array) on show
         self.generation = 0
+        # The latest passes finished, and traced: (view, pass, work items finished, work
+        # items, cancelled, time it returned); at most 2 x HISTORY each (a drag restarts
+        # many times a second). Lists: other threads read them while the driver appends.
         self.passes = []
-        # (view, pass, work items finished, work items, cancelled, time it returned) of
-        # every pass traced.
         self.history = []
         self.bvh_builds = 0
         self.error = None
@@ -295,6 +297,7 @@ class ProgressiveRenderer:
         renderer.run(on_tile=on_tile, should_stop=self._cancel.is_set)
         self.history.append((view, view_pass.name, renderer.finished_tiles,
                              renderer.work_items, renderer.cancelled, time.perf_counter()))
+        trim(self.history)
         if renderer.cancelled or self._cancel.is_set():
             return
         image = colours.image()
@@ -328,6 +331,13 @@ class ProgressiveRenderer:
             self._image = (view, name, np.ascontiguousarray(image, np.float32))
             self.generation += 1
             self.passes.append((view, name, time.perf_counter() - started))
+            trim(self.passes)
+
+
+def trim(records):
+    """Keep the latest HISTORY records once there are twice as many."""
+    if len(records) > 2 * HISTORY:
+        del records[:-HISTORY]
 
 
 class PassColours:

@@ -411,3 +411,13 @@ def test_viewport_camera_is_a_plain_camera():
                            40, 20)
     assert isinstance(camera, Camera) and camera.region == (0, 0, 40, 20)
     assert camera.clip_start == pytest.approx(0.1) and camera.clip_end == pytest.approx(100.0)
+
+
+def test_pass_records_stay_bounded():
+    from engine.viewport import HISTORY, trim
+    records = list(range(2 * HISTORY + 1))
+    trim(records)
+    assert records == list(range(HISTORY + 1, 2 * HISTORY + 1))
+    short = list(range(10))
+    trim(short)
+    assert short == list(range(10))
