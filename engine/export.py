@@ -17,9 +17,6 @@ from .scene import (LIGHT_AREA, LIGHT_POINT, LIGHT_SPOT, LIGHT_SUN, VISIBLE_ALL,
                     VISIBLE_CAMERA, VISIBLE_SHADOW, Camera, Lights, Materials, SceneData,
                     Settings, Spheres)
 
-MESH_LIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
-
-
 class ExportReport:
     """Warnings collected during export, each reported once to the user."""
 
@@ -32,41 +29,65 @@ class ExportReport:
             self.warnings.append(message)
 
 
-def export_scene(depsgraph, report=None):
-    """Read the evaluated depsgraph into a SceneData."""
+def export_scene(depsgraph, report=None, skip=None):
+    """Read the evaluated depsgraph into a SceneData (without the objects `skip(obj)`
+    names, when given)."""
     report = report or ExportReport()
     start = time.perf_counter()
     scene = depsgraph.scene
     camera = export_camera(scene, depsgraph)
     geometry = MeshCollector(report)
+    light_rows = gather_instances(depsgraph, geometry, report, skip=skip)
+    data = scene_data(scene, camera, geometry.arrays(), geometry.spheres(),
+                      geometry.object_names, geometry.material_rows, light_rows, report,
+                      visibility=geometry.visibility(), view_layer=depsgraph.view_layer)
+    report.seconds = time.perf_counter() - start
+    return data
+
+
+def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=None):
+    """Hand every visible mesh-like instance and sphere to `geometry` (a MeshCollector);
+    return the light rows. The viewport shows what its own visibility shows, as Cycles does,
+    so it passes honour_hide_render=False."""
     light_rows = []
     for instance in depsgraph.object_instances:
         obj = instance.object
         # Instances render even where their source object is hidden (a geometry-nodes or
-        # collection source is usually hidden), as in Cycles.
-        hidden = obj.original.hide_render and not instance.is_instance
-        if hidden or not instance.show_self:
+        # collection source is usually hidden), as in Cycles: what hides them is their
+        # instancer's hide_render.
+        owner = instance.parent if instance.is_instance and instance.parent else obj
+        hidden = honour_hide_render and owner.original.hide_render
+        if hidden or not instance.show_self or (skip is not None and skip(obj)):
             continue
         matrix = np.array(instance.matrix_world, dtype=np.float64)
         if is_analytic_sphere(obj):
             geometry.add_sphere(obj, matrix, ray_visibility(instance))
-        elif obj.type in MESH_LIKE:
+        elif obj.type == "MESH":
+            # Curves, surfaces, text and metaballs arrive twice: as their own object (curve
+            # data) and as a MESH instance of their evaluated geometry, the one rendered
+            # (Cycles too renders only Mesh data: blender/object.cpp, object_is_geometry).
             geometry.add(obj, matrix, instance.is_instance, ray_visibility(instance))
         elif obj.type == "LIGHT":
             row = export_light(obj.data, matrix, report)
             if row is not None:
                 light_rows.append(row)
-    vertices, faces, face_material, corner_normals, face_object = geometry.arrays()
+    return light_rows
+
+
+def scene_data(scene, camera, arrays, spheres, object_names, material_rows, light_rows,
+               report, world=None, visibility=None, view_layer=None):
+    """The SceneData of gathered geometry (MeshCollector.arrays()), materials and lights;
+    visibility: MeshCollector.visibility(); view_layer: the passes it asks for."""
+    vertices, faces, face_material, corner_normals, face_object = arrays
     data = SceneData(
         vertices=vertices, faces=faces, face_material=face_material,
-        materials=Materials.from_list(geometry.material_rows),
+        materials=Materials.from_list(material_rows),
         lights=Lights.from_list(light_rows), camera=camera,
-        world_color=export_world(scene.world, report), corner_normals=corner_normals,
-        face_object=face_object, object_names=geometry.object_names,
-        settings=export_settings(scene, depsgraph.view_layer), spheres=geometry.spheres(),
-        object_visibility=geometry.visibility())
+        world_color=export_world(scene.world, report) if world is None else world,
+        corner_normals=corner_normals, face_object=face_object,
+        object_names=list(object_names), settings=export_settings(scene, view_layer),
+        spheres=spheres, object_visibility=visibility)
     warn_if_nothing_to_see(data, report)
-    report.seconds = time.perf_counter() - start
     return data
 
 
@@ -351,12 +372,14 @@ class MeshCollector:
             return
         try:
             local = self._local_arrays(mesh, temporary)
+            # Before a temporary mesh is cleared: a slotless text or curve reads its
+            # materials from it (read after to_mesh_clear, it raised ReferenceError).
+            slots = self._slot_materials(obj, mesh) if local is not None else None
         finally:
             if temporary:
                 obj.to_mesh_clear()
         if local is None:
             return
-        slots = self._slot_materials(obj, mesh)
         self._parts.append((local, matrix, slots, len(self.object_names)))
         self.object_names.append(obj.name)
         self.object_visibility.append(visibility)
@@ -389,14 +412,13 @@ class MeshCollector:
             return 0
         key = material.original.as_pointer()
         if key not in self._material_index:
-            try:
-                params = material_parameters(material)
-            except ValueError as error:
-                self.report.warn(str(error))
-                params = dict(DEFAULT_MATERIAL, name=material.name)
+            params = self._material_params(material)
             self._material_index[key] = len(self.material_rows)
             self.material_rows.append(params)
         return self._material_index[key]
+
+    def _material_params(self, material):
+        return read_material(material, self.report)
 
     def arrays(self):
         """Concatenate all instances into world space, without degenerate triangles."""
@@ -433,6 +455,16 @@ class MeshCollector:
         return (np.concatenate(verts), np.concatenate(faces).astype(np.int32),
                 np.concatenate(mats), np.concatenate(normals) if any_smooth else None,
                 np.concatenate(objects))
+
+
+def read_material(material, report):
+    """A material's parameters, or the default material's with a warning when they cannot
+    be read."""
+    try:
+        return material_parameters(material)
+    except ValueError as error:
+        report.warn(str(error))
+        return dict(DEFAULT_MATERIAL, name=material.name)
 
 
 def read_mesh_triangles(mesh):
@@ -533,3 +565,23 @@ def valid_triangles(positions, faces):
     nz = e1[0] * e2[1] - e1[1] * e2[0]
     area2 = nx * nx + ny * ny + nz * nz
     return finite[a] & finite[b] & finite[c] & (area2 > 0.0)
+
+
+# --- previews -----------------------------------------------------------------------------
+
+def hidden_from_camera_by_shader(obj):
+    """True for an object all of whose materials drive their BSDF's Alpha from a Light
+    Path node: the trick that hides Blender's preview floor from camera rays in Cycles
+    and EEVEE. Lumina has no alpha, so previews leave such objects out."""
+    materials = [slot.material for slot in getattr(obj, "material_slots", [])]
+    return bool(materials) and all(alpha_from_light_path(m) for m in materials)
+
+
+def alpha_from_light_path(material):
+    tree = getattr(material, "node_tree", None) if material is not None else None
+    if tree is None:
+        return False
+    has_light_path = any(n.bl_idname == "ShaderNodeLightPath" for n in tree.nodes)
+    return has_light_path and any(
+        n.bl_idname == "ShaderNodeBsdfPrincipled" and n.inputs.get("Alpha") is not None
+        and n.inputs["Alpha"].is_linked for n in tree.nodes)
