@@ -576,7 +576,9 @@ def test_material_preview_thumbnail_renders_with_lumina(monkeypatch):
     covered = thumbnail[..., 3] > 0.5
     assert 0.05 < covered.mean() < 0.95  # the sphere over a transparent background
     rgb = thumbnail[..., :3][covered]
-    assert rgb.max() > 0.05
+    # Lit by the preview scene's area lights: a red ball averages 0.71 in red here (an
+    # unlit one, before area lights, only reached 0.05).
+    assert rgb[:, 0].mean() > 0.4
     assert (rgb[:, 0] > rgb[:, 1]).mean() > 0.9  # red
     blue = scenes.diffuse_material("Preview Blue", (0.05, 0.1, 0.9))
     rgb = render_preview(blue)[..., :3][covered]
