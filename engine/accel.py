@@ -115,7 +115,7 @@ class Accelerator:
         hits, embree_rays = self._intersect_triangles(origins, directions, t_max, kind)
         if self.spheres is not None and len(hits.t):
             t, sphere, traced = self.spheres.nearest_hits(
-                np.asarray(origins, np.float64), np.asarray(directions, np.float64),
+                origins, directions,
                 np.minimum(hits.t.astype(np.float64), np.asarray(t_max, np.float64)),
                 embree_rays)
             self.stats.add("sphere proxy", traced, 0.0)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .spheres import matrix_rows, transform_rays
 from .vec import dot, normalize
 
 FLOAT32_UNIT_ROUNDOFF = 2.0 ** -24
@@ -99,19 +100,25 @@ def sphere_interaction(spheres, sphere, origins, directions, t):
     back onto the unit sphere (pbrt-v4's refinement: p *= 1 / |p|), and mapped to world
     space; the normal is the inverse transpose of the matrix applied to the object-space
     normal, which points outwards whatever the sign of the determinant."""
-    m = spheres.object_to_world[sphere]
-    inv = spheres.world_to_object[sphere]
-    o = np.einsum("nij,jn->in", inv[:, :3, :3], origins) + inv[:, :3, 3].T
-    d = np.einsum("nij,jn->in", inv[:, :3, :3], directions)
+    m = np.take(matrix_rows(spheres.object_to_world), sphere, axis=1)
+    inv = np.take(matrix_rows(spheres.world_to_object), sphere, axis=1)
+    o, d = transform_rays(inv, np.asarray(origins, np.float64),
+                          np.asarray(directions, np.float64))
     p_obj = normalize(o + t * d)
-    p = np.einsum("nij,jn->in", m[:, :3, :3], p_obj) + m[:, :3, 3].T
+    zero = np.zeros_like(p_obj)
+    p, _ = transform_rays(m, p_obj, zero)  # M p_obj + T
     # Error: the point is evaluated in float64 (a few float64 roundings of |M| |p_obj| + |T|)
     # and kept in float32 (half a float32 ulp). A float32 bound here would be 10+ ulps on a
     # ground sphere of radius 1e5 and push shadow rays past thin occluders.
-    float64_error = 8.0 * 2.0 ** -53 * (np.einsum("nij,jn->in", np.abs(m[:, :3, :3]),
-                                                  np.abs(p_obj)) + np.abs(m[:, :3, 3].T))
+    abs_p = np.abs(p_obj)
+    magnitude, _ = transform_rays(np.abs(m), abs_p, zero)
+    float64_error = 8.0 * 2.0 ** -53 * magnitude
     p_error = 0.5 * np.spacing(np.abs(p).astype(np.float32)) + float64_error
-    n_out = normalize(np.einsum("nji,jn->in", inv[:, :3, :3], p_obj)).astype(np.float32)
+    # The normal: the inverse's transpose applied to p_obj (rows of inv read as columns).
+    n_world = np.empty_like(p_obj)
+    for i in range(3):
+        n_world[i] = inv[i] * p_obj[0] + inv[4 + i] * p_obj[1] + inv[8 + i] * p_obj[2]
+    n_out = normalize(n_world).astype(np.float32)
     wo = (-directions).astype(np.float32)
     front = dot(n_out, wo) >= 0.0
     ng = n_out * np.where(front, np.float32(1.0), np.float32(-1.0))

@@ -37,19 +37,41 @@ def icosahedron(inradius=1.0):
     return v * (inradius / face_distance), f
 
 
+def matrix_rows(matrices):
+    """(S, 4, 4) affine matrices as a (12, S) float64 table, row 4 i + j holding m[i, j]:
+    a batch gathers its rays' matrices with one np.take and applies them with whole-row
+    arithmetic (a (P, 4, 4) gather and einsum cost five times as much)."""
+    m = np.asarray(matrices, np.float64)
+    return np.ascontiguousarray(m[:, :3, :].reshape(len(m), 12).T)
+
+
+def transform_rays(rows, origins, directions):
+    """Origins (affine) and directions (linear) through the gathered (12, P) matrix rows."""
+    o, d = origins, directions
+    o_out = np.empty((3, o.shape[1]), np.float64)
+    d_out = np.empty((3, o.shape[1]), np.float64)
+    for i in range(3):
+        m0, m1, m2, m3 = rows[4 * i], rows[4 * i + 1], rows[4 * i + 2], rows[4 * i + 3]
+        d_out[i] = m0 * d[0] + m1 * d[1] + m2 * d[2]
+        o_out[i] = m0 * o[0] + m1 * o[1] + m2 * o[2] + m3
+    return o_out, d_out
+
+
 def intersect_unit_spheres(origins, directions, world_to_object, t_min, t_max):
     """Nearest root t in (t_min, t_max) of |o' + t d'| = 1 per ray, o' and d' the ray in the
     object space of its sphere (d' not renormalised, so t is the world-space distance);
-    inf where none. Rows are paired: ray i against world_to_object[i].
+    inf where none. world_to_object: the (12, P) matrix rows (matrix_rows) of each ray's
+    sphere, gathered, or (P, 4, 4) matrices; ray i is paired with column i.
 
     The numerically stable form of Haines, Guenther and Akenine-Moeller, "Precision
     Improvements for Ray/Sphere Intersection" (Ray Tracing Gems, ch. 7): the discriminant
     from the distance of the closest approach, r^2 - |f - (f.d^)d^|^2, instead of b^2 - 4ac,
     and the two roots as c / q and q / a, so neither suffers cancellation.
     """
-    m = world_to_object
-    o = np.einsum("nij,jn->in", m[:, :3, :3], origins) + m[:, :3, 3].T
-    d = np.einsum("nij,jn->in", m[:, :3, :3], directions)
+    if world_to_object.ndim == 3:
+        world_to_object = matrix_rows(world_to_object)
+    o, d = transform_rays(world_to_object, np.asarray(origins, np.float64),
+                          np.asarray(directions, np.float64))
     a = dot(d, d)
     b = -dot(o, d)  # half of the usual b, sign flipped
     closest = o + (b / a) * d
@@ -60,9 +82,10 @@ def intersect_unit_spheres(origins, directions, world_to_object, t_min, t_max):
         t0 = c / q
         t1 = q / a
     near, far = np.minimum(t0, t1), np.maximum(t0, t1)
+    # NaN roots (q = 0: a ray through the centre's antipode, or a = 0) compare False and
+    # become inf below, as a miss.
     t = np.where(near > t_min, near, np.where(far > t_min, far, np.inf))
-    t = np.where((discriminant >= 0.0) & (t < t_max), t, np.inf)
-    return np.nan_to_num(t, nan=np.inf, posinf=np.inf)
+    return np.where((discriminant >= 0.0) & (t < t_max), t, np.inf)
 
 
 class SphereSet:
@@ -73,7 +96,7 @@ class SphereSet:
     def __init__(self, spheres, recorded=None):
         self.spheres = spheres
         self.recorded = recorded  # the Accelerator's list of rays for the benchmark's floor
-        self.world_to_object = spheres.world_to_object
+        self.world_to_object = matrix_rows(spheres.world_to_object)
         vertices, faces = icosahedron(1.0)
         m = spheres.object_to_world
         world = np.einsum("sij,vj->svi", m[:, :3, :3], vertices) + m[:, None, :3, 3]
@@ -81,7 +104,11 @@ class SphereSet:
         n = len(spheres)
         self.isolated = isolated_proxies(world)
         self.centre, self.radius = proxy_bounds(world)
-        self.large = large_proxies(self.radius)
+        # Only a proxy that overlaps another needs the brute-force origin test: a ray that
+        # starts inside an isolated proxy meets that proxy's exit face first (nothing else
+        # lies inside it), and the walk's first query has no length limit.
+        large = large_proxies(self.radius)
+        self.containing = large[~self.isolated[large]]
         # A convex proxy meets a line in at most two faces: 2 S + 2 queries always finish.
         self.max_queries = 2 * n + 2
         all_faces = (faces[None] + 12 * np.arange(n)[:, None, None]).reshape(-1, 3)
@@ -92,50 +119,63 @@ class SphereSet:
                         dists=np.full(1, 1e-30, np.float32))
 
     def nearest_hits(self, origins, directions, t_max, embree_rays=None):
-        """Nearest sphere hit within t_max for (3, N) float64 rays: (t, sphere index, -1
-        where none) and the number of proxy rays traced. embree_rays: the same rays as
-        float32 (N, 3) rows, if the caller has them, for the first query."""
+        """Nearest sphere hit within t_max for (3, N) rays (float64 for exact hits; float32
+        rays are widened where a proxy is found): (t, sphere index, -1 where none) and the
+        number of proxy rays traced. embree_rays: the same rays as float32 (N, 3) rows, if
+        the caller has them, for the first query."""
         n = origins.shape[1]
-        best_t = np.asarray(t_max, np.float64).copy()
+        t_max = np.array(np.broadcast_to(np.asarray(t_max, np.float64), (n,)))
+        best_t = t_max.copy()
         best = np.full(n, -1, np.int32)
-        start = np.zeros(n)
+        self._test_containing(origins, directions, best_t, best)
         live = np.arange(n)
         traced = 0
-        self._test_containing(origins, directions, best_t, best)
-        for _ in range(self.max_queries):
+        o = d = start = None
+        for query in range(self.max_queries):
             if len(live) == 0:
                 break
-            o, d = origins[:, live], directions[:, live]
-            reach = np.full(len(live), 1e30)
-            if traced == 0 and embree_rays is not None:
-                proxy = self._query_rows(*embree_rays, reach)
+            if query == 0:
+                prim, t_face = (self._query_rows(*embree_rays) if embree_rays is not None
+                                else self._query(origins, directions))
             else:
-                proxy = self._query(o + start[live] * d, d, reach)
+                prim, t_face = self._query(o + start * d, d)
             traced += len(live)
-            found = proxy[0] >= 0
-            live, t_face, sphere = live[found], proxy[1][found], proxy[0][found] // 20
-            t = intersect_unit_spheres(origins[:, live], directions[:, live],
-                                       self.world_to_object[sphere], 0.0, best_t[live])
+            found = np.flatnonzero(prim >= 0)
+            live, t_face, sphere = live[found], t_face[found], prim[found] // 20
+            if query == 0:  # only rays that met a proxy are gathered, in float64
+                o = origins[:, live].astype(np.float64)
+                d = directions[:, live].astype(np.float64)
+                start = np.zeros(len(live))
+            else:
+                o, d, start = o[:, found], d[:, found], start[found]
+            t = intersect_unit_spheres(o, d, np.take(self.world_to_object, sphere, axis=1),
+                                       0.0, best_t[live])
             closer = t < best_t[live]
             best_t[live[closer]] = t[closer]
             best[live[closer]] = sphere[closer]
             # Move just past the face to find the next one (the step covers the float32
             # rounding of the moved origin).
-            start[live] += t_face + step_past(o[:, found] + start[live] * d[:, found], t_face)
+            start = start + t_face + step_past(o + start * d, t_face)
             # A hit on a sphere whose proxy overlaps no other proxy is final: a nearer sphere
             # would need its proxy to start between this proxy's face and this hit.
             settled = closer & self.isolated[sphere]
-            live = live[~settled & (start[live] < best_t[live])]
-        return np.where(best >= 0, best_t, np.asarray(t_max, np.float64)), best, traced
+            keep = np.flatnonzero(~settled & (start < best_t[live]))
+            live, o, d, start = live[keep], o[:, keep], d[:, keep], start[keep]
+        return np.where(best >= 0, best_t, t_max), best, traced
 
     def _test_containing(self, origins, directions, best_t, best):
         """Spheres whose proxy holds a ray's origin, tested before the walk: the walk meets
-        such a proxy only at its exit face, which may lie past a nearer hit."""
-        rays, spheres = containing_candidates(self.centre, self.radius, self.large, origins)
+        such a proxy only at its exit face, which may lie past a nearer hit (only proxies
+        that overlap another: see `containing`). origins, directions: (3, N)."""
+        if len(self.containing) == 0:
+            return
+        rays, spheres = containing_candidates(self.centre, self.radius, self.containing,
+                                              origins)
         if len(rays) == 0:
             return
         t = intersect_unit_spheres(origins[:, rays], directions[:, rays],
-                                   self.world_to_object[spheres], 0.0, best_t[rays])
+                                   np.take(self.world_to_object, spheres, axis=1), 0.0,
+                                   best_t[rays])
         nearest = best_t.copy()
         np.minimum.at(nearest, rays, t)  # a ray may sit inside several proxies
         won = (t == nearest[rays]) & (t < best_t[rays])
@@ -149,7 +189,7 @@ class SphereSet:
         beyond the light); only rays that cross a proxy face before t_max search on."""
         n = len(origins)
         t_max = np.asarray(t_max, np.float64)
-        prim, t_face = self._query_rows(origins, directions, np.full(n, 1e30))
+        prim, t_face = self._query_rows(origins, directions)
         blocked = np.zeros(n, bool)
         traced = n
         rows = np.flatnonzero(prim >= 0)
@@ -157,13 +197,13 @@ class SphereSet:
             return blocked, traced
         o64 = origins[rows].T.astype(np.float64)
         d64 = directions[rows].T.astype(np.float64)
-        t = intersect_unit_spheres(o64, d64, self.world_to_object[prim[rows] // 20], 0.0,
-                                   t_max[rows])
+        t = intersect_unit_spheres(o64, d64, np.take(self.world_to_object, prim[rows] // 20,
+                                                     axis=1), 0.0, t_max[rows])
         blocked[rows] = t < t_max[rows]
-        inside_t, inside = t_max.copy(), np.full(n, -1, np.int32)
-        self._test_containing(origins.T.astype(np.float64), directions.T.astype(np.float64),
-                              inside_t, inside)
-        blocked |= inside >= 0
+        if len(self.containing):
+            inside_t, inside = t_max.copy(), np.full(n, -1, np.int32)
+            self._test_containing(origins.T, directions.T, inside_t, inside)
+            blocked |= inside >= 0
         further = ~blocked[rows] & (t_face[rows] < t_max[rows])
         if further.any():
             keep = rows[further]
@@ -172,12 +212,13 @@ class SphereSet:
             traced += more
         return blocked, traced
 
-    def _query(self, origins, directions, reach):
+    def _query(self, origins, directions):
         return self._query_rows(np.ascontiguousarray(origins.T, np.float32),
-                                np.ascontiguousarray(directions.T, np.float32), reach)
+                                np.ascontiguousarray(directions.T, np.float32))
 
-    def _query_rows(self, origins, directions, reach):
-        reach = reach.astype(np.float32)
+    def _query_rows(self, origins, directions):
+        """The nearest proxy face along each ray, with no length limit (see the module)."""
+        reach = np.full(len(origins), 1e30, np.float32)
         if self.recorded is not None:
             self.recorded.append(("INTERSECT", origins, directions, reach.copy(), self._scene))
         out = self._scene.run(origins, directions, dists=reach, output=1)
@@ -227,14 +268,18 @@ def large_proxies(radius, all_below=64, factor=8.0, limit=64):
 
 
 def containing_candidates(centre, radius, candidates, origins):
-    """(ray, sphere) pairs where a ray's origin lies inside a candidate proxy's bounding
-    sphere (brute force over the few candidates)."""
+    """(ray, sphere) pairs where a ray's origin ((3, N)) lies inside a candidate proxy's
+    bounding sphere: brute force over the few candidates (at most large_proxies' limit),
+    one whole-row distance test each."""
     if len(candidates) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    gap = origins.T[:, None, :] - centre[None, candidates]
-    inside = (gap * gap).sum(axis=2) <= radius[candidates] ** 2
-    rays, which = np.nonzero(inside)
-    return rays, candidates[which]
+    inside = np.empty((len(candidates), origins.shape[1]), bool)
+    for k, s in enumerate(candidates):
+        dx, dy, dz = (origins[i] - centre[s, i] for i in range(3))
+        np.less_equal(dx * dx + dy * dy + dz * dz, radius[s] ** 2, out=inside[k])
+    which, rays = np.nonzero(inside)
+    order = np.argsort(rays, kind="stable")
+    return rays[order], np.asarray(candidates)[which[order]]
 
 
 def step_past(origins, t_face):
