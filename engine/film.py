@@ -60,17 +60,24 @@ class Film:
     def pixel_count(self):
         return self.width * self.height
 
+    def indices(self, pixels):
+        """Film indices of `pixels` (a slice or an index array), without a frame-sized
+        arange."""
+        if isinstance(pixels, slice):
+            return np.arange(*pixels.indices(self.pixel_count))
+        return np.asarray(pixels)
+
     def frame_pixel_ids(self, pixels):
         """Frame-wide pixel numbers (y * frame width + x) of film pixels: what seeds their
         jitter, so sample positions do not depend on the region or the band layout."""
         x0, y0 = self.region[:2]
-        index = np.arange(self.pixel_count)[pixels]
+        index = self.indices(pixels)
         return (index // self.width + y0) * 65536 + index % self.width + x0
 
     def pixel_corners(self, pixels):
         """Film coordinates of the lower-left corners of film pixels."""
         x0, y0 = self.region[:2]
-        index = np.arange(self.pixel_count)[pixels]
+        index = self.indices(pixels)
         return (index % self.width + x0).astype(np.float64), \
             (index // self.width + y0).astype(np.float64)
 

@@ -61,6 +61,11 @@ def pair_slices(dy, dx):
     return (ya, xa), (yb, xb)
 
 
+# Rows of the first pass compared at a time: the window's buffers stay in the cache, and
+# edge detection of a 3840 x 2160 frame needs a few megabytes, not a gigabyte.
+EDGE_WINDOW_ROWS = 64
+
+
 def edge_pixels(width, height, colour, object_id, depth, normal, threshold,
                 material=None, depth_ratio=0.1, normal_cos=0.9):
     """Pixels (width x height, rows bottom to top) that lie next to an edge of the first
@@ -69,25 +74,43 @@ def edge_pixels(width, height, colour, object_id, depth, normal, threshold,
     acos(normal_cos), or a colour differing by more than `threshold` in any channel
     (Mitchell, "Generating antialiased images at low sampling densities", SIGGRAPH 1987,
     per-channel contrast). Both pixels of such a pair are marked. Colours are compared
-    after clipping to [0, 1], in the linear light the film holds."""
-    c = np.clip(colour, 0.0, 1.0).reshape(3, height, width)
+    after clipping to [0, 1], in the linear light the film holds.
+
+    Windows of EDGE_WINDOW_ROWS + 1 rows overlapping by one row: every vertical and
+    diagonal pair lies in exactly one window, so the result is the whole frame's."""
+    c = colour.reshape(3, height, width)
     obj = object_id.reshape(height, width)
     mat = material.reshape(height, width) if material is not None else None
     z = depth.reshape(height, width)
     nrm = normal.reshape(3, height, width)
     edge = np.zeros((height, width), bool)
+    for y0 in range(0, max(1, height - 1), EDGE_WINDOW_ROWS):
+        rows = slice(y0, min(y0 + EDGE_WINDOW_ROWS + 1, height))
+        edge[rows] |= _window_edges(np.clip(c[:, rows], 0.0, 1.0), obj[rows],
+                                    None if mat is None else mat[rows], z[rows],
+                                    nrm[:, rows], threshold, depth_ratio, normal_cos)
+    return edge.reshape(-1)
+
+
+def _window_edges(c, obj, mat, z, nrm, threshold, depth_ratio, normal_cos):
+    """edge_pixels' criteria on one window of rows (arrays (rows, width), (3, rows, width))."""
+    edge = np.zeros(obj.shape, bool)
+    hit = obj >= 0
     for dy, dx in NEIGHBOUR_OFFSETS:
         a, b = pair_slices(dy, dx)
+        if obj[a].size == 0:
+            continue
         differs = obj[a] != obj[b]
         if mat is not None:
             differs |= mat[a] != mat[b]
-        near = np.minimum(z[a], z[b])
+        za, zb = z[a], z[b]
         with np.errstate(invalid="ignore"):
-            differs |= np.abs(z[a] - z[b]) > depth_ratio * near
-        both_hit = (obj[a] >= 0) & (obj[b] >= 0)
-        turned = (nrm[(slice(None),) + a] * nrm[(slice(None),) + b]).sum(axis=0) < normal_cos
-        differs |= turned & both_hit
-        differs |= (np.abs(c[(slice(None),) + a] - c[(slice(None),) + b]) > threshold).any(axis=0)
+            differs |= np.abs(za - zb) > depth_ratio * np.minimum(za, zb)
+        turned = (nrm[0][a] * nrm[0][b] + nrm[1][a] * nrm[1][b] + nrm[2][a] * nrm[2][b]
+                  ) < normal_cos
+        differs |= turned & hit[a] & hit[b]
+        for k in range(3):
+            differs |= np.abs(c[k][a] - c[k][b]) > threshold
         edge[a] |= differs
         edge[b] |= differs
-    return edge.reshape(-1)
+    return edge

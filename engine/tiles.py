@@ -93,7 +93,7 @@ class TileRenderer:
         """First pass of a band: centre rays, or every stratum under UNIFORM."""
         pixels = self.film.band(tile.y0, tile.y1)
         if self.mode == "UNIFORM":
-            self._trace_strata(np.arange(self.film.pixel_count)[pixels])
+            self._trace_strata(self.film.indices(pixels))
             return tile
         px, py = tile_pixel_centres(tile.x0, tile.y0, tile.x1, tile.y1)
         samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
@@ -130,8 +130,8 @@ class TileRenderer:
         group = max(1, int(settings.chunk_rays) // (self.n * self.n))
         items = []
         for tile in self.tiles:
-            band = np.arange(film.pixel_count)[film.band(tile.y0, tile.y1)]
-            flagged = band[edges[band]]
+            band = film.band(tile.y0, tile.y1)
+            flagged = np.flatnonzero(edges[band]) + band.start
             items += [Refinement(tile, flagged[i:i + group])
                       for i in range(0, len(flagged), group)]
         return items
