@@ -158,8 +158,10 @@ class Accelerator:
             return
         nudged = d[miss].astype(np.float64) * self.VERTEX_NUDGE
         nudged /= np.linalg.norm(nudged, axis=1, keepdims=True)
-        again = self._scene.run(np.ascontiguousarray(o[miss]), nudged.astype(np.float32),
-                                dists=limit[miss].copy(), output=1)
+        retry = (np.ascontiguousarray(o[miss]), nudged.astype(np.float32), limit[miss])
+        if self.recorded is not None:  # rays Embree traces, so part of the benchmark's floor
+            self.recorded.append(("INTERSECT", *retry))
+        again = self._scene.run(retry[0], retry[1], dists=retry[2].copy(), output=1)
         found = again["primID"] >= 0
         rows = miss[found]
         for key in ("primID", "geomID", "tfar", "u", "v"):

@@ -55,9 +55,15 @@ class RayBatch:
         return len(self.pixel)
 
     def take(self, rows):
-        return RayBatch(*(a[:, rows] if a.ndim == 2 else a[rows] for a in
-                          (self.origins, self.directions, self.t_max, self.weight,
-                           self.pixel, self.medium, self.refracted)))
+        return RayBatch(*(None if a is None else a[:, rows] if a.ndim == 2 else a[rows]
+                          for a in (self.origins, self.directions, self.t_max, self.weight,
+                                    self.pixel, self.medium, self.refracted)))
+
+    def arrivals(self, rows):
+        """What shading and the next bounce read of the rays at `rows` that hit something:
+        weight, camera sample and medium (the rays themselves are not gathered)."""
+        return RayBatch(None, None, None, self.weight[:, rows], self.pixel[rows],
+                        self.medium[rows], None)
 
 
 def trace_camera_samples(scene, accel, px, py, plan=None):
@@ -124,7 +130,7 @@ def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
             return first
         si = surface_interaction(scene, accel, hits, rows, batch.origins, batch.directions)
         first = si if first is None else first
-        arriving = batch.take(rows)
+        arriving = batch.arrivals(rows)
         splat(rgb, arriving.pixel, arriving.weight * direct_lighting(scene, accel, si, plan),
               unique)
         if not plan.bounces:
@@ -161,14 +167,18 @@ def spawn_secondary_rays(si, arriving, plan, settings):
     parts = []
     if mirror.any():
         rows = np.flatnonzero(mirror)
-        sub = si.take(rows)
+        sub = si.take(rows, SPAWN_FIELDS)
         parts.append(reflection_rays(sub, d[:, rows], arriving.take(rows),
                                      mat.mirror[:, rows]))
     if glass.any():
         rows = np.flatnonzero(glass)
-        parts += dielectric_rays(si.take(rows), d[:, rows], arriving.take(rows),
+        parts += dielectric_rays(si.take(rows, SPAWN_FIELDS), d[:, rows], arriving.take(rows),
                                  mat.ior[rows], si.material[rows], settings.fresnel)
     return concatenate_batches(parts)
+
+
+# What the reflection and refraction stages read of an interaction.
+SPAWN_FIELDS = ("p", "p_error", "ng", "ns", "t")
 
 
 def reflection_rays(si, d, arriving, weight, medium=None):
@@ -213,7 +223,7 @@ def dielectric_rays(si, d, arriving, ior, material, fresnel):
     reflected = reflection_rays(si, d, arriving, reflectance, medium=inside)
     rows = np.flatnonzero(~tir)
     crossed = np.where(entering, material, -1)[rows].astype(np.int32)
-    sub = si.take(rows)
+    sub = si.take(rows, ("p", "p_error", "ng"))
     origins = offset_ray_origin(sub.p, sub.p_error, sub.ng, t_dir[:, rows])
     refracted = RayBatch(origins, t_dir[:, rows], np.full(len(rows), np.inf, np.float32),
                          arriving.weight[:, rows] * (1.0 - reflectance[rows]),

@@ -44,9 +44,11 @@ class SurfaceInteraction:
     # (terminator_safe_point).
     p_shadow: np.ndarray = None
 
-    def take(self, rows):
-        """The interactions at `rows` (index array or mask)."""
+    def take(self, rows, names=None):
+        """The interactions at `rows` (index array or mask); with `names`, only those
+        fields (the others None)."""
         return SurfaceInteraction(*(_columns(getattr(self, f.name), rows)
+                                    if names is None or f.name in names else None
                                     for f in fields(self)))
 
 
@@ -152,12 +154,15 @@ def surface_interaction(scene, accel, hits, rows, origins, directions):
 def merge_interactions(first, first_mask, second):
     """Rows of `first` where first_mask, of `second` elsewhere."""
     n = len(first_mask)
+    # Index arrays, not the mask: numpy's boolean assignment into rows of (3, N) arrays
+    # costs several times a take-style index assignment.
+    rows_a, rows_b = np.flatnonzero(first_mask), np.flatnonzero(~first_mask)
     values = {}
     for f in fields(SurfaceInteraction):
         a, b = getattr(first, f.name), getattr(second, f.name)
         out = np.empty(a.shape[:-1] + (n,), np.result_type(a.dtype, b.dtype))
-        out[..., first_mask] = a
-        out[..., ~first_mask] = b
+        out[..., rows_a] = a
+        out[..., rows_b] = b
         values[f.name] = out
     return SurfaceInteraction(**values)
 
@@ -193,6 +198,8 @@ def offset_ray_origin(p, p_error, n, w):
     # In float64 whatever p's type, then rounded once: the same origin for a hit whether
     # its batch holds float32 (triangle) or float64 (sphere) points.
     po = (p.astype(np.float64) + offset).astype(np.float32)
-    # Round each component away from p, as pbrt-v4 does with NextFloatUp / NextFloatDown.
-    po = np.where(offset > 0, np.nextafter(po, np.float32(np.inf)), po)
-    return np.where(offset < 0, np.nextafter(po, np.float32(-np.inf)), po)
+    # Round each component away from p, as pbrt-v4 does with NextFloatUp / NextFloatDown
+    # (one nextafter towards +inf, -inf, or po itself where the offset is zero).
+    toward = np.where(offset > 0, np.float32(np.inf),
+                      np.where(offset < 0, np.float32(-np.inf), po))
+    return np.nextafter(po, toward)
