@@ -141,9 +141,9 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
         if encoder is not None:
             self.last_stats["depth_range"] = encoder.range
             self.last_stats["depth_transfer"] = encoder.transfer
-            stages = "camera (depth map)"
-        else:
-            stages = "camera, shading" + (", shadows" if data_has_shadows(renderer) else "")
+        stages = ", ".join(stages_that_ran(renderer.accel.stats.rays, renderer.refined_pixels,
+                                           depth_map=encoder is not None))
+        self.last_stats["stages"] = stages
         state = "Cancelled" if renderer.cancelled else "Done"
         self.update_stats("", f"Lumina | {state} | {rays / 1e6:.2f} M rays in {seconds:.2f} s"
                               f" | stages: {stages}")
@@ -176,5 +176,16 @@ def output_colour_management(scene):
     return depth_map.display_transfer(view.view_transform, display.display_device), problems
 
 
-def data_has_shadows(renderer):
-    return renderer.scene.settings.shadows and len(renderer.scene.lights) > 0
+# Ray kinds of Accelerator.stats and the stage that traced them, in pipeline order.
+RAY_STAGES = (("shadow", "shadows"), ("reflection", "reflection"),
+              ("refraction", "refraction"), ("sphere proxy", "analytic spheres"))
+
+
+def stages_that_ran(rays, refined_pixels, depth_map=False):
+    """The stages a render ran, read from its ray statistics (a stage that traced no ray
+    did not run): what the stats line lists."""
+    stages = ["camera"] + (["depth map"] if depth_map else ["shading"])
+    stages += [stage for kind, stage in RAY_STAGES if rays.get(kind, 0) > 0]
+    if refined_pixels:
+        stages.append("adaptive refinement")
+    return stages
