@@ -118,25 +118,34 @@ class SphereSet:
         self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
                         dists=np.full(1, 1e-30, np.float32))
 
-    def nearest_hits(self, origins, directions, t_max, embree_rays=None):
+    def nearest_hits(self, origins, directions, t_max, embree_rays=None, first_hit=False):
         """Nearest sphere hit within t_max for (3, N) rays (float64 for exact hits; float32
         rays are widened where a proxy is found): (t, sphere index, -1 where none) and the
         number of proxy rays traced. embree_rays: the same rays as float32 (N, 3) rows, if
-        the caller has them, for the first query."""
+        the caller has them, for the first query. first_hit: a ray stops at any hit (shadow
+        rays: the hit found is then some sphere within t_max, not the nearest)."""
         n = origins.shape[1]
         t_max = np.array(np.broadcast_to(np.asarray(t_max, np.float64), (n,)))
         best_t = t_max.copy()
         best = np.full(n, -1, np.int32)
         self._test_containing(origins, directions, best_t, best)
         live = np.arange(n)
+        if first_hit and (best >= 0).any():  # blocked already by a sphere round its origin
+            live = np.flatnonzero(best < 0)
+            if embree_rays is not None:
+                embree_rays = tuple(np.ascontiguousarray(a[live]) for a in embree_rays)
         traced = 0
         o = d = start = None
         for query in range(self.max_queries):
             if len(live) == 0:
                 break
             if query == 0:
-                prim, t_face = (self._query_rows(*embree_rays) if embree_rays is not None
-                                else self._query(origins, directions))
+                if embree_rays is not None:
+                    prim, t_face = self._query_rows(*embree_rays)
+                elif len(live) == n:
+                    prim, t_face = self._query(origins, directions)
+                else:
+                    prim, t_face = self._query(origins[:, live], directions[:, live])
             else:
                 prim, t_face = self._query(o + start * d, d)
             traced += len(live)
@@ -156,12 +165,31 @@ class SphereSet:
             # Move just past the face to find the next one (the step covers the float32
             # rounding of the moved origin).
             start = start + t_face + step_past(o + start * d, t_face)
+            isolated = self.isolated[sphere]
+            # Past an isolated proxy whose sphere the ray missed, the next query starts where
+            # the ray leaves the proxy's bounding sphere: no other proxy reaches inside it,
+            # and the exact test above covered the whole ray, so the proxy's exit face (a
+            # query and a test that would find the same sphere again) is skipped.
+            missed = np.flatnonzero(isolated & ~closer)
+            if len(missed):
+                start[missed] = np.maximum(start[missed], self._bound_exit(
+                    o[:, missed], d[:, missed], sphere[missed]))
             # A hit on a sphere whose proxy overlaps no other proxy is final: a nearer sphere
             # would need its proxy to start between this proxy's face and this hit.
-            settled = closer & self.isolated[sphere]
+            settled = closer if first_hit else closer & isolated
             keep = np.flatnonzero(~settled & (start < best_t[live]))
             live, o, d, start = live[keep], o[:, keep], d[:, keep], start[keep]
         return np.where(best >= 0, best_t, t_max), best, traced
+
+    def _bound_exit(self, o, d, sphere):
+        """Ray parameter where each ray leaves its proxy's bounding sphere (0 where rounding
+        says it never met it)."""
+        oc = o - self.centre[sphere].T
+        a = dot(d, d)
+        b = dot(oc, d)
+        c = dot(oc, oc) - self.radius[sphere] ** 2
+        root = np.sqrt(np.maximum(b * b - a * c, 0.0))
+        return np.maximum((root - b) / a, 0.0)
 
     def _test_containing(self, origins, directions, best_t, best):
         """Spheres whose proxy holds a ray's origin, tested before the walk: the walk meets
@@ -184,33 +212,14 @@ class SphereSet:
 
     def any_hit(self, origins, directions, t_max):
         """True where a sphere lies along the rays ((N, 3) float32 rows, Embree's layout)
-        within t_max. One unbounded proxy query per ray: its first proxy face's sphere is
-        tested exactly (that covers a ray that starts inside a proxy whose exit face lies
-        beyond the light); only rays that cross a proxy face before t_max search on."""
-        n = len(origins)
-        t_max = np.asarray(t_max, np.float64)
-        prim, t_face = self._query_rows(origins, directions)
-        blocked = np.zeros(n, bool)
-        traced = n
-        rows = np.flatnonzero(prim >= 0)
-        if len(rows) == 0:
-            return blocked, traced
-        o64 = origins[rows].T.astype(np.float64)
-        d64 = directions[rows].T.astype(np.float64)
-        t = intersect_unit_spheres(o64, d64, np.take(self.world_to_object, prim[rows] // 20,
-                                                     axis=1), 0.0, t_max[rows])
-        blocked[rows] = t < t_max[rows]
-        if len(self.containing):
-            inside_t, inside = t_max.copy(), np.full(n, -1, np.int32)
-            self._test_containing(origins.T, directions.T, inside_t, inside)
-            blocked |= inside >= 0
-        further = ~blocked[rows] & (t_face[rows] < t_max[rows])
-        if further.any():
-            keep = rows[further]
-            _, sphere, more = self.nearest_hits(o64[:, further], d64[:, further], t_max[keep])
-            blocked[keep[sphere >= 0]] = True
-            traced += more
-        return blocked, traced
+        within t_max: the walk of nearest_hits, stopping at the first hit. Its first proxy
+        query has no length limit, and the first face's sphere is tested exactly (that
+        covers a ray that starts inside a proxy whose exit face lies beyond the light); only
+        rays that cross a proxy face before t_max search on."""
+        _, sphere, traced = self.nearest_hits(origins.T, directions.T, t_max,
+                                              embree_rays=(origins, directions),
+                                              first_hit=True)
+        return sphere >= 0, traced
 
     def _query(self, origins, directions):
         return self._query_rows(np.ascontiguousarray(origins.T, np.float32),
