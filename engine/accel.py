@@ -56,16 +56,20 @@ class TriangleTable:
     batch of hits gathers each with one fancy index."""
 
     def __init__(self, vertices, faces, corner_normals=None):
-        # Rows 0-2: corner 0 xyz, 3-5: corner 1, 6-8: corner 2, so one gather per hit batch.
-        self.corners = np.ascontiguousarray(vertices[faces].reshape(-1, 9).T)
-        p0, p1, p2 = self.corners[0:3], self.corners[3:6], self.corners[6:9]
+        # One (12, F) or (21, F) float32 table, so a batch of hits gathers everything with one
+        # np.take: rows 0-2 corner 0 xyz, 3-5 corner 1, 6-8 corner 2, 9-11 the unit normal,
+        # 12-20 the three corner normals (smooth meshes only). corners, normal and
+        # corner_normals are views of its rows.
+        corners = np.asarray(vertices, np.float32)[faces].reshape(-1, 9).T
+        p0, p1, p2 = corners[0:3], corners[3:6], corners[6:9]
         e1 = p1.astype(np.float64) - p0
         e2 = p2.astype(np.float64) - p0
-        self.normal = normalize(cross(e1, e2)).astype(np.float32)
-        self.corner_normals = None
+        parts = [corners, normalize(cross(e1, e2)).astype(np.float32)]
         if corner_normals is not None:
-            self.corner_normals = np.ascontiguousarray(
-                np.asarray(corner_normals, np.float32).reshape(-1, 9).T)
+            parts.append(np.asarray(corner_normals, np.float32).reshape(-1, 9).T)
+        self.table = np.ascontiguousarray(np.concatenate(parts), np.float32)
+        self.corners, self.normal = self.table[0:9], self.table[9:12]
+        self.corner_normals = self.table[12:21] if corner_normals is not None else None
 
 
 class RayStats:

@@ -14,7 +14,7 @@ from .camera import generate_camera_rays
 from .interaction import offset_ray_origin, surface_interaction
 from .optics import beer_transmittance, fresnel_dielectric, fresnel_schlick, reflect, refract
 from .shading import ShadingPlan, SurfaceMaterial, direct_lighting
-from .vec import dot
+from .vec import as_index, dot, gather
 
 
 @dataclass
@@ -55,14 +55,15 @@ class RayBatch:
         return len(self.pixel)
 
     def take(self, rows):
-        return RayBatch(*(None if a is None else a[:, rows] if a.ndim == 2 else a[rows]
+        rows = as_index(rows)
+        return RayBatch(*(None if a is None else gather(a, rows)
                           for a in (self.origins, self.directions, self.t_max, self.weight,
                                     self.pixel, self.medium, self.refracted)))
 
     def arrivals(self, rows):
         """What shading and the next bounce read of the rays at `rows` that hit something:
         weight, camera sample and medium (the rays themselves are not gathered)."""
-        return RayBatch(None, None, None, self.weight[:, rows], self.pixel[rows],
+        return RayBatch(None, None, None, gather(self.weight, rows), self.pixel[rows],
                         self.medium[rows], None)
 
 
@@ -168,11 +169,12 @@ def spawn_secondary_rays(si, arriving, plan, settings):
     if mirror.any():
         rows = np.flatnonzero(mirror)
         sub = si.take(rows, SPAWN_FIELDS)
-        parts.append(reflection_rays(sub, d[:, rows], arriving.take(rows),
-                                     mat.mirror[:, rows]))
+        parts.append(reflection_rays(sub, gather(d, rows), arriving.take(rows),
+                                     gather(mat.mirror, rows)))
     if glass.any():
         rows = np.flatnonzero(glass)
-        parts += dielectric_rays(si.take(rows, SPAWN_FIELDS), d[:, rows], arriving.take(rows),
+        parts += dielectric_rays(si.take(rows, SPAWN_FIELDS), gather(d, rows),
+                                 arriving.take(rows),
                                  mat.ior[rows], si.material[rows], settings.fresnel)
     return concatenate_batches(parts)
 
@@ -224,9 +226,10 @@ def dielectric_rays(si, d, arriving, ior, material, fresnel):
     rows = np.flatnonzero(~tir)
     crossed = np.where(entering, material, -1)[rows].astype(np.int32)
     sub = si.take(rows, ("p", "p_error", "ng"))
-    origins = offset_ray_origin(sub.p, sub.p_error, sub.ng, t_dir[:, rows])
-    refracted = RayBatch(origins, t_dir[:, rows], np.full(len(rows), np.inf, np.float32),
-                         arriving.weight[:, rows] * (1.0 - reflectance[rows]),
+    t_dir = gather(t_dir, rows)
+    origins = offset_ray_origin(sub.p, sub.p_error, sub.ng, t_dir)
+    refracted = RayBatch(origins, t_dir, np.full(len(rows), np.inf, np.float32),
+                         gather(arriving.weight, rows) * (1.0 - reflectance[rows]),
                          arriving.pixel[rows], crossed, np.ones(len(rows), bool))
     return [reflected, refracted]
 

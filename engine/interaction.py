@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .spheres import matrix_rows, transform_rays
-from .vec import dot, normalize
+from .vec import as_index, dot, gather, normalize, scatter
 
 FLOAT32_UNIT_ROUNDOFF = 2.0 ** -24
 
@@ -47,19 +47,18 @@ class SurfaceInteraction:
     def take(self, rows, names=None):
         """The interactions at `rows` (index array or mask); with `names`, only those
         fields (the others None)."""
-        return SurfaceInteraction(*(_columns(getattr(self, f.name), rows)
+        rows = as_index(rows)
+        return SurfaceInteraction(*(gather(getattr(self, f.name), rows)
                                     if names is None or f.name in names else None
                                     for f in fields(self)))
-
-
-def _columns(array, rows):
-    return array[:, rows] if array.ndim == 2 else array[rows]
 
 
 def triangle_interaction(triangles, face_material, prim, u, v, directions, t):
     """Interactions for rays that hit triangles `prim` at barycentrics (u, v)."""
     # Float32 throughout, as in pbrt-v4: the bound below covers float32 evaluation.
-    corners = triangles.corners[:, prim]
+    # One gather of every per-triangle row (corners, normal, corner normals).
+    rows = np.take(triangles.table, prim, axis=1)
+    corners = rows[0:9]
     p0, p1, p2 = corners[0:3], corners[3:6], corners[6:9]
     b0 = np.float32(1.0) - u - v
     bp0, bp1, bp2 = b0 * p0, u * p1, v * p2
@@ -67,17 +66,19 @@ def triangle_interaction(triangles, face_material, prim, u, v, directions, t):
     # pbrt-v4: pAbsSum = |b0 p0| + |b1 p1| + |b2 p2|; pError = gamma(7) * pAbsSum.
     p_error = np.float32(gamma(7)) * (np.abs(bp0) + np.abs(bp1) + np.abs(bp2))
     wo = (-directions).astype(np.float32)
-    ng = triangles.normal[:, prim]
+    ng = rows[9:12]
     front = dot(ng, wo) >= 0.0
     ng *= np.where(front, np.float32(1.0), np.float32(-1.0))
-    ns = shading_normals(triangles, prim, b0, u, v, ng)
-    p_shadow = terminator_safe_point(triangles, prim, p, corners, (b0, u, v), ns)
+    corner_normals = rows[12:21] if triangles.corner_normals is not None else None
+    ns = shading_normals(triangles, prim, b0, u, v, ng, corner_normals)
+    p_shadow = terminator_safe_point(triangles, prim, p, corners, (b0, u, v), ns,
+                                     corner_normals)
     return SurfaceInteraction(p=p, p_error=p_error, ng=ng, ns=ns, wo=wo,
                               material=face_material[prim], prim=prim,
                               t=np.asarray(t, np.float32), front=front, p_shadow=p_shadow)
 
 
-def terminator_safe_point(triangles, prim, p, corners, b, ns):
+def terminator_safe_point(triangles, prim, p, corners, b, ns, corner_normals=None):
     """Hanika, "Hacking the Shadow Terminator" (Ray Tracing Gems II, ch. 4, 2021): on a
     smooth-shaded triangle, lift p onto the surface the vertex normals imply,
     p' = p - sum_i b_i min(0, (p - v_i) . n_i) n_i, so shadow rays of a coarse sphere lit from
@@ -87,7 +88,7 @@ def terminator_safe_point(triangles, prim, p, corners, b, ns):
     """
     if triangles.corner_normals is None:
         return p
-    n = triangles.corner_normals[:, prim]
+    n = gather(triangles.corner_normals, prim) if corner_normals is None else corner_normals
     lifted = p.copy()
     for i in range(3):
         ni = n[3 * i:3 * i + 3]
@@ -138,16 +139,17 @@ def surface_interaction(scene, accel, hits, rows, origins, directions):
     tri = hits.prim[rows] >= 0
     if tri.all():
         return triangle_interaction(accel.triangles, scene.face_material, hits.prim[rows],
-                                    hits.u[rows], hits.v[rows], directions[:, rows],
+                                    hits.u[rows], hits.v[rows], gather(directions, rows),
                                     hits.t[rows])
     sph = rows[~tri]
-    spheres = sphere_interaction(scene.spheres, hits.sphere[sph], origins[:, sph],
-                                 directions[:, sph], hits.t[sph])
+    spheres = sphere_interaction(scene.spheres, hits.sphere[sph], gather(origins, sph),
+                                 gather(directions, sph), hits.t[sph])
     if not tri.any():
         return spheres
     tr = rows[tri]
     triangles = triangle_interaction(accel.triangles, scene.face_material, hits.prim[tr],
-                                     hits.u[tr], hits.v[tr], directions[:, tr], hits.t[tr])
+                                     hits.u[tr], hits.v[tr], gather(directions, tr),
+                                     hits.t[tr])
     return merge_interactions(triangles, tri, spheres)
 
 
@@ -161,18 +163,19 @@ def merge_interactions(first, first_mask, second):
     for f in fields(SurfaceInteraction):
         a, b = getattr(first, f.name), getattr(second, f.name)
         out = np.empty(a.shape[:-1] + (n,), np.result_type(a.dtype, b.dtype))
-        out[..., rows_a] = a
-        out[..., rows_b] = b
+        scatter(out, rows_a, a)
+        scatter(out, rows_b, b)
         values[f.name] = out
     return SurfaceInteraction(**values)
 
 
-def shading_normals(triangles, prim, b0, b1, b2, ng):
+def shading_normals(triangles, prim, b0, b1, b2, ng, corner_normals=None):
     """Interpolated corner normals turned to ng's side (the side the viewer sees: corner
-    normals of a mesh seen from behind point away); ng where the scene is flat."""
+    normals of a mesh seen from behind point away); ng where the scene is flat.
+    corner_normals: the (9, N) rows of prim, if the caller gathered them already."""
     if triangles.corner_normals is None:
         return ng.copy()
-    n = triangles.corner_normals[:, prim]
+    n = gather(triangles.corner_normals, prim) if corner_normals is None else corner_normals
     ns = normalize(b0 * n[0:3] + b1 * n[3:6] + b2 * n[6:9])
     ns *= np.where(dot(ns, ng) < 0.0, np.float32(-1.0), np.float32(1.0))
     degenerate = dot(ns, ns) == 0.0

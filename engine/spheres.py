@@ -13,7 +13,7 @@ rays need one or two proxy queries, whatever the number of spheres.
 
 import numpy as np
 
-from .vec import dot
+from .vec import dot, gather
 
 try:
     from embreex.mesh_construction import TriangleMesh
@@ -145,18 +145,18 @@ class SphereSet:
                 elif len(live) == n:
                     prim, t_face = self._query(origins, directions)
                 else:
-                    prim, t_face = self._query(origins[:, live], directions[:, live])
+                    prim, t_face = self._query(gather(origins, live), gather(directions, live))
             else:
                 prim, t_face = self._query(o + start * d, d)
             traced += len(live)
             found = np.flatnonzero(prim >= 0)
             live, t_face, sphere = live[found], t_face[found], prim[found] // 20
             if query == 0:  # only rays that met a proxy are gathered, in float64
-                o = origins[:, live].astype(np.float64)
-                d = directions[:, live].astype(np.float64)
+                o = gather(origins, live).astype(np.float64)
+                d = gather(directions, live).astype(np.float64)
                 start = np.zeros(len(live))
             else:
-                o, d, start = o[:, found], d[:, found], start[found]
+                o, d, start = gather(o, found), gather(d, found), start[found]
             t = intersect_unit_spheres(o, d, np.take(self.world_to_object, sphere, axis=1),
                                        0.0, best_t[live])
             closer = t < best_t[live]
@@ -173,12 +173,12 @@ class SphereSet:
             missed = np.flatnonzero(isolated & ~closer)
             if len(missed):
                 start[missed] = np.maximum(start[missed], self._bound_exit(
-                    o[:, missed], d[:, missed], sphere[missed]))
+                    gather(o, missed), gather(d, missed), sphere[missed]))
             # A hit on a sphere whose proxy overlaps no other proxy is final: a nearer sphere
             # would need its proxy to start between this proxy's face and this hit.
             settled = closer if first_hit else closer & isolated
             keep = np.flatnonzero(~settled & (start < best_t[live]))
-            live, o, d, start = live[keep], o[:, keep], d[:, keep], start[keep]
+            live, o, d, start = live[keep], gather(o, keep), gather(d, keep), start[keep]
         return np.where(best >= 0, best_t, t_max), best, traced
 
     def _bound_exit(self, o, d, sphere):
@@ -201,7 +201,7 @@ class SphereSet:
                                               origins)
         if len(rays) == 0:
             return
-        t = intersect_unit_spheres(origins[:, rays], directions[:, rays],
+        t = intersect_unit_spheres(gather(origins, rays), gather(directions, rays),
                                    np.take(self.world_to_object, spheres, axis=1), 0.0,
                                    best_t[rays])
         nearest = best_t.copy()

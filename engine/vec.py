@@ -35,3 +35,34 @@ def soa(rows):
 def aos(vectors, dtype=np.float32):
     """(3, N) to contiguous (N, 3) rows of `dtype`, the layout Embree reads."""
     return np.ascontiguousarray(np.asarray(vectors).T, dtype=dtype)
+
+
+def as_index(rows):
+    """A slice stays a slice; a boolean mask becomes its index array (converted once when
+    several arrays are gathered with it)."""
+    if isinstance(rows, slice):
+        return rows
+    rows = np.asarray(rows)
+    return np.flatnonzero(rows) if rows.dtype == np.bool_ else rows
+
+
+def gather(a, rows):
+    """a[..., rows] for (N,) or (k, N) arrays and an index array, a boolean mask or a slice.
+    np.take, not fancy indexing: in numpy 1.26 `a[:, index]` costs four times
+    `np.take(a, index, axis=1)` (measured on (3, 65536) float32), a mask twice its indices."""
+    if isinstance(rows, slice):
+        return a[..., rows]
+    rows = np.asarray(rows)
+    if rows.dtype == np.bool_:
+        rows = np.flatnonzero(rows)
+    return np.take(a, rows, axis=-1)
+
+
+def scatter(out, rows, values):
+    """out[..., rows] = values, row by row for (k, N) arrays (a third of the time of one 2-D
+    fancy assignment)."""
+    if out.ndim == 1:
+        out[rows] = values
+        return
+    for i in range(out.shape[0]):
+        out[i][rows] = values[i]
