@@ -175,26 +175,27 @@ class Accelerator:
         """True where anything lies along the ray within t_max. Origins and directions are
         (N, 3) rows here (shadow rays are built in Embree's layout); a ray with t_max < 0 is
         inactive and costs Embree almost nothing; `live` counts the active ones."""
-        blocked = self._occluded_triangles(origins, directions, t_max, kind, live)
+        # Embree's layout once: contiguous float32 rows, shared by both scenes.
+        o = np.ascontiguousarray(origins, np.float32)
+        d = np.ascontiguousarray(directions, np.float32)
+        blocked = self._occluded_triangles(o, d, t_max, kind, live)
         if self.spheres is not None and len(blocked):
             rows = np.flatnonzero(~blocked & (np.asarray(t_max) > 0))
             if len(rows):
                 by_sphere, traced = self.spheres.any_hit(
-                    np.ascontiguousarray(np.asarray(origins, np.float32)[rows]),
-                    np.ascontiguousarray(np.asarray(directions, np.float32)[rows]),
-                    np.asarray(t_max, np.float64)[rows])
+                    np.take(o, rows, axis=0), np.take(d, rows, axis=0),
+                    np.take(np.asarray(t_max), rows).astype(np.float64))
                 self.stats.add("sphere proxy", traced, 0.0)
                 blocked[rows[by_sphere]] = True
         return blocked
 
-    def _occluded_triangles(self, origins, directions, t_max, kind, live):
-        n = len(origins)
+    def _occluded_triangles(self, o, d, t_max, kind, live):
+        """Triangle occlusion of contiguous float32 (N, 3) rays."""
+        n = len(o)
         if self._scene is None or n == 0:
             self.stats.add(kind, n if live is None else live, 0.0)
             return np.zeros(n, bool)
-        o = np.ascontiguousarray(origins, np.float32)
-        d = np.ascontiguousarray(directions, np.float32)
-        dists = np.minimum(np.asarray(t_max, np.float64), T_INFINITY).astype(np.float32)
+        dists = np.minimum(t_max, T_INFINITY).astype(np.float32)
         if self.recorded is not None:
             self.recorded.append(("OCCLUDED", o, d, dists.copy()))
         start = time.perf_counter()

@@ -119,7 +119,8 @@ class Film:
     def add_stratum(self, pixels, samples):
         """Add one sample to each pixel in `pixels` (an index array that does not repeat, or
         a slice)."""
-        self.rgb_sum[:, pixels] += samples.rgb
+        for c in range(3):  # row by row: a 2-D fancy add costs three times as much
+            self.rgb_sum[c][pixels] += samples.rgb[c]
         self.alpha_sum[pixels] += samples.alpha
         self.count[pixels] += 1.0
         # A pixel's depth is its nearest sample: never a blend of a foreground and a

@@ -252,7 +252,8 @@ def ray_kind_counts(batch):
 def splat(rgb, pixel, radiance, unique=False):
     """rgb[:, pixel] += radiance; pixels may repeat (a split ray adds twice) unless unique."""
     if unique:
-        rgb[:, pixel] += radiance
+        for c in range(3):  # row by row: a 2-D fancy add costs three times as much
+            rgb[c][pixel] += radiance[c]
         return
     n = rgb.shape[1]
     for c in range(3):
