@@ -67,7 +67,7 @@ EDGE_WINDOW_ROWS = 64
 
 
 def edge_pixels(width, height, colour, object_id, depth, normal, threshold,
-                material=None, depth_ratio=0.1, normal_cos=0.9):
+                material=None, depth_ratio=0.1, normal_cos=0.9, count=None):
     """Pixels (width x height, rows bottom to top) that lie next to an edge of the first
     pass: an 8-connected neighbour hit a different object or material, or a depth that
     differs by more than depth_ratio of the nearer one, or a normal turned by more than
@@ -77,8 +77,11 @@ def edge_pixels(width, height, colour, object_id, depth, normal, threshold,
     after clipping to [0, 1], in the linear light the film holds.
 
     Windows of EDGE_WINDOW_ROWS + 1 rows overlapping by one row: every vertical and
-    diagonal pair lies in exactly one window, so the result is the whole frame's."""
+    diagonal pair lies in exactly one window, so the result is the whole frame's. With
+    `count`, colour holds the film's sums and is averaged window by window (no frame-sized
+    mean colour)."""
     c = colour.reshape(3, height, width)
+    samples = count.reshape(height, width) if count is not None else None
     obj = object_id.reshape(height, width)
     mat = material.reshape(height, width) if material is not None else None
     z = depth.reshape(height, width)
@@ -86,7 +89,10 @@ def edge_pixels(width, height, colour, object_id, depth, normal, threshold,
     edge = np.zeros((height, width), bool)
     for y0 in range(0, max(1, height - 1), EDGE_WINDOW_ROWS):
         rows = slice(y0, min(y0 + EDGE_WINDOW_ROWS + 1, height))
-        edge[rows] |= _window_edges(np.clip(c[:, rows], 0.0, 1.0), obj[rows],
+        window = c[:, rows]
+        if samples is not None:
+            window = window / np.maximum(samples[rows], np.float32(1.0))
+        edge[rows] |= _window_edges(np.clip(window, 0.0, 1.0), obj[rows],
                                     None if mat is None else mat[rows], z[rows],
                                     nrm[:, rows], threshold, depth_ratio, normal_cos)
     return edge.reshape(-1)

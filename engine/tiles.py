@@ -123,9 +123,9 @@ class TileRenderer:
         """Work items of the adaptive pass: the edge pixels of each band, in groups whose
         n x n strata make about chunk_rays rays."""
         film, settings = self.film, self.scene.settings
-        edges = edge_pixels(film.width, film.height, film.mean_rgb(), film.object_id,
+        edges = edge_pixels(film.width, film.height, film.rgb_sum, film.object_id,
                             film.depth, film.normal, settings.adaptive_threshold,
-                            material=film.material)
+                            material=film.material, count=film.count)
         self.refined_pixels = int(edges.sum())
         group = max(1, int(settings.chunk_rays) // (self.n * self.n))
         items = []
