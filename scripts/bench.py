@@ -145,28 +145,31 @@ def run_scene(name, repeats, quick):
            "pixels": f"{width}x{height}", "export_s": export_s,
            "antialiasing": data.settings.antialiasing, "samples": data.settings.samples,
            "max_depth": data.settings.max_depth}
-    # Peak memory first, with the most threads: the render's own peak above the exported
-    # scene (BVH, film, work items in flight), and the process's peak (Blender included).
+    # The first render runs with the most threads and also measures peak memory: the
+    # render's own peak above the exported scene (BVH, film, work items in flight), and the
+    # process's peak (Blender included).
     threads_list = spec.get("threads", (1, 2))
-    before = rss_mib()
-    measured = reset_peak_rss()
-    data.settings.threads = max(threads_list)
-    renderer = tiles.TileRenderer(data)
-    renderer.run()
-    row["render_peak_mib"] = peak_rss_mib() - before if measured else None
-    row["film_mib"] = film_bytes(renderer.film) / 2 ** 20
-    del renderer
-    gc.collect()
+    order = sorted(threads_list, reverse=True)
     runs = {}
-    for threads in threads_list:
+    for threads in order:
         data.settings.threads = threads
         best = None
-        for _ in range(repeats):
+        for repeat in range(repeats):
+            gc.collect()
+            first = threads == order[0] and repeat == 0
+            if first:
+                before = rss_mib()
+                measured = reset_peak_rss()
             renderer = tiles.TileRenderer(data)
+            cpu = time.process_time()
             renderer.run()
+            cpu = time.process_time() - cpu
+            if first:
+                row["render_peak_mib"] = peak_rss_mib() - before if measured else None
+                row["film_mib"] = film_bytes(renderer.film) / 2 ** 20
             if best is None or renderer.render_seconds < best["render_s"]:
                 rays = dict(renderer.accel.stats.rays)
-                best = {"render_s": renderer.render_seconds, "rays": rays,
+                best = {"render_s": renderer.render_seconds, "cpu_s": cpu, "rays": rays,
                         "bvh_s": renderer.build_seconds,
                         "refined_pixels": renderer.refined_pixels}
             best["bvh_s"] = min(best["bvh_s"], renderer.build_seconds)
@@ -174,6 +177,7 @@ def run_scene(name, repeats, quick):
         best["floor_s"] = metered_floor(data, threads)
         best["total_rays"] = sum(v for k, v in best["rays"].items() if k != "sphere proxy")
         runs[threads] = best
+    runs = dict(sorted(runs.items()))
     row["runs"] = {str(k): v for k, v in runs.items()}
     if spec.get("stripped"):
         row["stripped"] = stripped_comparison(data, repeats)
@@ -231,7 +235,8 @@ SCENES = {
     # SceneData built in code (bench_spheres.py): no export; ADAPTIVE n = 4 like the rest.
     "spheres-10k": {"scene_data": _spheres_10k, "size": (1280, 720),
                     "settings": {"antialiasing": "ADAPTIVE", "samples": 4}},
-    "deep-glass": {"build": _deep_glass, "size": (1280, 720)},
+    # 640x360: about 20 secondary rays per camera ray make it the heaviest frame per pixel.
+    "deep-glass": {"build": _deep_glass, "size": (640, 360), "repeats": 1},
     "diffuse": {"build": _diffuse, "size": (1280, 720), "stripped": True},
     "showcase-1080p": {"build": build_showcase, "size": (1920, 1080), "threads": (2,),
                        "repeats": 1, "chunk": True},
@@ -275,7 +280,7 @@ def _f(value, digits=2):
 def print_table(rows):
     header = ("| scene | triangles | spheres | pixels | threads | export s | BVH s | render s "
               "| camera rays | shadow rays | reflection rays | refraction rays "
-              "| sphere proxy queries | Mrays/s | floor s | render/floor | render peak MiB "
+              "| sphere proxy queries | Mrays/s | floor s | render/floor | CPU s | render peak MiB "
               "| process peak MiB |")
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for r in rows:
@@ -287,7 +292,8 @@ def print_table(rows):
                 f"| {run['render_s']:.2f} "
                 + "".join(f"| {rays.get(k, 0):,} " for k in RAY_KINDS)
                 + f"| {run['total_rays'] / run['render_s'] / 1e6:.2f} | {run['floor_s']:.2f} "
-                f"| {run['render_s'] / run['floor_s']:.2f} | {_f(r['render_peak_mib'], 0)} "
+                f"| {run['render_s'] / run['floor_s']:.2f} | {run['cpu_s']:.2f} "
+                f"| {_f(r['render_peak_mib'], 0)} "
                 f"| {r['process_peak_mib']:.0f} |")
     return "\n".join(lines)
 
