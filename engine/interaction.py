@@ -98,13 +98,16 @@ def terminator_safe_point(triangles, prim, p, corners, b, ns, corner_normals=Non
     return lifted
 
 
-def sphere_interaction(spheres, sphere, origins, directions, t):
+def sphere_interaction(spheres, sphere, origins, directions, t, rows=None):
     """Interactions on analytic spheres: the hit point is found in object space, projected
     back onto the unit sphere (pbrt-v4's refinement: p *= 1 / |p|), and mapped to world
     space; the normal is the inverse transpose of the matrix applied to the object-space
-    normal, which points outwards whatever the sign of the determinant."""
-    m = np.take(matrix_rows(spheres.object_to_world), sphere, axis=1)
-    inv = np.take(matrix_rows(spheres.world_to_object), sphere, axis=1)
+    normal, which points outwards whatever the sign of the determinant. rows: the spheres'
+    (object_to_world, world_to_object) as matrix_rows tables, if the caller keeps them."""
+    if rows is None:
+        rows = matrix_rows(spheres.object_to_world), matrix_rows(spheres.world_to_object)
+    m = np.take(rows[0], sphere, axis=1)
+    inv = np.take(rows[1], sphere, axis=1)
     o, d = transform_rays(inv, np.asarray(origins, np.float64),
                           np.asarray(directions, np.float64))
     p_obj = normalize(o + t * d)
@@ -142,8 +145,9 @@ def surface_interaction(scene, accel, hits, rows, origins, directions):
                                     hits.u[rows], hits.v[rows], gather(directions, rows),
                                     hits.t[rows])
     sph = rows[~tri]
+    tables = accel.spheres.object_to_world, accel.spheres.world_to_object
     spheres = sphere_interaction(scene.spheres, hits.sphere[sph], gather(origins, sph),
-                                 gather(directions, sph), hits.t[sph])
+                                 gather(directions, sph), hits.t[sph], tables)
     if not tri.any():
         return spheres
     tr = rows[tri]

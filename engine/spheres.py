@@ -97,6 +97,7 @@ class SphereSet:
         self.spheres = spheres
         self.recorded = recorded  # the Accelerator's list of rays for the benchmark's floor
         self.world_to_object = matrix_rows(spheres.world_to_object)
+        self.object_to_world = matrix_rows(spheres.object_to_world)
         vertices, faces = icosahedron(1.0)
         m = spheres.object_to_world
         world = np.einsum("sij,vj->svi", m[:, :3, :3], vertices) + m[:, None, :3, 3]

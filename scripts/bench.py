@@ -232,9 +232,9 @@ SCENES = {
                     "size": (1920, 1080), "threads": (1,)},
     "suzanne-1M": {"build": lambda w, h: build_dense_suzanne(w, h, levels=5),
                    "size": (1920, 1080)},
-    # SceneData built in code (bench_spheres.py): no export; ADAPTIVE n = 4 like the rest.
-    "spheres-10k": {"scene_data": _spheres_10k, "size": (1280, 720),
-                    "settings": {"antialiasing": "ADAPTIVE", "samples": 4}},
+    # SceneData built in code (bench_spheres.py): no export; one ray per pixel as in
+    # docs/spheres.md (ADAPTIVE would refine about 70 % of this frame's pixels).
+    "spheres-10k": {"scene_data": _spheres_10k, "size": (1280, 720)},
     # 640x360: about 20 secondary rays per camera ray make it the heaviest frame per pixel.
     "deep-glass": {"build": _deep_glass, "size": (640, 360), "repeats": 1},
     "diffuse": {"build": _diffuse, "size": (1280, 720), "stripped": True},
