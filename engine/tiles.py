@@ -134,6 +134,9 @@ class TileRenderer:
             flagged = np.flatnonzero(edges[band]) + band.start
             items += [Refinement(tile, flagged[i:i + group])
                       for i in range(0, len(flagged), group)]
+        # Largest first, so the threads finish together (a band's last, small group would
+        # otherwise run alone at the end).
+        items.sort(key=lambda item: -len(item.pixels))
         return items
 
     def run(self, on_tile=None, should_stop=None):
