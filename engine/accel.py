@@ -118,15 +118,16 @@ class Accelerator:
         {kind: count} dict for a mixed batch."""
         hits, embree_rays = self._intersect_triangles(origins, directions, t_max, kind)
         if self.spheres is not None and len(hits.t):
-            t, sphere, traced = self.spheres.nearest_hits(
-                origins, directions,
-                np.minimum(hits.t.astype(np.float64), np.asarray(t_max, np.float64)),
+            hits.t = hits.t.astype(np.float64)  # a sphere's t must stay float64
+            rows, t, sphere, traced = self.spheres.sphere_hits(
+                origins, directions, np.minimum(hits.t, np.asarray(t_max, np.float64)),
                 embree_rays)
             self.stats.add("sphere proxy", traced, 0.0)
-            nearer = sphere >= 0
-            hits.t = np.where(nearer, t, hits.t)
-            hits.prim = np.where(nearer, -1, hits.prim).astype(np.int32)
-            hits.sphere = sphere
+            hits.t[rows] = t
+            hits.prim = hits.prim.astype(np.int32, copy=False)
+            hits.prim[rows] = -1
+            hits.sphere = np.full(len(hits.t), -1, np.int32)
+            hits.sphere[rows] = sphere
         return hits
 
     def _intersect_triangles(self, origins, directions, t_max, kind):

@@ -120,49 +120,74 @@ class SphereSet:
                         dists=np.full(1, 1e-30, np.float32))
 
     def nearest_hits(self, origins, directions, t_max, embree_rays=None, first_hit=False):
-        """Nearest sphere hit within t_max for (3, N) rays (float64 for exact hits; float32
-        rays are widened where a proxy is found): (t, sphere index, -1 where none) and the
-        number of proxy rays traced. embree_rays: the same rays as float32 (N, 3) rows, if
-        the caller has them, for the first query. first_hit: a ray stops at any hit (shadow
-        rays: the hit found is then some sphere within t_max, not the nearest)."""
+        """Nearest sphere hit within t_max for (3, N) rays: (t, sphere index, -1 where none)
+        and the number of proxy rays traced (sphere_hits, spread over all N rays)."""
         n = origins.shape[1]
-        t_max = np.array(np.broadcast_to(np.asarray(t_max, np.float64), (n,)))
-        best_t = t_max.copy()
+        t_max = np.broadcast_to(np.asarray(t_max, np.float64), (n,))
+        rows, t, sphere, traced = self.sphere_hits(origins, directions, t_max, embree_rays,
+                                                   first_hit)
+        t_all = np.array(t_max)
+        t_all[rows] = t
         best = np.full(n, -1, np.int32)
-        self._test_containing(origins, directions, best_t, best)
-        live = np.arange(n)
-        if first_hit and (best >= 0).any():  # blocked already by a sphere round its origin
-            live = np.flatnonzero(best < 0)
-            if embree_rays is not None:
-                embree_rays = tuple(np.ascontiguousarray(a[live]) for a in embree_rays)
-        traced = 0
-        o = d = start = None
-        for query in range(self.max_queries):
-            if len(live) == 0:
-                break
-            if query == 0:
-                if embree_rays is not None:
-                    prim, t_face = self._query_rows(*embree_rays)
-                elif len(live) == n:
-                    prim, t_face = self._query(origins, directions)
-                else:
-                    prim, t_face = self._query(gather(origins, live), gather(directions, live))
-            else:
-                prim, t_face = self._query(o + start * d, d)
-            traced += len(live)
+        best[rows] = sphere
+        return t_all, best, traced
+
+    def sphere_hits(self, origins, directions, t_max, embree_rays=None, first_hit=False):
+        """The rays of (3, N) origins and directions (float64 for exact hits; float32 rays
+        are widened where a proxy is found) whose nearest sphere hit lies within t_max (N,):
+        their indices (ascending), t (float64) and sphere, and the number of proxy rays
+        traced. embree_rays: the same rays as float32 (N, 3) rows, if the caller has them,
+        for the first query. first_hit: a ray stops at any hit (shadow rays: the hit found
+        is then some sphere within t_max, not the nearest).
+
+        Only the rays whose first query meets a proxy are walked; the others cost the query
+        and nothing else (no per-ray state for the whole batch)."""
+        n = origins.shape[1]
+        t_max = np.broadcast_to(np.asarray(t_max, np.float64), (n,))
+        c_t = c_best = None
+        queried = None  # None: every ray takes the first query
+        if len(self.containing):
+            c_t, c_best = np.array(t_max), np.full(n, -1, np.int32)
+            self._test_containing(origins, directions, c_t, c_best)
+            if first_hit and (c_best >= 0).any():  # blocked already round its origin
+                queried = np.flatnonzero(c_best < 0)
+        # The first query: no length limit (see the module), Embree's rows where given.
+        if queried is None:
+            prim, t_face = (self._query_rows(*embree_rays) if embree_rays is not None
+                            else self._query(origins, directions))
+            traced = n
             found = np.flatnonzero(prim >= 0)
-            live, t_face, sphere = live[found], t_face[found], prim[found] // 20
-            if query == 0:  # only rays that met a proxy are gathered, in float64
-                o = gather(origins, live).astype(np.float64)
-                d = gather(directions, live).astype(np.float64)
-                start = np.zeros(len(live))
-            else:
+            walked = found
+        else:
+            prim, t_face = (self._query_rows(*(np.take(a, queried, axis=0) for a in embree_rays))
+                            if embree_rays is not None else
+                            self._query(gather(origins, queried), gather(directions, queried)))
+            traced = len(queried)
+            found = np.flatnonzero(prim >= 0)
+            walked = queried[found]
+        t_face, sphere = t_face[found].astype(np.float64), prim[found] // 20
+        # State of the walked rays only; pos: the live ones, as positions in `walked`.
+        best_t = (t_max if c_t is None else c_t)[walked]
+        best = np.full(len(walked), -1, np.int32) if c_best is None else c_best[walked]
+        pos = np.arange(len(walked))
+        o = gather(origins, walked).astype(np.float64)
+        d = gather(directions, walked).astype(np.float64)
+        start = np.zeros(len(walked))
+        for query in range(self.max_queries):
+            if len(pos) == 0:
+                break
+            if query:
+                prim, t_face = self._query(o + start * d, d)
+                traced += len(pos)
+                found = np.flatnonzero(prim >= 0)
+                pos, t_face, sphere = pos[found], t_face[found].astype(np.float64), \
+                    prim[found] // 20
                 o, d, start = gather(o, found), gather(d, found), start[found]
             t = intersect_unit_spheres(o, d, np.take(self.world_to_object, sphere, axis=1),
-                                       0.0, best_t[live])
-            closer = t < best_t[live]
-            best_t[live[closer]] = t[closer]
-            best[live[closer]] = sphere[closer]
+                                       0.0, best_t[pos])
+            closer = t < best_t[pos]
+            best_t[pos[closer]] = t[closer]
+            best[pos[closer]] = sphere[closer]
             # Move just past the face to find the next one (the step covers the float32
             # rounding of the moved origin).
             start = start + t_face + step_past(o + start * d, t_face)
@@ -178,9 +203,20 @@ class SphereSet:
             # A hit on a sphere whose proxy overlaps no other proxy is final: a nearer sphere
             # would need its proxy to start between this proxy's face and this hit.
             settled = closer if first_hit else closer & isolated
-            keep = np.flatnonzero(~settled & (start < best_t[live]))
-            live, o, d, start = live[keep], gather(o, keep), gather(d, keep), start[keep]
-        return np.where(best >= 0, best_t, t_max), best, traced
+            keep = np.flatnonzero(~settled & (start < best_t[pos]))
+            pos, o, d, start = pos[keep], gather(o, keep), gather(d, keep), start[keep]
+        hit = np.flatnonzero(best >= 0)
+        rows, t, sphere = walked[hit], best_t[hit], best[hit]
+        if c_best is not None:  # rays whose only hit is the sphere round their origin
+            extra = np.flatnonzero(c_best >= 0)
+            extra = extra[~np.isin(extra, walked, assume_unique=True)]
+            if len(extra):
+                rows = np.concatenate([rows, extra])
+                t = np.concatenate([t, c_t[extra]])
+                sphere = np.concatenate([sphere, c_best[extra]])
+                order = np.argsort(rows, kind="stable")
+                rows, t, sphere = rows[order], t[order], sphere[order]
+        return rows, t, sphere, traced
 
     def _bound_exit(self, o, d, sphere):
         """Ray parameter where each ray leaves its proxy's bounding sphere (0 where rounding
@@ -213,14 +249,16 @@ class SphereSet:
 
     def any_hit(self, origins, directions, t_max):
         """True where a sphere lies along the rays ((N, 3) float32 rows, Embree's layout)
-        within t_max: the walk of nearest_hits, stopping at the first hit. Its first proxy
+        within t_max: the walk of sphere_hits, stopping at the first hit. Its first proxy
         query has no length limit, and the first face's sphere is tested exactly (that
         covers a ray that starts inside a proxy whose exit face lies beyond the light); only
         rays that cross a proxy face before t_max search on."""
-        _, sphere, traced = self.nearest_hits(origins.T, directions.T, t_max,
+        rows, _, _, traced = self.sphere_hits(origins.T, directions.T, t_max,
                                               embree_rays=(origins, directions),
                                               first_hit=True)
-        return sphere >= 0, traced
+        blocked = np.zeros(len(origins), bool)
+        blocked[rows] = True
+        return blocked, traced
 
     def _query(self, origins, directions):
         return self._query_rows(np.ascontiguousarray(origins.T, np.float32),
@@ -232,7 +270,7 @@ class SphereSet:
         if self.recorded is not None:
             self.recorded.append(("INTERSECT", origins, directions, reach.copy(), self._scene))
         out = self._scene.run(origins, directions, dists=reach, output=1)
-        return out["primID"], out["tfar"].astype(np.float64)
+        return out["primID"], out["tfar"]  # float32: callers widen the faces they keep
 
 
 def proxy_bounds(world):
