@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cksum < requirements-dev.txt | cut -d' ' -f1)
 
-.PHONY: demo test bench fuzz venv clean
+.PHONY: demo test bench bench-quick fuzz venv clean
 
 venv: $(STAMP)
 
@@ -26,6 +26,12 @@ bench: $(STAMP)
 	$(PY) scripts/bench.py
 	$(PY) scripts/bench_spheres.py
 	$(PY) scripts/bench_aa.py
+
+# A smoke run of every benchmark at small sizes, one run each (about 2 minutes).
+bench-quick: $(STAMP)
+	$(PY) scripts/bench.py --quick
+	$(PY) scripts/bench_spheres.py --quick
+	$(PY) scripts/bench_aa.py --quick
 
 fuzz: $(STAMP)
 	LUMINA_FUZZ_SCENES=5000 $(PY) -m pytest tests/test_fuzz.py -q

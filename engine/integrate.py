@@ -7,13 +7,14 @@ loops run over bounces and lights, never over rays, and only live rays are carri
 """
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
 from .camera import generate_camera_rays
 from .interaction import offset_ray_origin, surface_interaction
 from .optics import beer_transmittance, fresnel_dielectric, fresnel_schlick, reflect, refract
-from .shading import ShadingPlan, SurfaceMaterial, direct_lighting
+from .shading import ShadingPlan, direct_lighting
 from .vec import as_index, dot, gather
 
 
@@ -161,7 +162,7 @@ def attenuate_inside_media(plan, batch, hits):
 def spawn_secondary_rays(si, arriving, plan, settings):
     """Mirror reflections (weight km) and dielectric reflection and refraction (weights R and
     1 - R) of the rays that arrived at si, as the next batch."""
-    mat = SurfaceMaterial.gather(plan.table, si.material, plan.rows)
+    mat = spawn_material(plan, si.material)
     d = -si.wo
     glass = mat.transmission > 0.5
     mirror = ~glass & (mat.mirror.max(axis=0) > 0.0)
@@ -177,6 +178,18 @@ def spawn_secondary_rays(si, arriving, plan, settings):
                                  arriving.take(rows),
                                  mat.ior[rows], si.material[rows], settings.fresnel)
     return concatenate_batches(parts)
+
+
+def spawn_material(plan, material):
+    """The mirror colour, transmission and IOR of each hit's material: one gather of the
+    table rows that hold them (adjacent in Materials.TABLE_ROWS), not of the whole table
+    that direct lighting gathered already for the shading terms."""
+    rows = plan.rows
+    first, last = rows["mirror"].start, max(rows["transmission"], rows["ior"]) + 1
+    values = np.take(plan.table[first:last], material, axis=1)
+    return SimpleNamespace(mirror=values[rows["mirror"].start - first:rows["mirror"].stop - first],
+                           transmission=values[rows["transmission"] - first],
+                           ior=values[rows["ior"] - first])
 
 
 # What the reflection and refraction stages read of an interaction.

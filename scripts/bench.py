@@ -235,8 +235,8 @@ SCENES = {
     # SceneData built in code (bench_spheres.py): no export; one ray per pixel as in
     # docs/spheres.md (ADAPTIVE would refine about 70 % of this frame's pixels).
     "spheres-10k": {"scene_data": _spheres_10k, "size": (1280, 720)},
-    # 640x360: about 20 secondary rays per camera ray make it the heaviest frame per pixel.
-    "deep-glass": {"build": _deep_glass, "size": (640, 360), "repeats": 1},
+    # 480x270: about 20 secondary rays per camera ray make it the heaviest frame per pixel.
+    "deep-glass": {"build": _deep_glass, "size": (480, 270), "repeats": 1},
     "diffuse": {"build": _diffuse, "size": (1280, 720), "stripped": True},
     "showcase-1080p": {"build": build_showcase, "size": (1920, 1080), "threads": (2,),
                        "repeats": 1, "chunk": True},
