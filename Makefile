@@ -27,7 +27,7 @@ bench: $(STAMP)
 	$(PY) scripts/bench_spheres.py
 	$(PY) scripts/bench_aa.py
 
-# A smoke run of every benchmark at small sizes, one run each (about 2 minutes).
+# A smoke run of every benchmark at small sizes, one run each (about a minute).
 bench-quick: $(STAMP)
 	$(PY) scripts/bench.py --quick
 	$(PY) scripts/bench_spheres.py --quick

@@ -190,14 +190,14 @@ def run_scene(name, repeats, quick):
 
 def stripped_comparison(data, repeats):
     """Lumina against the hand-stripped camera + shadow pipeline (scripts/bench_stripped.py),
-    one thread, one centre ray per pixel, alternated in one loop so load hits both alike."""
+    one thread, one centre ray per pixel, alternated five times so load hits both alike."""
     from bench_stripped import render_stripped
 
     tiles = sys.modules["lumina"].engine.tiles
     data.settings.threads = 1
     data.settings.antialiasing = "NONE"
     lumina_s, stripped_s = [], []
-    for _ in range(max(3, repeats)):
+    for _ in range(5 if repeats > 1 else 1):
         renderer = tiles.TileRenderer(data)
         renderer.run()
         lumina_s.append(renderer.render_seconds)
@@ -368,7 +368,8 @@ def suite(args):
         t0 = time.perf_counter()
         cycles = cycles_in_subprocess(args.quick, 2)
         print(f"(cycles twin: {time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
-    print(f"Best of {args.repeats} runs (1 for 1920x1080 and 3840x2160); floor = the same "
+    print(f"Best of {args.repeats} runs (1 for the deep glass, 1920x1080 and 3840x2160); "
+          "floor = the same "
           "rays through bare EmbreeScene.run calls (metered); render peak = peak RSS of a "
           "render with the most threads above the RSS after export")
     print(print_table(rows))
