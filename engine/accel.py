@@ -52,8 +52,8 @@ class Hits:
 
 
 class TriangleTable:
-    """Per-triangle corners, unit normals and corner normals as rows of (k, F) arrays, so a
-    batch of hits gathers each with one fancy index."""
+    """Per-triangle corners, unit normals and corner normals as rows of one (k, F) table, so
+    a batch of hits gathers all of them with one np.take."""
 
     def __init__(self, vertices, faces, corner_normals=None):
         # One (12, F) or (21, F) float32 table, so a batch of hits gathers everything with one

@@ -185,7 +185,8 @@ def spawn_material(plan, material):
     table rows that hold them (adjacent in Materials.TABLE_ROWS), not of the whole table
     that direct lighting gathered already for the shading terms."""
     rows = plan.rows
-    first, last = rows["mirror"].start, max(rows["transmission"], rows["ior"]) + 1
+    first = min(rows["mirror"].start, rows["transmission"], rows["ior"])
+    last = max(rows["mirror"].stop, rows["transmission"] + 1, rows["ior"] + 1)
     values = np.take(plan.table[first:last], material, axis=1)
     return SimpleNamespace(mirror=values[rows["mirror"].start - first:rows["mirror"].stop - first],
                            transmission=values[rows["transmission"] - first],
