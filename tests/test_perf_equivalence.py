@@ -112,3 +112,72 @@ def test_gather_and_scatter_match_fancy_indexing():
     scatter(out, index, a[:, :17])
     expected[:, index] = a[:, :17]
     np.testing.assert_array_equal(out, expected)
+
+
+def random_spheres(rng, count, spread):
+    """Random ellipsoids in a cube of half-size `spread`; spread < 0: a 3 x 3 x 3 lattice of
+    small isolated ones, |spread| apart (rays miss one and hit the next)."""
+    from engine.scene import Spheres
+
+    rows = []
+    for i in range(count):
+        m = np.eye(4)
+        rotation = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        if spread < 0:
+            m[:3, :3] = rotation @ np.diag(rng.uniform(0.2, 0.5, 3))
+            m[:3, 3] = (np.array([i % 3, i // 3 % 3, i // 9]) - 1.0) * -spread
+        else:
+            m[:3, :3] = rotation @ np.diag(rng.uniform(0.2, 1.2, 3))
+            m[:3, 3] = rng.uniform(-spread, spread, 3)
+        rows.append(dict(matrix=m, material=0))
+    return Spheres.from_list(rows)
+
+
+@pytest.mark.parametrize("seed, count, spread", [(0, 3, 4.0), (1, 8, 1.0), (2, 12, 0.3),
+                                                 (3, 80, 3.0), (4, 1, 0.0), (5, 27, -1.5)])
+def test_sphere_walk_equals_brute_force(seed, count, spread):
+    """The broad phase's shortcuts (origin containment only where proxies overlap, the walk
+    resuming past a missed isolated proxy, state only for rays that met a proxy, shadow rays
+    stopping at the first hit) find what testing every ray against every sphere finds, for
+    rays starting anywhere: outside, inside proxies, inside spheres."""
+    from engine.spheres import SphereSet
+
+    rng = np.random.default_rng(seed)
+    spheres = random_spheres(rng, count, spread)
+    sphere_set = SphereSet(spheres)
+    n = 3000
+    centres = spheres.object_to_world[:, :3, 3]
+    directions = rng.normal(size=(3, n))
+    directions /= np.linalg.norm(directions, axis=0)
+    if count <= 64:
+        # Half the origins near a sphere's centre (inside it or its proxy), half anywhere.
+        origins = rng.uniform(-abs(spread) - 2, abs(spread) + 2, (3, n))
+        near = rng.random(n) < 0.5
+        pick = rng.integers(0, count, n)
+        origins[:, near] = centres[pick[near]].T + rng.normal(scale=0.6, size=(3, near.sum()))
+    else:
+        # A crowd tests origin containment only for its large proxies (spheres.py:
+        # large_proxies; a ray inside a small one is leaving that sphere): rays from outside
+        # aimed through the crowd, whose proxies overlap.
+        origins = -directions * (2.0 * spread + 8.0) + rng.normal(scale=1.0, size=(3, n))
+    t_max = np.where(rng.random(n) < 0.5, 1e30, rng.uniform(0.05, 5.0, n))
+    every = np.stack([intersect_unit_spheres(origins, directions,
+                                             np.repeat(spheres.world_to_object[s:s + 1], n,
+                                                       axis=0), 0.0, t_max)
+                      for s in range(count)])
+    nearest = np.where(np.isfinite(every).any(axis=0), every.argmin(axis=0), -1)
+    t, sphere, _ = sphere_set.nearest_hits(origins, directions, t_max)
+    assert (nearest >= 0).sum() > n // 10  # the rays do meet spheres
+    np.testing.assert_array_equal(sphere, nearest)
+    hit = nearest >= 0
+    np.testing.assert_allclose(t[hit], every.min(axis=0)[hit], rtol=1e-12)
+    blocked, _ = sphere_set.any_hit(np.ascontiguousarray(origins.T, np.float32),
+                                    np.ascontiguousarray(directions.T, np.float32), t_max)
+    # Shadow rays are float32 in Embree's layout: compare with the same rays brute force.
+    o32 = np.ascontiguousarray(origins.T, np.float32).T.astype(np.float64)
+    d32 = np.ascontiguousarray(directions.T, np.float32).T.astype(np.float64)
+    any32 = np.stack([intersect_unit_spheres(o32, d32,
+                                             np.repeat(spheres.world_to_object[s:s + 1], n,
+                                                       axis=0), 0.0, t_max)
+                      for s in range(count)])
+    np.testing.assert_array_equal(blocked, np.isfinite(any32).any(axis=0))
