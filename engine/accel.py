@@ -55,20 +55,24 @@ class Hits:
 
 
 class TriangleTable:
-    """Per-triangle corners, unit normals and corner normals as rows of (k, F) arrays, so a
-    batch of hits gathers each with one fancy index."""
+    """Per-triangle corners, unit normals and corner normals as rows of one (k, F) table, so
+    a batch of hits gathers all of them with one np.take."""
 
     def __init__(self, vertices, faces, corner_normals=None):
-        # Rows 0-2: corner 0 xyz, 3-5: corner 1, 6-8: corner 2, so one gather per hit batch.
-        self.corners = np.ascontiguousarray(vertices[faces].reshape(-1, 9).T)
-        p0, p1, p2 = self.corners[0:3], self.corners[3:6], self.corners[6:9]
+        # One (12, F) or (21, F) float32 table, so a batch of hits gathers everything with one
+        # np.take: rows 0-2 corner 0 xyz, 3-5 corner 1, 6-8 corner 2, 9-11 the unit normal,
+        # 12-20 the three corner normals (smooth meshes only). corners, normal and
+        # corner_normals are views of its rows.
+        corners = np.asarray(vertices, np.float32)[faces].reshape(-1, 9).T
+        p0, p1, p2 = corners[0:3], corners[3:6], corners[6:9]
         e1 = p1.astype(np.float64) - p0
         e2 = p2.astype(np.float64) - p0
-        self.normal = normalize(cross(e1, e2)).astype(np.float32)
-        self.corner_normals = None
+        parts = [corners, normalize(cross(e1, e2)).astype(np.float32)]
         if corner_normals is not None:
-            self.corner_normals = np.ascontiguousarray(
-                np.asarray(corner_normals, np.float32).reshape(-1, 9).T)
+            parts.append(np.asarray(corner_normals, np.float32).reshape(-1, 9).T)
+        self.table = np.ascontiguousarray(np.concatenate(parts), np.float32)
+        self.corners, self.normal = self.table[0:9], self.table[9:12]
+        self.corner_normals = self.table[12:21] if corner_normals is not None else None
 
 
 class RayStats:
@@ -127,15 +131,16 @@ class Accelerator:
             return view.intersect(origins, directions, t_max, kind)
         hits, embree_rays = self._intersect_triangles(origins, directions, t_max, kind)
         if self.spheres is not None and len(hits.t):
-            t, sphere, traced = self.spheres.nearest_hits(
-                np.asarray(origins, np.float64), np.asarray(directions, np.float64),
-                np.minimum(hits.t.astype(np.float64), np.asarray(t_max, np.float64)),
+            hits.t = hits.t.astype(np.float64)  # a sphere's t must stay float64
+            rows, t, sphere, traced = self.spheres.sphere_hits(
+                origins, directions, np.minimum(hits.t, np.asarray(t_max, np.float64)),
                 embree_rays)
             self.stats.add("sphere proxy", traced, 0.0)
-            nearer = sphere >= 0
-            hits.t = np.where(nearer, t, hits.t)
-            hits.prim = np.where(nearer, -1, hits.prim).astype(np.int32)
-            hits.sphere = sphere
+            hits.t[rows] = t
+            hits.prim = hits.prim.astype(np.int32, copy=False)
+            hits.prim[rows] = -1
+            hits.sphere = np.full(len(hits.t), -1, np.int32)
+            hits.sphere[rows] = sphere
         return hits
 
     def _intersect_triangles(self, origins, directions, t_max, kind):
@@ -171,8 +176,10 @@ class Accelerator:
             return
         nudged = d[miss].astype(np.float64) * self.VERTEX_NUDGE
         nudged /= np.linalg.norm(nudged, axis=1, keepdims=True)
-        again = self._scene.run(np.ascontiguousarray(o[miss]), nudged.astype(np.float32),
-                                dists=limit[miss].copy(), output=1)
+        retry = (np.ascontiguousarray(o[miss]), nudged.astype(np.float32), limit[miss])
+        if self.recorded is not None:  # rays Embree traces, so part of the benchmark's floor
+            self.recorded.append(("INTERSECT", *retry))
+        again = self._scene.run(retry[0], retry[1], dists=retry[2].copy(), output=1)
         found = again["primID"] >= 0
         rows = miss[found]
         for key in ("primID", "geomID", "tfar", "u", "v"):
@@ -186,26 +193,27 @@ class Accelerator:
         view = self.views.get(kind)
         if view is not None:
             return view.accel.occluded(origins, directions, t_max, kind, live)
-        blocked = self._occluded_triangles(origins, directions, t_max, kind, live)
+        # Embree's layout once: contiguous float32 rows, shared by both scenes.
+        o = np.ascontiguousarray(origins, np.float32)
+        d = np.ascontiguousarray(directions, np.float32)
+        blocked = self._occluded_triangles(o, d, t_max, kind, live)
         if self.spheres is not None and len(blocked):
             rows = np.flatnonzero(~blocked & (np.asarray(t_max) > 0))
             if len(rows):
                 by_sphere, traced = self.spheres.any_hit(
-                    np.ascontiguousarray(np.asarray(origins, np.float32)[rows]),
-                    np.ascontiguousarray(np.asarray(directions, np.float32)[rows]),
-                    np.asarray(t_max, np.float64)[rows])
+                    np.take(o, rows, axis=0), np.take(d, rows, axis=0),
+                    np.take(np.asarray(t_max), rows).astype(np.float64))
                 self.stats.add("sphere proxy", traced, 0.0)
                 blocked[rows[by_sphere]] = True
         return blocked
 
-    def _occluded_triangles(self, origins, directions, t_max, kind, live):
-        n = len(origins)
+    def _occluded_triangles(self, o, d, t_max, kind, live):
+        """Triangle occlusion of contiguous float32 (N, 3) rays."""
+        n = len(o)
         if self._scene is None or n == 0:
             self.stats.add(kind, n if live is None else live, 0.0)
             return np.zeros(n, bool)
-        o = np.ascontiguousarray(origins, np.float32)
-        d = np.ascontiguousarray(directions, np.float32)
-        dists = np.minimum(np.asarray(t_max, np.float64), T_INFINITY).astype(np.float32)
+        dists = np.minimum(t_max, T_INFINITY).astype(np.float32)
         if self.recorded is not None:
             self.recorded.append(("OCCLUDED", o, d, dists.copy()))
         start = time.perf_counter()

@@ -7,14 +7,15 @@ loops run over bounces and lights, never over rays, and only live rays are carri
 """
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
 from .camera import generate_camera_rays
 from .interaction import offset_ray_origin, surface_interaction
 from .optics import beer_transmittance, fresnel_dielectric, fresnel_schlick, reflect, refract
-from .shading import ShadingPlan, SurfaceMaterial, direct_lighting
-from .vec import dot
+from .shading import ShadingPlan, direct_lighting
+from .vec import as_index, dot, gather
 
 
 @dataclass
@@ -55,9 +56,16 @@ class RayBatch:
         return len(self.pixel)
 
     def take(self, rows):
-        return RayBatch(*(a[:, rows] if a.ndim == 2 else a[rows] for a in
-                          (self.origins, self.directions, self.t_max, self.weight,
-                           self.pixel, self.medium, self.refracted)))
+        rows = as_index(rows)
+        return RayBatch(*(None if a is None else gather(a, rows)
+                          for a in (self.origins, self.directions, self.t_max, self.weight,
+                                    self.pixel, self.medium, self.refracted)))
+
+    def arrivals(self, rows):
+        """What shading and the next bounce read of the rays at `rows` that hit something:
+        weight, camera sample and medium (the rays themselves are not gathered)."""
+        return RayBatch(None, None, None, gather(self.weight, rows), self.pixel[rows],
+                        self.medium[rows], None)
 
 
 def trace_camera_samples(scene, accel, px, py, plan=None):
@@ -130,7 +138,7 @@ def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
             return first
         si = surface_interaction(scene, accel, hits, rows, batch.origins, batch.directions)
         first = si if first is None else first
-        arriving = batch.take(rows)
+        arriving = batch.arrivals(rows)
         splat(rgb, arriving.pixel, arriving.weight * direct_lighting(scene, accel, si, plan),
               unique)
         if not plan.bounces:
@@ -160,21 +168,39 @@ def attenuate_inside_media(plan, batch, hits):
 def spawn_secondary_rays(si, arriving, plan, settings):
     """Mirror reflections (weight km) and dielectric reflection and refraction (weights R and
     1 - R) of the rays that arrived at si, as the next batch."""
-    mat = SurfaceMaterial.gather(plan.table, si.material, plan.rows)
+    mat = spawn_material(plan, si.material)
     d = -si.wo
     glass = mat.transmission > 0.5
     mirror = ~glass & (mat.mirror.max(axis=0) > 0.0)
     parts = []
     if mirror.any():
         rows = np.flatnonzero(mirror)
-        sub = si.take(rows)
-        parts.append(reflection_rays(sub, d[:, rows], arriving.take(rows),
-                                     mat.mirror[:, rows]))
+        sub = si.take(rows, SPAWN_FIELDS)
+        parts.append(reflection_rays(sub, gather(d, rows), arriving.take(rows),
+                                     gather(mat.mirror, rows)))
     if glass.any():
         rows = np.flatnonzero(glass)
-        parts += dielectric_rays(si.take(rows), d[:, rows], arriving.take(rows),
+        parts += dielectric_rays(si.take(rows, SPAWN_FIELDS), gather(d, rows),
+                                 arriving.take(rows),
                                  mat.ior[rows], si.material[rows], settings.fresnel)
     return concatenate_batches(parts)
+
+
+def spawn_material(plan, material):
+    """The mirror colour, transmission and IOR of each hit's material: one gather of the
+    table rows that hold them (adjacent in Materials.TABLE_ROWS), not of the whole table
+    that direct lighting gathered already for the shading terms."""
+    rows = plan.rows
+    first = min(rows["mirror"].start, rows["transmission"], rows["ior"])
+    last = max(rows["mirror"].stop, rows["transmission"] + 1, rows["ior"] + 1)
+    values = np.take(plan.table[first:last], material, axis=1)
+    return SimpleNamespace(mirror=values[rows["mirror"].start - first:rows["mirror"].stop - first],
+                           transmission=values[rows["transmission"] - first],
+                           ior=values[rows["ior"] - first])
+
+
+# What the reflection and refraction stages read of an interaction.
+SPAWN_FIELDS = ("p", "p_error", "ng", "ns", "t")
 
 
 def reflection_rays(si, d, arriving, weight, medium=None):
@@ -219,10 +245,11 @@ def dielectric_rays(si, d, arriving, ior, material, fresnel):
     reflected = reflection_rays(si, d, arriving, reflectance, medium=inside)
     rows = np.flatnonzero(~tir)
     crossed = np.where(entering, material, -1)[rows].astype(np.int32)
-    sub = si.take(rows)
-    origins = offset_ray_origin(sub.p, sub.p_error, sub.ng, t_dir[:, rows])
-    refracted = RayBatch(origins, t_dir[:, rows], np.full(len(rows), np.inf, np.float32),
-                         arriving.weight[:, rows] * (1.0 - reflectance[rows]),
+    sub = si.take(rows, ("p", "p_error", "ng"))
+    t_dir = gather(t_dir, rows)
+    origins = offset_ray_origin(sub.p, sub.p_error, sub.ng, t_dir)
+    refracted = RayBatch(origins, t_dir, np.full(len(rows), np.inf, np.float32),
+                         gather(arriving.weight, rows) * (1.0 - reflectance[rows]),
                          arriving.pixel[rows], crossed, np.ones(len(rows), bool))
     return [reflected, refracted]
 
@@ -245,7 +272,8 @@ def ray_kind_counts(batch):
 def splat(rgb, pixel, radiance, unique=False):
     """rgb[:, pixel] += radiance; pixels may repeat (a split ray adds twice) unless unique."""
     if unique:
-        rgb[:, pixel] += radiance
+        for c in range(3):  # row by row: a 2-D fancy add costs three times as much
+            rgb[c][pixel] += radiance[c]
         return
     n = rgb.shape[1]
     for c in range(3):

@@ -13,7 +13,7 @@ rays need one or two proxy queries, whatever the number of spheres.
 
 import numpy as np
 
-from .vec import dot
+from .vec import dot, gather
 
 try:
     from embreex.mesh_construction import TriangleMesh
@@ -37,19 +37,41 @@ def icosahedron(inradius=1.0):
     return v * (inradius / face_distance), f
 
 
+def matrix_rows(matrices):
+    """(S, 4, 4) affine matrices as a (12, S) float64 table, row 4 i + j holding m[i, j]:
+    a batch gathers its rays' matrices with one np.take and applies them with whole-row
+    arithmetic (a (P, 4, 4) gather and einsum cost five times as much)."""
+    m = np.asarray(matrices, np.float64)
+    return np.ascontiguousarray(m[:, :3, :].reshape(len(m), 12).T)
+
+
+def transform_rays(rows, origins, directions):
+    """Origins (affine) and directions (linear) through the gathered (12, P) matrix rows."""
+    o, d = origins, directions
+    o_out = np.empty((3, o.shape[1]), np.float64)
+    d_out = np.empty((3, o.shape[1]), np.float64)
+    for i in range(3):
+        m0, m1, m2, m3 = rows[4 * i], rows[4 * i + 1], rows[4 * i + 2], rows[4 * i + 3]
+        d_out[i] = m0 * d[0] + m1 * d[1] + m2 * d[2]
+        o_out[i] = m0 * o[0] + m1 * o[1] + m2 * o[2] + m3
+    return o_out, d_out
+
+
 def intersect_unit_spheres(origins, directions, world_to_object, t_min, t_max):
     """Nearest root t in (t_min, t_max) of |o' + t d'| = 1 per ray, o' and d' the ray in the
     object space of its sphere (d' not renormalised, so t is the world-space distance);
-    inf where none. Rows are paired: ray i against world_to_object[i].
+    inf where none. world_to_object: the (12, P) matrix rows (matrix_rows) of each ray's
+    sphere, gathered, or (P, 4, 4) matrices; ray i is paired with column i.
 
     The numerically stable form of Haines, Guenther and Akenine-Moeller, "Precision
     Improvements for Ray/Sphere Intersection" (Ray Tracing Gems, ch. 7): the discriminant
     from the distance of the closest approach, r^2 - |f - (f.d^)d^|^2, instead of b^2 - 4ac,
     and the two roots as c / q and q / a, so neither suffers cancellation.
     """
-    m = world_to_object
-    o = np.einsum("nij,jn->in", m[:, :3, :3], origins) + m[:, :3, 3].T
-    d = np.einsum("nij,jn->in", m[:, :3, :3], directions)
+    if world_to_object.ndim == 3:
+        world_to_object = matrix_rows(world_to_object)
+    o, d = transform_rays(world_to_object, np.asarray(origins, np.float64),
+                          np.asarray(directions, np.float64))
     a = dot(d, d)
     b = -dot(o, d)  # half of the usual b, sign flipped
     closest = o + (b / a) * d
@@ -60,9 +82,10 @@ def intersect_unit_spheres(origins, directions, world_to_object, t_min, t_max):
         t0 = c / q
         t1 = q / a
     near, far = np.minimum(t0, t1), np.maximum(t0, t1)
+    # NaN roots (q = 0: a ray through the centre's antipode, or a = 0) compare False and
+    # become inf below, as a miss.
     t = np.where(near > t_min, near, np.where(far > t_min, far, np.inf))
-    t = np.where((discriminant >= 0.0) & (t < t_max), t, np.inf)
-    return np.nan_to_num(t, nan=np.inf, posinf=np.inf)
+    return np.where((discriminant >= 0.0) & (t < t_max), t, np.inf)
 
 
 class SphereSet:
@@ -73,7 +96,8 @@ class SphereSet:
     def __init__(self, spheres, recorded=None):
         self.spheres = spheres
         self.recorded = recorded  # the Accelerator's list of rays for the benchmark's floor
-        self.world_to_object = spheres.world_to_object
+        self.world_to_object = matrix_rows(spheres.world_to_object)
+        self.object_to_world = matrix_rows(spheres.object_to_world)
         vertices, faces = icosahedron(1.0)
         m = spheres.object_to_world
         world = np.einsum("sij,vj->svi", m[:, :3, :3], vertices) + m[:, None, :3, 3]
@@ -81,7 +105,11 @@ class SphereSet:
         n = len(spheres)
         self.isolated = isolated_proxies(world)
         self.centre, self.radius = proxy_bounds(world)
-        self.large = large_proxies(self.radius)
+        # Only a proxy that overlaps another needs the brute-force origin test: a ray that
+        # starts inside an isolated proxy meets that proxy's exit face first (nothing else
+        # lies inside it), and the walk's first query has no length limit.
+        large = large_proxies(self.radius)
+        self.containing = large[~self.isolated[large]]
         # A convex proxy meets a line in at most two faces: 2 S + 2 queries always finish.
         self.max_queries = 2 * n + 2
         all_faces = (faces[None] + 12 * np.arange(n)[:, None, None]).reshape(-1, 3)
@@ -91,51 +119,128 @@ class SphereSet:
         self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
                         dists=np.full(1, 1e-30, np.float32))
 
-    def nearest_hits(self, origins, directions, t_max, embree_rays=None):
-        """Nearest sphere hit within t_max for (3, N) float64 rays: (t, sphere index, -1
-        where none) and the number of proxy rays traced. embree_rays: the same rays as
-        float32 (N, 3) rows, if the caller has them, for the first query."""
+    def nearest_hits(self, origins, directions, t_max, embree_rays=None, first_hit=False):
+        """Nearest sphere hit within t_max for (3, N) rays: (t, sphere index, -1 where none)
+        and the number of proxy rays traced (sphere_hits, spread over all N rays)."""
         n = origins.shape[1]
-        best_t = np.asarray(t_max, np.float64).copy()
+        t_max = np.broadcast_to(np.asarray(t_max, np.float64), (n,))
+        rows, t, sphere, traced = self.sphere_hits(origins, directions, t_max, embree_rays,
+                                                   first_hit)
+        t_all = np.array(t_max)
+        t_all[rows] = t
         best = np.full(n, -1, np.int32)
-        start = np.zeros(n)
-        live = np.arange(n)
-        traced = 0
-        self._test_containing(origins, directions, best_t, best)
-        for _ in range(self.max_queries):
-            if len(live) == 0:
+        best[rows] = sphere
+        return t_all, best, traced
+
+    def sphere_hits(self, origins, directions, t_max, embree_rays=None, first_hit=False):
+        """The rays of (3, N) origins and directions (float64 for exact hits; float32 rays
+        are widened where a proxy is found) whose nearest sphere hit lies within t_max (N,):
+        their indices (ascending), t (float64) and sphere, and the number of proxy rays
+        traced. embree_rays: the same rays as float32 (N, 3) rows, if the caller has them,
+        for the first query. first_hit: a ray stops at any hit (shadow rays: the hit found
+        is then some sphere within t_max, not the nearest).
+
+        Only the rays whose first query meets a proxy are walked; the others cost the query
+        and nothing else (no per-ray state for the whole batch)."""
+        n = origins.shape[1]
+        t_max = np.broadcast_to(np.asarray(t_max, np.float64), (n,))
+        c_t = c_best = None
+        queried = None  # None: every ray takes the first query
+        if len(self.containing):
+            c_t, c_best = np.array(t_max), np.full(n, -1, np.int32)
+            self._test_containing(origins, directions, c_t, c_best)
+            if first_hit and (c_best >= 0).any():  # blocked already round its origin
+                queried = np.flatnonzero(c_best < 0)
+        # The first query: no length limit (see the module), Embree's rows where given.
+        if queried is None:
+            prim, t_face = (self._query_rows(*embree_rays) if embree_rays is not None
+                            else self._query(origins, directions))
+            traced = n
+            found = np.flatnonzero(prim >= 0)
+            walked = found
+        else:
+            prim, t_face = (self._query_rows(*(np.take(a, queried, axis=0) for a in embree_rays))
+                            if embree_rays is not None else
+                            self._query(gather(origins, queried), gather(directions, queried)))
+            traced = len(queried)
+            found = np.flatnonzero(prim >= 0)
+            walked = queried[found]
+        t_face, sphere = t_face[found].astype(np.float64), prim[found] // 20
+        # State of the walked rays only; pos: the live ones, as positions in `walked`.
+        best_t = (t_max if c_t is None else c_t)[walked]
+        best = np.full(len(walked), -1, np.int32) if c_best is None else c_best[walked]
+        pos = np.arange(len(walked))
+        o = gather(origins, walked).astype(np.float64)
+        d = gather(directions, walked).astype(np.float64)
+        start = np.zeros(len(walked))
+        for query in range(self.max_queries):
+            if len(pos) == 0:
                 break
-            o, d = origins[:, live], directions[:, live]
-            reach = np.full(len(live), 1e30)
-            if traced == 0 and embree_rays is not None:
-                proxy = self._query_rows(*embree_rays, reach)
-            else:
-                proxy = self._query(o + start[live] * d, d, reach)
-            traced += len(live)
-            found = proxy[0] >= 0
-            live, t_face, sphere = live[found], proxy[1][found], proxy[0][found] // 20
-            t = intersect_unit_spheres(origins[:, live], directions[:, live],
-                                       self.world_to_object[sphere], 0.0, best_t[live])
-            closer = t < best_t[live]
-            best_t[live[closer]] = t[closer]
-            best[live[closer]] = sphere[closer]
+            if query:
+                prim, t_face = self._query(o + start * d, d)
+                traced += len(pos)
+                found = np.flatnonzero(prim >= 0)
+                pos, t_face, sphere = pos[found], t_face[found].astype(np.float64), \
+                    prim[found] // 20
+                o, d, start = gather(o, found), gather(d, found), start[found]
+            t = intersect_unit_spheres(o, d, np.take(self.world_to_object, sphere, axis=1),
+                                       0.0, best_t[pos])
+            closer = t < best_t[pos]
+            best_t[pos[closer]] = t[closer]
+            best[pos[closer]] = sphere[closer]
             # Move just past the face to find the next one (the step covers the float32
             # rounding of the moved origin).
-            start[live] += t_face + step_past(o[:, found] + start[live] * d[:, found], t_face)
+            start = start + t_face + step_past(o + start * d, t_face)
+            isolated = self.isolated[sphere]
+            # Past an isolated proxy whose sphere the ray missed, the next query starts where
+            # the ray leaves the proxy's bounding sphere: no other proxy reaches inside it,
+            # and the exact test above covered the whole ray, so the proxy's exit face (a
+            # query and a test that would find the same sphere again) is skipped.
+            missed = np.flatnonzero(isolated & ~closer)
+            if len(missed):
+                start[missed] = np.maximum(start[missed], self._bound_exit(
+                    gather(o, missed), gather(d, missed), sphere[missed]))
             # A hit on a sphere whose proxy overlaps no other proxy is final: a nearer sphere
             # would need its proxy to start between this proxy's face and this hit.
-            settled = closer & self.isolated[sphere]
-            live = live[~settled & (start[live] < best_t[live])]
-        return np.where(best >= 0, best_t, np.asarray(t_max, np.float64)), best, traced
+            settled = closer if first_hit else closer & isolated
+            keep = np.flatnonzero(~settled & (start < best_t[pos]))
+            pos, o, d, start = pos[keep], gather(o, keep), gather(d, keep), start[keep]
+        hit = np.flatnonzero(best >= 0)
+        rows, t, sphere = walked[hit], best_t[hit], best[hit]
+        if c_best is not None:  # rays whose only hit is the sphere round their origin
+            extra = np.flatnonzero(c_best >= 0)
+            extra = extra[~np.isin(extra, walked, assume_unique=True)]
+            if len(extra):
+                rows = np.concatenate([rows, extra])
+                t = np.concatenate([t, c_t[extra]])
+                sphere = np.concatenate([sphere, c_best[extra]])
+                order = np.argsort(rows, kind="stable")
+                rows, t, sphere = rows[order], t[order], sphere[order]
+        return rows, t, sphere, traced
+
+    def _bound_exit(self, o, d, sphere):
+        """Ray parameter where each ray leaves its proxy's bounding sphere (0 where rounding
+        says it never met it)."""
+        oc = o - self.centre[sphere].T
+        a = dot(d, d)
+        b = dot(oc, d)
+        c = dot(oc, oc) - self.radius[sphere] ** 2
+        root = np.sqrt(np.maximum(b * b - a * c, 0.0))
+        return np.maximum((root - b) / a, 0.0)
 
     def _test_containing(self, origins, directions, best_t, best):
         """Spheres whose proxy holds a ray's origin, tested before the walk: the walk meets
-        such a proxy only at its exit face, which may lie past a nearer hit."""
-        rays, spheres = containing_candidates(self.centre, self.radius, self.large, origins)
+        such a proxy only at its exit face, which may lie past a nearer hit (only proxies
+        that overlap another: see `containing`). origins, directions: (3, N)."""
+        if len(self.containing) == 0:
+            return
+        rays, spheres = containing_candidates(self.centre, self.radius, self.containing,
+                                              origins)
         if len(rays) == 0:
             return
-        t = intersect_unit_spheres(origins[:, rays], directions[:, rays],
-                                   self.world_to_object[spheres], 0.0, best_t[rays])
+        t = intersect_unit_spheres(gather(origins, rays), gather(directions, rays),
+                                   np.take(self.world_to_object, spheres, axis=1), 0.0,
+                                   best_t[rays])
         nearest = best_t.copy()
         np.minimum.at(nearest, rays, t)  # a ray may sit inside several proxies
         won = (t == nearest[rays]) & (t < best_t[rays])
@@ -144,44 +249,28 @@ class SphereSet:
 
     def any_hit(self, origins, directions, t_max):
         """True where a sphere lies along the rays ((N, 3) float32 rows, Embree's layout)
-        within t_max. One unbounded proxy query per ray: its first proxy face's sphere is
-        tested exactly (that covers a ray that starts inside a proxy whose exit face lies
-        beyond the light); only rays that cross a proxy face before t_max search on."""
-        n = len(origins)
-        t_max = np.asarray(t_max, np.float64)
-        prim, t_face = self._query_rows(origins, directions, np.full(n, 1e30))
-        blocked = np.zeros(n, bool)
-        traced = n
-        rows = np.flatnonzero(prim >= 0)
-        if len(rows) == 0:
-            return blocked, traced
-        o64 = origins[rows].T.astype(np.float64)
-        d64 = directions[rows].T.astype(np.float64)
-        t = intersect_unit_spheres(o64, d64, self.world_to_object[prim[rows] // 20], 0.0,
-                                   t_max[rows])
-        blocked[rows] = t < t_max[rows]
-        inside_t, inside = t_max.copy(), np.full(n, -1, np.int32)
-        self._test_containing(origins.T.astype(np.float64), directions.T.astype(np.float64),
-                              inside_t, inside)
-        blocked |= inside >= 0
-        further = ~blocked[rows] & (t_face[rows] < t_max[rows])
-        if further.any():
-            keep = rows[further]
-            _, sphere, more = self.nearest_hits(o64[:, further], d64[:, further], t_max[keep])
-            blocked[keep[sphere >= 0]] = True
-            traced += more
+        within t_max: the walk of sphere_hits, stopping at the first hit. Its first proxy
+        query has no length limit, and the first face's sphere is tested exactly (that
+        covers a ray that starts inside a proxy whose exit face lies beyond the light); only
+        rays that cross a proxy face before t_max search on."""
+        rows, _, _, traced = self.sphere_hits(origins.T, directions.T, t_max,
+                                              embree_rays=(origins, directions),
+                                              first_hit=True)
+        blocked = np.zeros(len(origins), bool)
+        blocked[rows] = True
         return blocked, traced
 
-    def _query(self, origins, directions, reach):
+    def _query(self, origins, directions):
         return self._query_rows(np.ascontiguousarray(origins.T, np.float32),
-                                np.ascontiguousarray(directions.T, np.float32), reach)
+                                np.ascontiguousarray(directions.T, np.float32))
 
-    def _query_rows(self, origins, directions, reach):
-        reach = reach.astype(np.float32)
+    def _query_rows(self, origins, directions):
+        """The nearest proxy face along each ray, with no length limit (see the module)."""
+        reach = np.full(len(origins), 1e30, np.float32)
         if self.recorded is not None:
             self.recorded.append(("INTERSECT", origins, directions, reach.copy(), self._scene))
         out = self._scene.run(origins, directions, dists=reach, output=1)
-        return out["primID"], out["tfar"].astype(np.float64)
+        return out["primID"], out["tfar"]  # float32: callers widen the faces they keep
 
 
 def proxy_bounds(world):
@@ -227,14 +316,18 @@ def large_proxies(radius, all_below=64, factor=8.0, limit=64):
 
 
 def containing_candidates(centre, radius, candidates, origins):
-    """(ray, sphere) pairs where a ray's origin lies inside a candidate proxy's bounding
-    sphere (brute force over the few candidates)."""
+    """(ray, sphere) pairs where a ray's origin ((3, N)) lies inside a candidate proxy's
+    bounding sphere: brute force over the few candidates (at most large_proxies' limit),
+    one whole-row distance test each."""
     if len(candidates) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    gap = origins.T[:, None, :] - centre[None, candidates]
-    inside = (gap * gap).sum(axis=2) <= radius[candidates] ** 2
-    rays, which = np.nonzero(inside)
-    return rays, candidates[which]
+    inside = np.empty((len(candidates), origins.shape[1]), bool)
+    for k, s in enumerate(candidates):
+        dx, dy, dz = (origins[i] - centre[s, i] for i in range(3))
+        np.less_equal(dx * dx + dy * dy + dz * dz, radius[s] ** 2, out=inside[k])
+    which, rays = np.nonzero(inside)
+    order = np.argsort(rays, kind="stable")
+    return rays[order], np.asarray(candidates)[which[order]]
 
 
 def step_past(origins, t_face):

@@ -95,7 +95,7 @@ class TileRenderer:
         """First pass of a band: centre rays, or every stratum under UNIFORM."""
         pixels = self.film.band(tile.y0, tile.y1)
         if self.mode == "UNIFORM":
-            self._trace_strata(np.arange(self.film.pixel_count)[pixels])
+            self._trace_strata(self.film.indices(pixels))
             return tile
         px, py = tile_pixel_centres(tile.x0, tile.y0, tile.x1, tile.y1)
         samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
@@ -125,17 +125,20 @@ class TileRenderer:
         """Work items of the adaptive pass: the edge pixels of each band, in groups whose
         n x n strata make about chunk_rays rays."""
         film, settings = self.film, self.scene.settings
-        edges = edge_pixels(film.width, film.height, film.mean_rgb(), film.object_id,
+        edges = edge_pixels(film.width, film.height, film.rgb_sum, film.object_id,
                             film.depth, film.normal, settings.adaptive_threshold,
-                            material=film.material)
+                            material=film.material, count=film.count)
         self.refined_pixels = int(edges.sum())
         group = max(1, int(settings.chunk_rays) // (self.n * self.n))
         items = []
         for tile in self.tiles:
-            band = np.arange(film.pixel_count)[film.band(tile.y0, tile.y1)]
-            flagged = band[edges[band]]
+            band = film.band(tile.y0, tile.y1)
+            flagged = np.flatnonzero(edges[band]) + band.start
             items += [Refinement(tile, flagged[i:i + group])
                       for i in range(0, len(flagged), group)]
+        # Largest first, so the threads finish together (a band's last, small group would
+        # otherwise run alone at the end).
+        items.sort(key=lambda item: -len(item.pixels))
         return items
 
     def run(self, on_tile=None, should_stop=None):
