@@ -16,6 +16,7 @@ thumbnails (is_preview) are described in docs/viewport.md.
 import traceback
 
 import bpy
+import numpy as np
 
 from . import depth as depth_map
 from .display import ViewportDisplay
@@ -162,19 +163,9 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
             w, h = tile.size
             result = self.begin_result(tile.x0 - ox, tile.y0 - oy, w, h, layer=layer)
             passes = result.layers[0].passes
-            if encoder is None:
-                passes["Combined"].rect = film.rgba(pixels)
-            else:
-                passes["Combined"].rect = encoder.rgba(film.depth[pixels], film.alpha(pixels))
-            depth_pass = passes.find_by_name("Depth", "")
-            if depth_pass is not None:
-                depth_pass.rect = film.depth_pass(pixels)
-            normal_pass = passes.find_by_name("Normal", "")
-            if normal_pass is not None and film.normal_sum is not None:
-                normal_pass.rect = film.normal_pass(pixels)
-            samples_pass = passes.find_by_name(SAMPLES_PASS, "")
-            if samples_pass is not None:
-                samples_pass.rect = film.samples_pass(pixels)
+            # One foreach_set for every pass: assigning each pass's `rect` went through
+            # Python sequences under the GIL (25-31 ms a band, 1.15 s of a 7 s showcase).
+            passes.foreach_set("rect", result_pixels(film, pixels, encoder, passes))
             self.end_result(result)
 
         def write_tile(tile):
@@ -218,6 +209,21 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
                               f" | stages: {stages}")
         LAST_RENDER_STATS.clear()
         LAST_RENDER_STATS.update(self.last_stats)
+
+
+def result_pixels(film, pixels, encoder, passes):
+    """Every pass of a band, in the order of `passes`, as one flat float32 buffer (what
+    RenderPasses.foreach_set("rect") takes); a pass the film does not hold is zero."""
+    n = len(film.count[pixels])
+    writers = {"Combined": lambda: (film.rgba(pixels) if encoder is None else
+                                    encoder.rgba(film.depth[pixels], film.alpha(pixels))),
+               "Depth": lambda: film.depth_pass(pixels),
+               SAMPLES_PASS: lambda: film.samples_pass(pixels)}
+    if film.normal_sum is not None:
+        writers["Normal"] = lambda: film.normal_pass(pixels)
+    buffers = [writers[p.name]() if p.name in writers else np.zeros((n, p.channels), np.float32)
+               for p in passes]
+    return np.concatenate([np.asarray(b, np.float32).reshape(-1) for b in buffers])
 
 
 # The statistics of the latest render in this process (read by the demo and the tests).
