@@ -15,6 +15,8 @@ Facts about Blender 5.0 these helpers rely on (checked with bpy 5.0.1):
   (display-encoded) 8-bit values / 255.
 """
 
+import json
+import os
 import sys
 from pathlib import Path
 
@@ -259,3 +261,13 @@ def assert_finite(image):
     bad = int((~np.isfinite(image)).sum())
     assert bad == 0, f"{bad} NaN or Inf values in the rendered image"
 
+
+def record_parity(case, metric, value, threshold):
+    """Print one measured parity number (shown with -s or on failure) and, with
+    LUMINA_PARITY_REPORT=path, append it to that file as a JSON line."""
+    print(f"PARITY | {case} | {metric} | {value:.6g} | {threshold}")
+    path = os.environ.get("LUMINA_PARITY_REPORT")
+    if path:
+        with open(path, "a") as log:
+            log.write(json.dumps({"scene": case, "metric": metric, "value": value,
+                                  "threshold": threshold}) + "\n")

@@ -15,9 +15,7 @@ mean(|L - C|) / mean(C). Targets: <= 2 %; camera masks agree on >= 99.5 % of pix
 Set LUMINA_PARITY_REPORT=path to append every measured number to that file as JSON lines.
 """
 
-import json
 import math
-import os
 
 import numpy as np
 import pytest
@@ -25,24 +23,12 @@ import pytest
 from cycles_support import lumina  # noqa: E402,F401  (the autouse fixture, shared)
 from cycles_support import (alpha_mask, assert_finite, comparison_mask, diffuse_bsdf_material,
                             ensure_lumina, fresh_scene, per_pixel_relative_difference, plane,
-                            relative_difference, render_linear, scenes, set_cycles)
+                            record_parity, relative_difference, render_linear, scenes, set_cycles)
 
 import bpy  # noqa: E402
 
 TARGET = 0.02
 MASK_AGREEMENT = 0.995
-
-
-
-
-def record(scene, metric, value, threshold):
-    """Print (shown with -s or on failure) and optionally log one measured number."""
-    print(f"PARITY | {scene} | {metric} | {value:.6g} | {threshold}")
-    path = os.environ.get("LUMINA_PARITY_REPORT")
-    if path:
-        with open(path, "a") as log:
-            log.write(json.dumps({"scene": scene, "metric": metric, "value": value,
-                                  "threshold": threshold}) + "\n")
 
 
 def render_both(build, tmp_path, name, **cycles):
@@ -61,10 +47,10 @@ def check_parity(name, lumina, cycles, min_pixels):
     mask = comparison_mask(lumina, cycles)
     count = int(mask.sum())
     mean_rel, bias = relative_difference(lumina, cycles, mask)
-    record(name, "pixels compared", count, f">= {min_pixels}")
-    record(name, "mean relative difference sum|L-C|/sum C", mean_rel, f"<= {TARGET}")
-    record(name, "bias sum L/sum C - 1", bias, "(report)")
-    record(name, "mean(|L-C|/C) per pixel (luminance)",
+    record_parity(name, "pixels compared", count, f">= {min_pixels}")
+    record_parity(name, "mean relative difference sum|L-C|/sum C", mean_rel, f"<= {TARGET}")
+    record_parity(name, "bias sum L/sum C - 1", bias, "(report)")
+    record_parity(name, "mean(|L-C|/C) per pixel (luminance)",
            per_pixel_relative_difference(lumina, cycles, mask), "(report)")
     assert count >= min_pixels, f"only {count} pixels to compare"
     assert mean_rel <= TARGET, f"{name}: mean relative difference {mean_rel:.4%} > 2%"
@@ -129,7 +115,8 @@ def test_uniform_world_sphere(tmp_path):
     mask = check_parity("uniform world, diffuse sphere", lumina, cycles, min_pixels=4000)
     expected = np.array(albedo) * np.array(world)
     lumina_error = np.abs(lumina[..., :3][mask] / expected - 1.0).max()
-    record("uniform world, diffuse sphere", "Lumina max |L/(albedo*W) - 1|", lumina_error, 1e-3)
+    record_parity("uniform world, diffuse sphere", "Lumina max |L/(albedo*W) - 1|",
+                  lumina_error, 1e-3)
     assert lumina_error < 1e-3
 
 
@@ -225,7 +212,7 @@ def test_sun_and_spot_on_a_plane(tmp_path, kind):
     ground = mask & (np.abs(cycles[..., 2] - cycles[..., 0]) < 1e-6)  # grey: the ground
     for engine, image in (("Lumina", lumina), ("Cycles", cycles)):
         value, _ = relative_difference(image, expected, ground)
-        record(name, f"{engine} vs closed form", value, f"<= {TARGET}")
+        record_parity(name, f"{engine} vs closed form", value, f"<= {TARGET}")
         assert value <= TARGET
 
     if kind == "SPOT":
@@ -234,9 +221,9 @@ def test_sun_and_spot_on_a_plane(tmp_path, kind):
         zone = blend & alpha_mask(lumina) & alpha_mask(cycles) & (cycles[..., 0] > 1e-3)
         zone &= np.abs(cycles[..., 2] - cycles[..., 0]) < 1e-6
         value, bias = relative_difference(lumina, cycles, zone)
-        record(name, "blend-zone pixels", int(zone.sum()), ">= 1000")
-        record(name, "blend zone: mean relative difference", value, f"<= {TARGET}")
-        record(name, "blend zone: bias", bias, "(report)")
+        record_parity(name, "blend-zone pixels", int(zone.sum()), ">= 1000")
+        record_parity(name, "blend zone: mean relative difference", value, f"<= {TARGET}")
+        record_parity(name, "blend zone: bias", bias, "(report)")
         assert zone.sum() >= 1000
         assert value <= TARGET
 
@@ -319,9 +306,9 @@ def test_camera_projection_masks(tmp_path, case):
     a, b = alpha_mask(lumina), alpha_mask(cycles)
     agreement = float((a == b).mean())
     iou = float((a & b).sum() / max(1, (a | b).sum()))
-    record(f"camera: {case}", "object-mask agreement", agreement, f">= {MASK_AGREEMENT}")
-    record(f"camera: {case}", "object-mask IoU", iou, ">= 0.98")
-    record(f"camera: {case}", "coverage", float(b.mean()), "(report)")
+    record_parity(f"camera: {case}", "object-mask agreement", agreement, f">= {MASK_AGREEMENT}")
+    record_parity(f"camera: {case}", "object-mask IoU", iou, ">= 0.98")
+    record_parity(f"camera: {case}", "coverage", float(b.mean()), "(report)")
     assert 0.05 < b.mean() < 0.95, "the objects must cover part of the frame"
     assert agreement >= MASK_AGREEMENT
     assert iou >= 0.98

@@ -15,16 +15,14 @@ are reported too.
 """
 
 import ctypes
-import json
 import math
-import os
 
 import numpy as np
 import pytest
 
 from cycles_support import lumina  # noqa: E402,F401  (the autouse fixture, shared)
 from cycles_support import (assert_finite, diffuse_bsdf_material, ensure_lumina, fresh_scene,
-                            plane, render_linear, scenes, set_cycles, stats)
+                            plane, record_parity, render_linear, scenes, set_cycles, stats)
 
 import bpy  # noqa: E402
 
@@ -33,15 +31,6 @@ ASSERTED = 0.01
 SIZE, VIEW = 64, 4.0
 ALBEDO = 0.7
 CYCLES_SAMPLES = 256
-
-
-def record(case, metric, value, threshold):
-    print(f"PARITY | {case} | {metric} | {value:.6g} | {threshold}")
-    path = os.environ.get("LUMINA_PARITY_REPORT")
-    if path:
-        with open(path, "a") as log:
-            log.write(json.dumps({"scene": case, "metric": metric, "value": value,
-                                  "threshold": threshold}) + "\n")
 
 
 @pytest.fixture
@@ -300,11 +289,11 @@ def test_soft_light_parity_with_cycles(tmp_path, case):
     assert (lumina_image[..., 3] > 0.5).all() and (cycles_image[..., 3] > 0.5).all()
     value = relative(blocks(lumina_image), blocks(cycles_image))
     name = f"soft light: {case}"
-    record(name, "mean relative difference, 4x4 blocks", value, f"<= {ASSERTED}")
-    record(name, "mean relative difference per pixel", relative(lumina_image[..., :3],
+    record_parity(name, "mean relative difference, 4x4 blocks", value, f"<= {ASSERTED}")
+    record_parity(name, "mean relative difference per pixel", relative(lumina_image[..., :3],
                                                                cycles_image[..., :3]),
            "(report)")
-    record(name, "bias sum L / sum C - 1",
+    record_parity(name, "bias sum L / sum C - 1",
            float(lumina_image[..., :3].sum() / cycles_image[..., :3].sum() - 1.0), "(report)")
     # The penumbra is in the picture: some blocks between 10 % and 90 % of the brightest.
     luma = blocks(cycles_image).mean(axis=2)
