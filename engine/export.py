@@ -556,15 +556,20 @@ def flat_corner_normals(world_positions, faces):
 def valid_triangles(positions, faces):
     """False for triangles of zero area or with a non-finite vertex (float64 positions)."""
     finite = np.isfinite(positions).all(axis=1)
-    p = np.where(finite[:, None], positions, 0.0).T
-    a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
-    e1 = [p[k][b] - p[k][a] for k in range(3)]
-    e2 = [p[k][c] - p[k][a] for k in range(3)]
+    # Contiguous (3, V) coordinate rows and (3, F) corner rows: 1-D np.take from a
+    # contiguous row is several times faster than fancy indexing a strided column.
+    p = np.ascontiguousarray(np.where(finite[:, None], positions, 0.0).T)
+    a, b, c = np.ascontiguousarray(faces.T)
+    pa = [np.take(p[k], a) for k in range(3)]
+    e1 = [np.take(p[k], b) - pa[k] for k in range(3)]
+    e2 = [np.take(p[k], c) - pa[k] for k in range(3)]
     nx = e1[1] * e2[2] - e1[2] * e2[1]
     ny = e1[2] * e2[0] - e1[0] * e2[2]
     nz = e1[0] * e2[1] - e1[1] * e2[0]
     area2 = nx * nx + ny * ny + nz * nz
-    return finite[a] & finite[b] & finite[c] & (area2 > 0.0)
+    if finite.all():
+        return area2 > 0.0
+    return np.take(finite, a) & np.take(finite, b) & np.take(finite, c) & (area2 > 0.0)
 
 
 # --- previews -----------------------------------------------------------------------------
