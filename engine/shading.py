@@ -6,6 +6,7 @@ float32 rows too.
 """
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -181,4 +182,19 @@ class LightAccumulator:
         weight = np.maximum(dot(si.ns, to_light), np.float32(0.0)) * scale * lit
         self.diffuse += colour * weight
         if self.specular is not None:
-            self.specular += colour * (weight * blinn_phong_specular(self.mat, si, to_light))
+            self.specular += colour * (weight * specular_where_lit(self.mat, si, to_light, weight))
+
+
+def specular_where_lit(mat, si, l, weight):
+    """blinn_phong_specular where weight > 0 and 0 elsewhere (where it is multiplied by a
+    zero weight anyway): the float32 power is the lobe's cost, and on a typical frame many
+    light samples are behind the surface or in shadow. Elementwise, so bit-identical to the
+    lobe of every row."""
+    rows = np.flatnonzero(weight)
+    if len(rows) >= COMPACT_BELOW * len(weight):
+        return blinn_phong_specular(mat, si, l)
+    lit = SimpleNamespace(wo=np.take(si.wo, rows, axis=1), ns=np.take(si.ns, rows, axis=1))
+    lobe = np.zeros(len(weight), np.float32)
+    lobe[rows] = blinn_phong_specular(SimpleNamespace(shininess=np.take(mat.shininess, rows)),
+                                      lit, np.take(l, rows, axis=1))
+    return lobe
