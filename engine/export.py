@@ -437,14 +437,17 @@ class MeshCollector:
                 world = local["positions"] @ matrix[:3, :3].T + matrix[:3, 3]
             # Vertices of dropped triangles may be non-finite; none is left for Embree.
             world[~np.isfinite(world).all(axis=1)] = 0.0
-            local_faces = local["faces"][keep]
+            # Every triangle kept (the usual case): no boolean-mask copies of 1M rows.
+            everything = bool(keep.all())
+            local_faces = local["faces"] if everything else local["faces"][keep]
             mirrored = np.linalg.det(matrix[:3, :3]) < 0.0
             if mirrored:  # keep the winding (so the geometric normal) outward in world space
                 local_faces = local_faces[:, ::-1]
             verts.append(world.astype(np.float32))
             faces.append(local_faces + offset)
             offset += len(world)
-            mats.append(slots[np.minimum(local["material_index"][keep], len(slots) - 1)])
+            material_index = local["material_index"] if everything else local["material_index"][keep]
+            mats.append(slots[np.minimum(material_index, len(slots) - 1)])
             objects.append(np.full(len(local_faces), object_id, np.int32))
             if any_smooth:
                 normals.append(world_corner_normals(local, keep, local_faces, world, matrix,
@@ -531,7 +534,8 @@ def world_corner_normals(local, keep, local_faces, world, matrix, mirrored):
         return flat_corner_normals(world, local_faces)
     kind, values = normals
     if kind == "vertex":
-        return transform_normals(values, matrix)[local_faces]
+        # np.take: twice as fast as fancy indexing for a (T, 3) index in numpy 1.26.
+        return np.take(transform_normals(values, matrix), local_faces, axis=0)
     corners = transform_normals(values[keep].reshape(-1, 3), matrix).reshape(-1, 3, 3)
     return corners[:, ::-1] if mirrored else corners
 
