@@ -100,8 +100,9 @@ class Accelerator:
         """stats: the RayStats to count into (a visibility view shares its parent's)."""
         if EmbreeScene is None:
             raise RuntimeError(
-                "Lumina needs the embreex package; install the Lumina extension zip, which "
-                f"bundles it (import failed: {_EMBREE_IMPORT_ERROR})")
+                "the embreex package (Embree) could not be imported; install the Lumina "
+                "extension zip for your platform (make extension), which bundles it for "
+                f"Blender 4.2 and newer (import failed: {_EMBREE_IMPORT_ERROR})")
         view = stats is not None
         self.stats = stats if view else RayStats()
         self.recorded = [] if record_rays else None
