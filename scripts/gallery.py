@@ -123,16 +123,8 @@ def ball(name, centre, radius, material):
 
 
 def emitter(name, vertices, colour, strength):
-    material = bpy.data.materials.new(name)
-    scenes.ensure_node_tree(material)
-    tree = material.node_tree
-    for node in [n for n in tree.nodes if n.bl_idname != "ShaderNodeOutputMaterial"]:
-        tree.nodes.remove(node)
-    emission = tree.nodes.new("ShaderNodeEmission")
-    emission.inputs["Color"].default_value = (*colour, 1.0)
-    emission.inputs["Strength"].default_value = strength
-    output = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
-    tree.links.new(emission.outputs[0], output.inputs["Surface"])
+    material = scenes.shader_material(name, "ShaderNodeEmission", Color=(*colour, 1.0),
+                                      Strength=strength)
     return mesh_object(name, vertices, [tuple(range(len(vertices)))], material)
 
 

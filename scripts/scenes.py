@@ -21,6 +21,22 @@ def ensure_node_tree(datablock):
         datablock.use_nodes = True
 
 
+def shader_material(name, node_type, **inputs):
+    """A material whose surface is one shader node (node_type, e.g. "ShaderNodeEmission")
+    with these input values (Color as RGBA)."""
+    material = bpy.data.materials.new(name)
+    ensure_node_tree(material)
+    tree = material.node_tree
+    for node in [n for n in tree.nodes if n.bl_idname != "ShaderNodeOutputMaterial"]:
+        tree.nodes.remove(node)
+    output = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    shader = tree.nodes.new(node_type)
+    for key, value in inputs.items():
+        shader.inputs[key].default_value = value
+    tree.links.new(shader.outputs[0], output.inputs["Surface"])
+    return material
+
+
 def diffuse_material(name, colour, roughness=0.5, specular=0.5):
     """A Principled BSDF material with the given base colour."""
     material = bpy.data.materials.new(name)

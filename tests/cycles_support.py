@@ -163,19 +163,8 @@ def render_linear(scene, path, engine):
 
 def diffuse_bsdf_material(name, colour):
     """A material whose surface is a Diffuse BSDF (Lambert, roughness 0)."""
-    material = bpy.data.materials.new(name)
-    tree = material.node_tree
-    if tree is None:  # Blender before 5.0 creates the tree on use_nodes
-        material.use_nodes = True
-        tree = material.node_tree
-    for node in [n for n in tree.nodes if n.bl_idname != "ShaderNodeOutputMaterial"]:
-        tree.nodes.remove(node)
-    output = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
-    diffuse = tree.nodes.new("ShaderNodeBsdfDiffuse")
-    diffuse.inputs["Color"].default_value = (*colour, 1.0)
-    diffuse.inputs["Roughness"].default_value = 0.0
-    tree.links.new(diffuse.outputs["BSDF"], output.inputs["Surface"])
-    return material
+    return scenes.shader_material(name, "ShaderNodeBsdfDiffuse", Color=(*colour, 1.0),
+                                  Roughness=0.0)
 
 
 def plane(name, size, material=None, location=(0.0, 0.0, 0.0)):

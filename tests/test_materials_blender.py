@@ -63,15 +63,7 @@ def principled(name, **inputs):
 
 
 def glass_bsdf_material(name, ior):
-    material = bpy.data.materials.new(name)
-    scenes.ensure_node_tree(material)
-    tree = material.node_tree
-    for node in [n for n in tree.nodes if n.bl_idname != "ShaderNodeOutputMaterial"]:
-        tree.nodes.remove(node)
-    glass = tree.nodes.new("ShaderNodeBsdfGlass")
-    glass.inputs["IOR"].default_value = ior
-    tree.links.new(glass.outputs[0], tree.nodes["Material Output"].inputs["Surface"])
-    return material
+    return scenes.shader_material(name, "ShaderNodeBsdfGlass", IOR=ior)
 
 
 def add_volume_absorption(material, colour, density):
@@ -364,13 +356,7 @@ def slab_over_emitter(lumina, scale=(2.0, 2.0, 0.3), flip=False):
     """An absorbing glass slab over an emitting plane, seen from above (orthographic), as
     Lumina's SceneData, rendered by the tracer."""
     scene = fresh_scene("LUMINA", 16, 12)
-    emitter = bpy.data.materials.new("Emitter")
-    scenes.ensure_node_tree(emitter)
-    tree = emitter.node_tree
-    for node in [n for n in tree.nodes if n.bl_idname != "ShaderNodeOutputMaterial"]:
-        tree.nodes.remove(node)
-    emission = tree.nodes.new("ShaderNodeEmission")
-    tree.links.new(emission.outputs[0], tree.nodes["Material Output"].inputs["Surface"])
+    emitter = scenes.shader_material("Emitter", "ShaderNodeEmission")
     plane("Emitter", 20.0, emitter, location=(0.0, 0.0, -1.0))
     glass = scenes.glass_material("Slab Glass", 1.5, absorption=(0.3, 0.6, 0.9), density=1.5)
     slab = object_with(glass, "Slab")
@@ -529,13 +515,7 @@ def test_absorbing_slab_matches_cycles(tmp_path):
     images = {}
     for engine in ("LUMINA", "CYCLES"):
         scene = fresh_scene(engine, 48, 36, world=(0.0, 0.0, 0.0))
-        emitter = bpy.data.materials.new("Emitter")
-        scenes.ensure_node_tree(emitter)
-        tree = emitter.node_tree
-        for node in [n for n in tree.nodes if n.bl_idname != "ShaderNodeOutputMaterial"]:
-            tree.nodes.remove(node)
-        emission = tree.nodes.new("ShaderNodeEmission")
-        tree.links.new(emission.outputs[0], tree.nodes["Material Output"].inputs["Surface"])
+        emitter = scenes.shader_material("Emitter", "ShaderNodeEmission")
         plane("Emitter", 20.0, emitter, location=(0.0, 0.0, -1.0))
         glass = scenes.glass_material("Absorbing", 1.5, absorption=tuple(colour),
                                       density=density)

@@ -119,15 +119,8 @@ def emission_card_scene(antialiasing="UNIFORM", samples=4):
     colour is alpha x emission exactly."""
     scene = fresh_scene("LUMINA", 48, 36, world=(0.2, 0.4, 0.8))
     scene.render.film_transparent = True
-    material = bpy.data.materials.new("Card")
-    scenes.ensure_node_tree(material)
-    tree = material.node_tree
-    for node in [n for n in tree.nodes if n.bl_idname != "ShaderNodeOutputMaterial"]:
-        tree.nodes.remove(node)
-    emission = tree.nodes.new("ShaderNodeEmission")
-    emission.inputs["Color"].default_value = (*EMISSION, 1.0)
-    emission.inputs["Strength"].default_value = 1.0
-    tree.links.new(emission.outputs[0], tree.nodes["Material Output"].inputs["Surface"])
+    material = scenes.shader_material("Card", "ShaderNodeEmission", Color=(*EMISSION, 1.0),
+                                      Strength=1.0)
     card = plane("Card", 2.0, material)
     card.rotation_euler = (0.0, 0.0, 0.4)  # slanted edges: many fractional coverages
     scenes.add_camera((0.0, 0.0, 5.0), (0.0, 0.0, 0.0), lens=50.0)
