@@ -5,8 +5,9 @@ import math
 
 import bpy
 
-from scenes import (add_camera, add_light, analytic, diffuse_material, glass_material,
-                    mesh_object, reset_scene, set_world_color, smooth_sphere)
+from scenes import (add_camera, add_light, add_showcase_lights_and_camera, analytic,
+                    diffuse_material, glass_material, mesh_object, reset_scene,
+                    set_world_color, smooth_sphere)
 
 
 def _frame(width, height, world):
@@ -99,9 +100,5 @@ def build_diffuse(width=1280, height=720):
             diffuse_material(f"Pillar{i}", (0.9, 0.85, 0.7), 0.4, specular=0.0))
     smooth_sphere("Ball", (-1.7, -2.3, 0.65), 0.65,
                   diffuse_material("Ball", (0.7, 0.7, 0.75), 0.5, specular=0.0))
-    add_light("POINT", "Warm", (3.5, -3.0, 4.0), 700.0, (1.0, 0.55, 0.25))
-    add_light("POINT", "Cool", (-4.0, -1.5, 3.0), 500.0, (0.25, 0.45, 1.0))
-    add_light("SUN", "Sun", (0, 0, 10), 0.8, (1.0, 0.97, 0.9),
-              rotation=(math.radians(40), math.radians(15), math.radians(-30)))
-    add_camera((0.0, -9.0, 4.2), (0.0, 0.6, 1.0), lens=35.0)
+    add_showcase_lights_and_camera()
     return scene

@@ -222,12 +222,18 @@ def build_showcase(width=1280, height=720):
     glass_prism("Prism", (3.0, -1.2, 0.002), 1.2, 1.3, glass_material("Prism Glass", 1.5),
                 rotation_z=math.radians(160))
 
+    add_showcase_lights_and_camera()
+    return scene
+
+
+def add_showcase_lights_and_camera():
+    """The showcase's warm and cool point lights, its sun and its camera (shared by the
+    benchmark scenes built on the showcase)."""
     add_light("POINT", "Warm", (3.5, -3.0, 4.0), 700.0, (1.0, 0.55, 0.25))
     add_light("POINT", "Cool", (-4.0, -1.5, 3.0), 500.0, (0.25, 0.45, 1.0))
     add_light("SUN", "Sun", (0, 0, 10), 0.8, (1.0, 0.97, 0.9),
               rotation=(math.radians(40), math.radians(15), math.radians(-30)))
     add_camera((0.0, -9.0, 4.2), (0.0, 0.6, 1.0), lens=35.0)
-    return scene
 
 
 def build_dense_suzanne(width=1920, height=1080, levels=5):
