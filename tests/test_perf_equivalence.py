@@ -1,6 +1,7 @@
 """The performance rewrites of issue 9 compute exactly what they replaced: windowed edge
 detection against the whole-frame version, the (12, S) matrix rows against (S, 4, 4)
-matrices, and the gather helpers against numpy's fancy indexing."""
+matrices, the gather helpers against numpy's fancy indexing, and the export's flat corner
+normals against the fancy-indexed cross product."""
 
 import numpy as np
 import pytest
@@ -181,3 +182,17 @@ def test_sphere_walk_equals_brute_force(seed, count, spread):
                                                        axis=0), 0.0, t_max)
                       for s in range(count)])
     np.testing.assert_array_equal(blocked, np.isfinite(any32).any(axis=0))
+
+
+def test_flat_corner_normals_equal_the_fancy_indexed_cross_product():
+    from engine.export import flat_corner_normals
+    rng = np.random.default_rng(7)
+    world = rng.normal(size=(4000, 3)) * 10.0 ** rng.uniform(-3, 3, size=(4000, 1))
+    faces = rng.integers(0, 4000, size=(9000, 3)).astype(np.int32)
+    faces[:10, 1] = faces[:10, 0]  # degenerate: a zero normal, not a NaN
+    tri = world[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    expected = np.repeat(n[:, None, :], 3, axis=1).astype(np.float32)
+    np.testing.assert_array_equal(flat_corner_normals(world, faces), expected)
+    assert flat_corner_normals(world, faces[:0]).shape == (0, 3, 3)
