@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
 from engine.accel import Accelerator  # noqa: E402
 from engine.camera import (generate_camera_rays, tile_pixel_centres,  # noqa: E402
@@ -27,6 +27,7 @@ from engine.scene import (LIGHT_POINT, Camera, Lights, Materials, SceneData,  # 
                           Settings, Spheres)
 from engine.tiles import TileRenderer, thread_count  # noqa: E402
 from machine import machine_line  # noqa: E402
+from scenes_pure import look_at  # noqa: E402
 
 REPEATS = 3
 GRID = 100  # 100 x 100 small spheres
@@ -34,16 +35,6 @@ SMALL_RADIUS = 0.1
 PITCH = 0.32  # centre spacing of the small spheres (gaps of 1.2 radii)
 HALF = GRID * PITCH / 2  # the spheres cover the square [-HALF, HALF]^2, 32 x 32
 
-
-def look_at(eye, target, up=(0.0, 0.0, 1.0)):
-    eye = np.asarray(eye, np.float64)
-    back = eye - np.asarray(target, np.float64)
-    back /= np.linalg.norm(back)
-    right = np.cross(np.asarray(up, np.float64), back)
-    right /= np.linalg.norm(right)
-    m = np.eye(4)
-    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, np.cross(back, right), back, eye
-    return m
 
 
 def camera(width, height):

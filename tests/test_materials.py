@@ -16,7 +16,6 @@ import math
 import numpy as np
 import pytest
 
-import engine.integrate
 from engine.accel import Accelerator
 from engine.integrate import RayBatch, spawn_secondary_rays, trace_camera_samples
 from engine.interaction import triangle_interaction
@@ -111,15 +110,8 @@ def test_scene_exercises_what_it_is_for(name, material_renders):
 
 
 @pytest.mark.parametrize("name", list(MATERIAL_SCENES))
-def test_no_non_finite_radiance_with_bounces(name, monkeypatch):
-    bad = []
-    sanitize = engine.integrate.sanitize
-
-    def counting_sanitize(rgb, *args, **kwargs):
-        bad.append(int(np.count_nonzero(~np.isfinite(rgb))))
-        return sanitize(rgb, *args, **kwargs)
-
-    monkeypatch.setattr(engine.integrate, "sanitize", counting_sanitize)
+def test_no_non_finite_radiance_with_bounces(name, non_finite_samples):
+    bad = non_finite_samples
     render_scene(MATERIAL_SCENES[name]())
     assert bad and sum(bad) == 0
 
@@ -646,13 +638,10 @@ def facing_mirrors(max_depth, km, min_throughput=0.0, world=(0.2, 0.5, 1.0)):
 
 
 @pytest.mark.parametrize("max_depth", [0, 1, 5, 12, 64])
-def test_facing_mirrors_stop_at_max_depth(max_depth, monkeypatch):
+def test_facing_mirrors_stop_at_max_depth(max_depth, non_finite_samples):
     """Pixel = km^(max_depth + 1) W (the ray past the limit returns the world W) and exactly
     max_depth reflection rays per pixel; no NaN, no refraction ray."""
-    bad = []
-    sanitize = engine.integrate.sanitize
-    monkeypatch.setattr(engine.integrate, "sanitize",
-                        lambda rgb: bad.append(int((~np.isfinite(rgb)).sum())) or sanitize(rgb))
+    bad = non_finite_samples
     km, world = np.array([0.9, 0.95, 1.0]), np.array([0.2, 0.5, 1.0])
     renderer = render_scene(facing_mirrors(max_depth, km))
     rgb = renderer.film.rgba()[:, :3]

@@ -13,7 +13,6 @@ import math
 import numpy as np
 import pytest
 
-import engine.integrate
 from engine.scene import LIGHT_POINT, LIGHT_SUN, Lights, Materials
 from engine.tiles import render_scene
 from reference_tracer import (TriangleSoup, camera_ray, intersect_triangle, render_reference,
@@ -75,17 +74,10 @@ def test_lumina_matches_reference(name, renders):
 
 
 @pytest.mark.parametrize("name", list(SCENES))
-def test_no_non_finite_radiance_before_sanitizing(name, monkeypatch):
+def test_no_non_finite_radiance_before_sanitizing(name, non_finite_samples):
     """The integrator turns NaN / Inf samples black before they reach the film, which would
     hide them from the comparison above; count them where they are made."""
-    bad = []
-    sanitize = engine.integrate.sanitize
-
-    def counting_sanitize(rgb, *args, **kwargs):
-        bad.append(int(np.count_nonzero(~np.isfinite(rgb))))
-        return sanitize(rgb, *args, **kwargs)
-
-    monkeypatch.setattr(engine.integrate, "sanitize", counting_sanitize)
+    bad = non_finite_samples
     render_scene(SCENES[name]())
     assert bad, "trace_camera_samples no longer calls sanitize: update this test"
     assert sum(bad) == 0, f"{sum(bad)} non-finite radiance values"

@@ -21,6 +21,7 @@ from engine.interaction import sphere_interaction
 from engine.scene import (LIGHT_POINT, LIGHT_SUN, Camera, Lights, Materials, SceneData,
                           Settings, Spheres)
 from engine.tiles import render_scene
+from scenes_pure import look_at
 
 # Engine bugs these tests found were strict xfails (measured) until fixed. Fixed ones
 # (an infinite t_max no longer 'hits' every proxy's sphere, rays starting inside a proxy find
@@ -29,19 +30,6 @@ from engine.tiles import render_scene
 
 
 # --- building scenes ------------------------------------------------------------------------
-
-
-def look_at(eye, target, up=(0.0, 0.0, 1.0)):
-    """A Blender-style cam_to_world: -Z looks at target, +Y as close to `up` as it can be."""
-    eye = np.asarray(eye, np.float64)
-    back = eye - np.asarray(target, np.float64)
-    back /= np.linalg.norm(back)
-    right = np.cross(np.asarray(up, np.float64), back)
-    right /= np.linalg.norm(right)
-    m = np.eye(4)
-    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, np.cross(back, right), back, eye
-    return m
-
 
 def perspective(eye, target, size, lens, sensor=36.0, clip=(0.1, 100.0), up=(0, 0, 1)):
     width, height = size
