@@ -260,3 +260,18 @@ def record_parity(case, metric, value, threshold):
         with open(path, "a") as log:
             log.write(json.dumps({"scene": case, "metric": metric, "value": value,
                                   "threshold": threshold}) + "\n")
+
+
+@pytest.fixture
+def export_reports(monkeypatch):
+    """The ExportReport of every Lumina render in the test (warnings shown to the user)."""
+    module = ensure_lumina().engine.render_engine
+    reports = []
+    original = module.export_scene
+
+    def export_and_keep_report(depsgraph, report=None, **kwargs):
+        reports.append(report)
+        return original(depsgraph, report, **kwargs)
+
+    monkeypatch.setattr(module, "export_scene", export_and_keep_report)
+    return reports

@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from cycles_support import lumina, stats  # noqa: E402,F401  (the autouse fixture, shared)
+from cycles_support import export_reports, lumina, stats  # noqa: E402,F401  (fixtures, shared)
 from cycles_support import (assert_finite, diffuse_bsdf_material, ensure_lumina, fresh_scene,
                             linear_colour_management, lumina_engine_available, plane,
                             render_linear, render_to, scenes, srgb_encode)
@@ -39,21 +39,6 @@ def ground_pixel(x, y, width, height, scale):
     column = int((x / scale + 0.5) * width)
     row = int((0.5 - y / (scale * height / width)) * height)
     return row, column
-
-
-@pytest.fixture
-def export_reports(monkeypatch):
-    """The ExportReport of every Lumina render in the test (warnings shown to the user)."""
-    module = ensure_lumina().engine.render_engine
-    reports = []
-    original = module.export_scene
-
-    def export_and_keep_report(depsgraph, report=None):
-        reports.append(report)
-        return original(depsgraph, report)
-
-    monkeypatch.setattr(module, "export_scene", export_and_keep_report)
-    return reports
 
 
 # --- registration ------------------------------------------------------------------------

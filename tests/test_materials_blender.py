@@ -15,7 +15,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from cycles_support import lumina  # noqa: E402,F401  (the autouse fixture, shared)
+from cycles_support import export_reports, lumina  # noqa: E402,F401  (fixtures, shared)
 from cycles_support import (assert_finite, diffuse_bsdf_material, ensure_lumina,  # noqa: E402
                             erode, fresh_scene, plane, render_linear, scenes, set_cycles)
 
@@ -217,20 +217,6 @@ def test_scene_settings_reach_the_tracer(lumina, empty_scene):
 
 
 # --- IOR at or below zero: reported, not a crash -------------------------------------------
-
-@pytest.fixture
-def export_reports(monkeypatch, lumina):
-    module = lumina.engine.render_engine
-    reports = []
-    original = module.export_scene
-
-    def keep(depsgraph, report=None):
-        reports.append(report)
-        return original(depsgraph, report)
-
-    monkeypatch.setattr(module, "export_scene", keep)
-    return reports
-
 
 @pytest.mark.parametrize("kind, ior", [
     ("principled", 0.0), ("principled", -2.0), ("glass bsdf", -1.0), ("glass bsdf", 0.0),
