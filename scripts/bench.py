@@ -249,22 +249,23 @@ def scene_in_subprocess(name, repeats, quick):
     """run_scene(name) in a fresh Python: its peak RSS is this scene's alone."""
     command = [sys.executable, str(Path(__file__).resolve()), "--worker", name,
                "--repeats", str(repeats)] + (["--quick"] if quick else [])
-    done = subprocess.run(command, capture_output=True, text=True, check=False)
-    lines = [l for l in done.stdout.splitlines() if l.startswith("{")]
-    if done.returncode != 0 or not lines:
-        sys.stderr.write(done.stdout[-3000:] + done.stderr[-3000:])
-        raise RuntimeError(f"the benchmark of {name} failed (exit {done.returncode})")
-    return json.loads(lines[-1])
+    return json_of_subprocess(command, f"the benchmark of {name}")
 
 
 def cycles_in_subprocess(quick, threads):
     command = [sys.executable, str(ROOT / "scripts" / "cycles_twin.py"), "--json",
                "--threads", str(threads)] + (["--quick"] if quick else [])
+    return json_of_subprocess(command, "the Cycles twin")
+
+
+def json_of_subprocess(command, what):
+    """The last JSON line a benchmark subprocess prints; its output, and an error naming
+    `what`, if it fails."""
     done = subprocess.run(command, capture_output=True, text=True, check=False)
-    lines = [l for l in done.stdout.splitlines() if l.startswith("{")]
+    lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
     if done.returncode != 0 or not lines:
         sys.stderr.write(done.stdout[-3000:] + done.stderr[-3000:])
-        raise RuntimeError(f"the Cycles twin failed (exit {done.returncode})")
+        raise RuntimeError(f"{what} failed (exit {done.returncode})")
     return json.loads(lines[-1])
 
 
