@@ -56,6 +56,15 @@ def orthographic_camera(eye, target, ortho_scale, fit="AUTO", shift=(0.0, 0.0),
 
 # --- meshes -----------------------------------------------------------------------------
 
+def tangent_frame(normal):
+    """Two unit tangents (t1, t2) completing the unit `normal` to a right-handed frame."""
+    t1 = np.cross(normal, (0.0, 0.0, 1.0))
+    if np.linalg.norm(t1) < 1e-9:
+        t1 = np.array([1.0, 0.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    return t1, np.cross(normal, t1)
+
+
 def rotation_z(degrees):
     a = math.radians(degrees)
     c, s = math.cos(a), math.sin(a)

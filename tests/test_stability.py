@@ -20,7 +20,7 @@ from engine.shading import ShadingPlan
 from engine.camera import tile_pixel_centres, generate_camera_rays
 from engine.tiles import render_scene
 from scenes_pure import (GLASS, MeshBuilder, box, icosphere, look_at, perspective_camera,
-                         point_light, quad, sun_light)
+                         point_light, quad, sun_light, tangent_frame)
 
 
 def record(case, metric, value, target):
@@ -44,14 +44,6 @@ def shadowed_mask(scene):
     receives = off.max(axis=2) > 0.0
     darker = (lit < off * (1.0 - 1e-5)).any(axis=2) & receives
     return darker, receives
-
-
-def tangent_frame(normal):
-    t1 = np.cross(normal, (0.0, 0.0, 1.0))
-    if np.linalg.norm(t1) < 1e-9:
-        t1 = np.array([1.0, 0.0, 0.0])
-    t1 /= np.linalg.norm(t1)
-    return t1, np.cross(normal, t1)
 
 
 def grazing_sun(tangent, normal, degrees):

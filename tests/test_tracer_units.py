@@ -16,7 +16,7 @@ from engine.scene import Lights, Materials
 from engine.shading import spot_attenuation
 from engine.tiles import render_scene
 from scenes_pure import (SCENES, MeshBuilder, perspective_camera, point_light, quad,
-                         sun_light)
+                         sun_light, tangent_frame)
 
 
 # --- view plane: Blender's BKE_camera_params_compute_viewplane, by hand ----------------------
@@ -185,14 +185,6 @@ def grazing_sun(tangent, normal, degrees, strength=1.0):
     a = math.radians(degrees)
     return sun_light(-(math.cos(a) * np.asarray(tangent) + math.sin(a) * np.asarray(normal)),
                      (1.0, 1.0, 1.0), strength)
-
-
-def tangent_frame(normal):
-    t1 = np.cross(normal, (0.0, 0.0, 1.0))
-    if np.linalg.norm(t1) < 1e-9:
-        t1 = np.array([1.0, 0.0, 0.0])
-    t1 /= np.linalg.norm(t1)
-    return t1, np.cross(normal, t1)
 
 
 @pytest.mark.parametrize("slope", [(0.0, 0.0), (1e-3, -2e-3), (0.3, -0.2)])
