@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cksum < requirements-dev.txt | cut -d' ' -f1)
 
-.PHONY: demo test bench bench-quick fuzz venv clean extension gallery
+.PHONY: demo test test-fast lint bench bench-quick fuzz venv clean extension gallery
 
 venv: $(STAMP)
 
@@ -17,33 +17,42 @@ $(STAMP): requirements-dev.txt
 	@touch $@
 
 demo: $(STAMP)
-	$(PY) scripts/demo.py --output out/showcase.png
+	$(PY) -m scripts.demo --output out/showcase.png
 
+# Every test (pure tracer, real Blender, Cycles parity, packaging); a skip fails the run.
 test: $(STAMP)
 	$(PY) -m pytest tests -q -ra --durations=10
 
+# The pure tracer tests only (no Blender), for the edit loop.
+test-fast: $(STAMP)
+	$(PY) -m pytest tests/pure -q -m "not slow" --durations=5
+
+# ruff's checks (configured in pyproject.toml) over the whole tree.
+lint: $(STAMP)
+	$(PY) -m ruff check .
+
 bench: $(STAMP)
-	$(PY) scripts/bench.py
-	$(PY) scripts/bench_spheres.py
-	$(PY) scripts/bench_aa.py
+	$(PY) -m scripts.bench
+	$(PY) -m scripts.bench_spheres
+	$(PY) -m scripts.bench_aa
 
 # A smoke run of every benchmark at small sizes, one run each (about a minute).
 bench-quick: $(STAMP)
-	$(PY) scripts/bench.py --quick
-	$(PY) scripts/bench_spheres.py --quick
-	$(PY) scripts/bench_aa.py --quick
+	$(PY) -m scripts.bench --quick
+	$(PY) -m scripts.bench_spheres --quick
+	$(PY) -m scripts.bench_aa --quick
 
 fuzz: $(STAMP)
-	LUMINA_FUZZ_SCENES=5000 $(PY) -m pytest tests/test_fuzz.py -q
+	LUMINA_FUZZ_SCENES=5000 $(PY) -m pytest tests/pure/test_fuzz.py -q
 
 # One zip per platform in dist/ (lumina-<version>-<platform>.zip), built by Blender's own
 # extension builder; downloads the embreex wheels into wheels/ the first time.
 extension: $(STAMP)
-	$(PY) scripts/build_extension.py --output-dir dist
+	$(PY) -m scripts.build_extension --output-dir dist
 
 # docs/gallery/*.png and docs/gallery.md: one small render per feature, built in code.
 gallery: $(STAMP)
-	$(PY) scripts/gallery.py
+	$(PY) -m scripts.gallery
 
 clean:
 	rm -rf out dist

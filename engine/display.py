@@ -1,4 +1,5 @@
-"""Drawing the viewport's image with Blender's gpu module (bpy side of engine/viewport.py).
+"""Drawing the viewport's image with Blender's gpu module (the bpy side of
+tracer/progressive.py).
 
 The image (float RGBA, scene linear, rows bottom to top, what viewport.Snapshot holds) is
 uploaded to a half-float GPUTexture once per new generation and drawn over the whole region,

@@ -19,22 +19,20 @@ import argparse
 import gc
 import json
 import resource
-import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 
+import bpy
 import numpy as np
 
+from scripts.machine import machine_line
+from tests.support.blender import register_addon
+from tests.support.processes import run_python
+from tests.support.scenes import build_corridor, build_dense_suzanne, build_showcase
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(ROOT / "scripts"), str(ROOT / "tests")]
-
-import bpy  # noqa: E402
-
-from blender_support import register_addon  # noqa: E402
-from scenes import build_corridor, build_showcase, build_dense_suzanne  # noqa: E402
-from machine import machine_line  # noqa: E402
 
 
 # --- memory -------------------------------------------------------------------------------
@@ -90,15 +88,15 @@ class FloorMeter:
 
 def metered_floor(data, threads):
     """Seconds the render's Embree calls take as bare run() calls, on `threads` cores."""
-    tiles = sys.modules["lumina"].engine.tiles
+    bands = sys.modules["lumina"].engine.tracer.bands
     data.settings.threads = threads
-    renderer = tiles.TileRenderer(data)
+    renderer = bands.BandRenderer(data)
     meter = FloorMeter(renderer.accel)
     renderer.accel.recorded = meter
     if renderer.accel.spheres is not None:
         renderer.accel.spheres.recorded = meter
     renderer.run()
-    return meter.seconds / tiles.thread_count(threads)
+    return meter.seconds / bands.thread_count(threads)
 
 
 # --- one scene, in a subprocess -----------------------------------------------------------
@@ -113,21 +111,21 @@ def chunk_bytes(data):
     tracemalloc sees numpy's buffers."""
     import tracemalloc
 
-    tiles = sys.modules["lumina"].engine.tiles
-    renderer = tiles.TileRenderer(data)
-    tile = max(renderer.tiles, key=lambda t: t.size[0] * t.size[1])
+    bands = sys.modules["lumina"].engine.tracer.bands
+    renderer = bands.BandRenderer(data)
+    band = max(renderer.bands, key=lambda b: b.size[0] * b.size[1])
     tracemalloc.start()
-    renderer.render_tile(tile)
+    renderer.render_band(band)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    return peak, tile.size[0] * tile.size[1]
+    return peak, band.size[0] * band.size[1]
 
 
 def run_scene(name, repeats, quick):
     """Everything the suite measures of one scene, as a dict (printed as JSON)."""
     spec = SCENES[name]
     addon = register_addon()
-    export, tiles = addon.engine.export, addon.engine.tiles
+    export, bands = addon.engine.export, addon.engine.tracer.bands
     scale = 0.25 if quick else 1.0
     width, height = int(spec["size"][0] * scale), int(spec["size"][1] * scale)
     export_s = None
@@ -160,7 +158,7 @@ def run_scene(name, repeats, quick):
             if first:
                 before = rss_mib()
                 measured = reset_peak_rss()
-            renderer = tiles.TileRenderer(data)
+            renderer = bands.BandRenderer(data)
             cpu = time.process_time()
             renderer.run()
             cpu = time.process_time() - cpu
@@ -191,14 +189,14 @@ def run_scene(name, repeats, quick):
 def stripped_comparison(data, repeats):
     """Lumina against the hand-stripped camera + shadow pipeline (scripts/bench_stripped.py),
     one thread, one centre ray per pixel, alternated five times so load hits both alike."""
-    from bench_stripped import render_stripped
+    from scripts.bench_stripped import render_stripped
 
-    tiles = sys.modules["lumina"].engine.tiles
+    bands = sys.modules["lumina"].engine.tracer.bands
     data.settings.threads = 1
     data.settings.antialiasing = "NONE"
     lumina_s, stripped_s = [], []
     for _ in range(5 if repeats > 1 else 1):
-        renderer = tiles.TileRenderer(data)
+        renderer = bands.BandRenderer(data)
         renderer.run()
         lumina_s.append(renderer.render_seconds)
         film, seconds, _ = render_stripped(data)
@@ -211,18 +209,18 @@ def stripped_comparison(data, repeats):
 # --- the scenes ---------------------------------------------------------------------------
 
 def _spheres_10k(width, height):
-    from bench_spheres import scene, small_spheres
+    from scripts.bench_spheres import scene, small_spheres
 
     return scene(*small_spheres(), width, height)
 
 
 def _deep_glass(width, height):
-    from bench_scenes import build_deep_glass
+    from scripts.bench_scenes import build_deep_glass
     return build_deep_glass(width, height)
 
 
 def _diffuse(width, height):
-    from bench_scenes import build_diffuse
+    from scripts.bench_scenes import build_diffuse
     return build_diffuse(width, height)
 
 
@@ -247,21 +245,21 @@ SCENES = {
 
 def scene_in_subprocess(name, repeats, quick):
     """run_scene(name) in a fresh Python: its peak RSS is this scene's alone."""
-    command = [sys.executable, str(Path(__file__).resolve()), "--worker", name,
+    command = ["-m", "scripts.bench", "--worker", name,
                "--repeats", str(repeats)] + (["--quick"] if quick else [])
     return json_of_subprocess(command, f"the benchmark of {name}")
 
 
 def cycles_in_subprocess(quick, threads):
-    command = [sys.executable, str(ROOT / "scripts" / "cycles_twin.py"), "--json",
+    command = ["-m", "scripts.cycles_twin", "--json",
                "--threads", str(threads)] + (["--quick"] if quick else [])
     return json_of_subprocess(command, "the Cycles twin")
 
 
 def json_of_subprocess(command, what):
-    """The last JSON line a benchmark subprocess prints; its output, and an error naming
-    `what`, if it fails."""
-    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    """The last JSON line a benchmark subprocess (this Python with `command`) prints; its
+    output, and an error naming `what`, if it fails."""
+    done = run_python(command, check=False)
     lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
     if done.returncode != 0 or not lines:
         sys.stderr.write(done.stdout[-3000:] + done.stderr[-3000:])
@@ -400,10 +398,10 @@ def depth_errors(name, scene):
     8-bit encode / decode error of every covered pixel, for both encodings, with the
     automatic range (the visible geometry's nearest and farthest depth)."""
     addon = sys.modules["lumina"]
-    export, tiles, depth = addon.engine.export, addon.engine.tiles, addon.engine.depth
+    export, bands, depth = addon.engine.export, addon.engine.tracer.bands, addon.engine.tracer.depth
     scene.lumina.output = "DEPTH"
     data = export.export_scene(bpy.context.evaluated_depsgraph_get())
-    renderer = tiles.render_scene(data)
+    renderer = bands.render_scene(data)
     # Camera rays only ('sphere proxy' counts the broad phase of those same camera rays
     # against analytic spheres, not rays of their own).
     assert set(renderer.accel.stats.rays) <= {"camera", "sphere proxy"}, renderer.accel.stats.rays
@@ -448,11 +446,10 @@ def render_depth_png(path, width=640, height=360):
     """The showcase's depth map through Blender (F12, write_still) with the defaults (LINEAR,
     automatic range, near white), Standard view and no dither; returns how many pixels of
     the saved PNG differ from the encoder's levels (0: the file holds them exactly)."""
-    import lumina.engine.render_engine as render_engine
-    from blender_support import read_image
+    from tests.support.blender import latest_render_stats, read_image
 
     addon = sys.modules["lumina"]
-    depth = addon.engine.depth
+    depth = addon.engine.tracer.depth
     scene = build_showcase(width, height)
     scene.lumina.output = "DEPTH"
     scene.view_settings.view_transform = "Standard"
@@ -465,20 +462,21 @@ def render_depth_png(path, width=640, height=360):
     path = Path(path).resolve()
     path.parent.mkdir(parents=True, exist_ok=True)
     captured = {}
-    original = render_engine.LuminaRenderEngine._trace
+    final_render = addon.engine.final_render
+    original = final_render.trace_into_result
 
-    def keep_film(self, depsgraph, renderer, report, encoder=None):
+    def keep_film(engine, depsgraph, renderer, report, encoder=None):
         captured["film"] = renderer.film
-        return original(self, depsgraph, renderer, report, encoder)
+        return original(engine, depsgraph, renderer, report, encoder)
 
-    render_engine.LuminaRenderEngine._trace = keep_film
+    final_render.trace_into_result = keep_film
     try:
         scene.render.filepath = str(path)
         scene.render.use_file_extension = False
         bpy.ops.render.render(write_still=True)
     finally:
-        render_engine.LuminaRenderEngine._trace = original
-    near, far = render_engine.LAST_RENDER_STATS["depth_range"]
+        final_render.trace_into_result = original
+    near, far = latest_render_stats()["depth_range"]
     expected = depth.encode_depth(captured["film"].depth, near, far).reshape(height, width)
     stored = np.rint(read_image(path)[::-1, :, 0] * 255).astype(np.int64)
     return int((stored != expected).sum()), (near, far), path

@@ -9,7 +9,7 @@ several edge thresholds, all at the same reduced resolution (the reference is ex
 Error: both images through a view transform, the sRGB OETF on linear values clipped to
 [0, 1] (what Blender's Standard view does to in-range values), in 8-bit units (0..255):
 RMSE over every pixel and channel, and the largest single error. Time: wall time of
-TileRenderer.run() with all cores, the best of several runs taken round robin
+BandRenderer.run() with all cores, the best of several runs taken round robin
 (repeats_of), and the least process CPU time (all threads) of the same runs. Prints
 markdown tables; with --figures DIR also writes the plot (time on x,
 RMSE on y, one curve per mode and scene) and side-by-side crops (NONE / ADAPTIVE /
@@ -24,16 +24,14 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import bpy
 import numpy as np
 
+from scripts.machine import machine_line
+from tests.support import scenes
+from tests.support.blender import register_addon
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(ROOT / "scripts"), str(ROOT / "tests")]
-
-import bpy  # noqa: E402
-
-import scenes  # noqa: E402
-from blender_support import register_addon  # noqa: E402
-from machine import machine_line  # noqa: E402
 
 REPEATS = 2
 THRESHOLDS = (0.02, 0.05, 0.15)
@@ -170,10 +168,10 @@ def srgb_levels(linear):
 
 def render(data, mode, n=1, threshold=DEFAULT):
     """Render `data` with the given anti-aliasing once: the image, the counts, the time."""
-    tiles = sys.modules["lumina"].engine.tiles
+    bands = sys.modules["lumina"].engine.tracer.bands
     settings = replace(data.settings, antialiasing=mode, samples=n,
                        adaptive_threshold=threshold)
-    renderer = tiles.TileRenderer(replace(data, settings=settings))
+    renderer = bands.BandRenderer(replace(data, settings=settings))
     cpu = time.process_time()
     renderer.run()
     cpu = time.process_time() - cpu
@@ -215,24 +213,24 @@ def repeats_of(mode, n, threshold):
 
 def first_pass_criteria(data, threshold):
     """Which criterion flags the refined pixels: the first pass of ADAPTIVE (centre rays),
-    then engine.sampling.edge_pixels with the other criteria switched off. Fractions of the
+    then engine.tracer.sampling.edge_pixels with the other criteria switched off. Fractions of the
     frame: all criteria, geometry only (object, material, depth, normal), colour contrast
     only, and contrast alone (flagged by contrast, by no geometric criterion)."""
     engine = sys.modules["lumina"].engine
     settings = replace(data.settings, antialiasing="ADAPTIVE", samples=2,
                        adaptive_threshold=threshold)
-    renderer = engine.tiles.TileRenderer(replace(data, settings=settings))
-    for tile in renderer.tiles:
-        renderer.render_tile(tile)
+    renderer = engine.tracer.bands.BandRenderer(replace(data, settings=settings))
+    for band in renderer.bands:
+        renderer.render_band(band)
     film = renderer.film
     args = (film.width, film.height, film.mean_rgb())
-    edges = engine.sampling.edge_pixels(*args, film.object_id, film.depth, film.normal,
+    edges = engine.tracer.sampling.edge_pixels(*args, film.object_id, film.depth, film.normal,
                                         threshold, material=film.material)
-    geometry = engine.sampling.edge_pixels(*args, film.object_id, film.depth, film.normal,
+    geometry = engine.tracer.sampling.edge_pixels(*args, film.object_id, film.depth, film.normal,
                                            2.0, material=film.material)
     flat = np.zeros_like(film.normal)
     flat[2] = 1.0
-    contrast = engine.sampling.edge_pixels(*args, np.zeros_like(film.object_id),
+    contrast = engine.tracer.sampling.edge_pixels(*args, np.zeros_like(film.object_id),
                                            np.ones_like(film.depth), flat, threshold)
     return {"all": edges.mean(), "geometry": geometry.mean(), "contrast": contrast.mean(),
             "contrast alone": (contrast & ~geometry).mean()}
@@ -479,7 +477,7 @@ def main():
     print("## Anti-aliasing: speed against error\n")
     print(f"Machine: {machine_line()}.")
     print(f"Error: sRGB OETF of clipped linear RGB, 8-bit units, against UNIFORM "
-          f"n={REFERENCE_N} at the same resolution; time: TileRenderer.run(), all cores, best "
+          f"n={REFERENCE_N} at the same resolution; time: BandRenderer.run(), all cores, best "
           f"of {REPEATS} rounds (5 for UNIFORM n=4 and ADAPTIVE n=4 t={DEFAULT:g}, 1 for n >= 8); "
           "CPU s: the least process CPU time (all threads) of the same runs.")
     infos, all_rows = [], []

@@ -1,13 +1,22 @@
 """Scenes of the benchmark suite (docs/benchmarks.md) beyond the showcase and Suzanne of
-scripts/scenes.py: a deep-glass scene and a diffuse-only one, built with bpy."""
+tests/support/scenes.py: a deep-glass scene and a diffuse-only one, built with bpy."""
 
 import math
 
 import bpy
 
-from scenes import (add_camera, add_light, add_showcase_lights_and_camera, analytic,
-                    diffuse_material, glass_material, mesh_object, reset_scene,
-                    set_world_color, smooth_sphere)
+from tests.support.scenes import (
+    add_camera,
+    add_light,
+    add_showcase_lights_and_camera,
+    analytic,
+    diffuse_material,
+    glass_material,
+    mesh_object,
+    reset_scene,
+    set_world_color,
+    smooth_sphere,
+)
 
 
 def _frame(width, height, world):

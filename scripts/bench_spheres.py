@@ -8,26 +8,22 @@ Pure tracer, no Blender: the scenes are SceneData built here. `--check` also tra
 sample of camera rays by brute force (every ray against every sphere, float64) and counts
 the pixels whose nearest sphere differs from the accelerator's.
 
-    .venv/bin/python scripts/bench_spheres.py [--quick] [--threads 1 0] [--check]
+    .venv/bin/python -m scripts.bench_spheres [--quick] [--threads 1 0] [--check]
 """
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
+from engine.tracer.accel import Accelerator
+from engine.tracer.bands import BandRenderer, thread_count
+from engine.tracer.camera import generate_camera_rays, region_pixel_centres, view_plane
+from engine.tracer.scene import LIGHT_POINT, Camera, Lights, Materials, SceneData, Settings, Spheres
+from scripts.machine import machine_line
+from tests.support.scenes_pure import look_at
 
-from engine.accel import Accelerator  # noqa: E402
-from engine.camera import (generate_camera_rays, tile_pixel_centres,  # noqa: E402
-                           view_plane)
-from engine.scene import (LIGHT_POINT, Camera, Lights, Materials, SceneData,  # noqa: E402
-                          Settings, Spheres)
-from engine.tiles import TileRenderer, thread_count  # noqa: E402
-from machine import machine_line  # noqa: E402
-from scenes_pure import look_at  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 REPEATS = 3
 GRID = 100  # 100 x 100 small spheres
@@ -86,7 +82,7 @@ def sphere_coverage(data, accel=None):
     """Fraction of the frame's camera rays whose nearest hit is a sphere."""
     accel = accel or Accelerator(data)
     cam = data.camera
-    px, py = tile_pixel_centres(0, 0, cam.width, cam.height)
+    px, py = region_pixel_centres(0, 0, cam.width, cam.height)
     origins, directions, t_max, _ = generate_camera_rays(cam, px, py)
     return float((accel.intersect(origins, directions, t_max).sphere >= 0).mean())
 
@@ -105,10 +101,10 @@ def matching_big_radius(target, width=320, height=180):
 
 
 def best_render(data):
-    """Best of REPEATS renders (build included in each): the fastest TileRenderer."""
+    """Best of REPEATS renders (build included in each): the fastest BandRenderer."""
     runs = []
     for _ in range(REPEATS):
-        renderer = TileRenderer(data)
+        renderer = BandRenderer(data)
         renderer.run()
         runs.append(renderer)
     return min(runs, key=lambda r: r.render_seconds), min(r.build_seconds for r in runs)

@@ -8,22 +8,22 @@ error bound and ray offset, smooth normals, the shadow-terminator lift), so what
 spends beyond it is the cost of stages the scene does not need (issue 9's target: at most
 1.1x). scripts/bench.py runs it beside Lumina and checks that the images agree."""
 
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from engine.accel import Accelerator  # noqa: E402
-from engine.camera import generate_camera_rays, tile_pixel_centres  # noqa: E402
-from engine.film import Film  # noqa: E402
-from engine.interaction import (gamma, offset_ray_origin, shading_normals,  # noqa: E402
-                                terminator_safe_point)
-from engine.scene import LIGHT_POINT, LIGHT_SUN  # noqa: E402
-from engine.tiles import split_into_bands  # noqa: E402
-from engine.vec import dot  # noqa: E402
+from engine.tracer.accel import Accelerator
+from engine.tracer.bands import split_into_bands
+from engine.tracer.camera import generate_camera_rays, region_pixel_centres
+from engine.tracer.film import Film
+from engine.tracer.interaction import (
+    gamma,
+    offset_ray_origin,
+    shading_normals,
+    terminator_safe_point,
+)
+from engine.tracer.scene import LIGHT_POINT, LIGHT_SUN
+from engine.tracer.vec import dot
 
 # pbrt-v4's ShadowEpsilon, as Lumina's shadow rays use it.
 SHADOW_EPSILON = 1e-4
@@ -102,7 +102,7 @@ def render_stripped(scene, accel=None):
     ambient = np.asarray(scene.materials.ambient, np.float32)
     start = time.perf_counter()
     for band in split_into_bands(scene.camera.region, scene.settings.chunk_rays):
-        px, py = tile_pixel_centres(band.x0, band.y0, band.x1, band.y1)
+        px, py = region_pixel_centres(band.x0, band.y0, band.x1, band.y1)
         rgb, depth = shade_band(scene, accel, albedo, ambient, px, py)
         pixels = film.band(band.y0, band.y1)
         film.rgb_sum[:, pixels] = np.maximum(rgb, np.float32(0.0))

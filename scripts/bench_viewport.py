@@ -1,6 +1,6 @@
 """The viewport's latencies (issue 8; docs/viewport.md).
 
-On the showcase (scripts/scenes.py) at a viewport size (default 1280 x 720), exported
+On the showcase (tests/support/scenes.py) at a viewport size (default 1280 x 720), exported
 through the depsgraph as the viewport's first view_update would:
 
 1. progressive passes: seconds from restart() to the coarse (1/8), full-resolution and
@@ -19,22 +19,20 @@ import argparse
 import dataclasses
 import random
 import statistics
-import sys
 import time
 from pathlib import Path
 
+import bpy
+
+from scripts.machine import machine_line
+from tests.support import scenes
+from tests.support.blender import register_addon
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(ROOT / "scripts"), str(ROOT / "tests")]
-
-import bpy  # noqa: E402
-
-import scenes  # noqa: E402
-from blender_support import register_addon  # noqa: E402
-from machine import machine_line  # noqa: E402
 
 
 def passes_table(engine, scene, other_camera, chunks, repeats):
-    viewport = engine.viewport
+    viewport = engine.tracer.progressive
     rows = []
     for chunk in chunks:
         best = {}
@@ -65,7 +63,7 @@ def passes_table(engine, scene, other_camera, chunks, repeats):
 
 
 def cancel_table(engine, scene, other_camera, chunks, restarts, seed=1):
-    viewport = engine.viewport
+    viewport = engine.tracer.progressive
     views = [scene, viewport.with_camera(scene, other_camera)]
     print(f"\n### Cancellation: {restarts} restarts at random moments\n")
     print("| work item (rays) | cancel latency median (s) | max (s) | "
@@ -102,7 +100,7 @@ class Updates:
     """ExportCache.sync in a depsgraph_update_post handler, timed."""
 
     def __init__(self, engine, camera):
-        self.cache = engine.viewport_export.ExportCache()
+        self.cache = engine.export.ExportCache()
         self.camera = camera
         self.depsgraph = bpy.context.evaluated_depsgraph_get()
         self.cache.sync(self.depsgraph, camera)
@@ -184,7 +182,8 @@ def main():
                         help="rings of the dense sphere added for the re-export table")
     parser.add_argument("--only-export", action="store_true")
     args = parser.parse_args()
-    engine = register_addon().engine  # engine.viewport and engine.export, as Blender has them
+    # engine.tracer.progressive and engine.export, as Blender has them
+    engine = register_addon().engine
     scenes.build_showcase(*args.size)
     scene = engine.export.export_scene(bpy.context.evaluated_depsgraph_get())
     camera = scene.camera

@@ -10,7 +10,7 @@
    and validates every zip it built.
 
 Run it with the venv's Python (it needs bpy's files, not `import bpy`):
-    .venv/bin/python scripts/build_extension.py [--output-dir dist]
+    .venv/bin/python -m scripts.build_extension [--output-dir dist]
 """
 
 import argparse

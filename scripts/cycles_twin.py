@@ -1,6 +1,6 @@
 """The showcase and its Cycles twin, rendered in one process (issue 9's comparison).
 
-The twin is the same Blender scene (scripts/scenes.py build_showcase: the same geometry,
+The twin is the same Blender scene (tests/support/scenes.py build_showcase: the same geometry,
 lights, camera, resolution and Principled materials, the glass and metal included) with the
 render engine switched to Cycles on the CPU with the same fixed thread count. Lumina's
 analytic spheres are UV-sphere meshes (48 x 24, smooth) to Cycles. Cycles keeps its default
@@ -12,23 +12,21 @@ render, the result written back): Lumina with its user default (ADAPTIVE, n = 4)
 16 samples and at 1 sample, then Lumina again (the best of its two is kept), so machine
 load hits both engines alike.
 
-    .venv/bin/python scripts/cycles_twin.py [--threads 2] [--quick] [--json]
+    .venv/bin/python -m scripts.cycles_twin [--threads 2] [--quick] [--json]
 """
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
+import bpy
+
+from scripts.machine import machine_line
+from tests.support.blender import latest_render_stats, register_addon
+from tests.support.scenes import build_showcase
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(ROOT / "scripts"), str(ROOT / "tests")]
-
-import bpy  # noqa: E402
-
-from blender_support import register_addon  # noqa: E402
-from machine import machine_line  # noqa: E402
-from scenes import build_showcase  # noqa: E402
 
 
 def build_twin(width, height, threads):
@@ -57,10 +55,9 @@ def timed_render(scene, engine, samples=None):
 
 def compare(width=1280, height=720, threads=2):
     register_addon()
-    stats_module = sys.modules["lumina"].engine.render_engine
     scene = build_twin(width, height, threads)
     lumina = [timed_render(scene, "LUMINA")]
-    lumina_stats = dict(stats_module.LAST_RENDER_STATS)
+    lumina_stats = dict(latest_render_stats())
     cycles_16 = timed_render(scene, "CYCLES", 16)
     cycles_1 = timed_render(scene, "CYCLES", 1)
     lumina.append(timed_render(scene, "LUMINA"))

@@ -1,17 +1,15 @@
 """`make demo`: build the showcase scene in code and render it with Lumina through Blender."""
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
+import bpy
+
+from tests.support.blender import latest_render_stats, register_addon
+from tests.support.scenes import build_showcase
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(ROOT / "scripts"), str(ROOT / "tests")]
-
-import bpy  # noqa: E402
-
-from blender_support import register_addon  # noqa: E402
-from scenes import build_showcase  # noqa: E402
 
 
 def main():
@@ -20,7 +18,7 @@ def main():
     parser.add_argument("--width", type=int, default=1280)
     parser.add_argument("--height", type=int, default=720)
     args = parser.parse_args()
-    addon = register_addon()
+    register_addon()
     scene = build_showcase(args.width, args.height)
     output = Path(args.output).resolve()
     output.parent.mkdir(parents=True, exist_ok=True)
@@ -29,7 +27,7 @@ def main():
     start = time.perf_counter()
     bpy.ops.render.render(write_still=True)
     wall = time.perf_counter() - start
-    stats = addon.engine.render_engine.LAST_RENDER_STATS
+    stats = latest_render_stats()
     rays = sum(stats["rays"].values())
     by_kind = ", ".join(f"{k} {v:,}" for k, v in stats["rays"].items())
     print(f"Lumina showcase {args.width}x{args.height} -> {output}")

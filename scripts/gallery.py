@@ -10,24 +10,29 @@ time, a reference with many samples) say so.
 
 import argparse
 import math
-import sys
 import tempfile
 import time
 from pathlib import Path
 
+import bpy
 import numpy as np
+from bpy_extras.object_utils import world_to_camera_view
+
+from tests.support import scenes
+from tests.support.blender import latest_render_stats, read_image, register_addon
+from tests.support.scenes import (
+    add_camera,
+    add_light,
+    analytic,
+    diffuse_material,
+    glass_material,
+    mesh_object,
+    metal_material,
+    set_world_color,
+    smooth_sphere,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(ROOT / "scripts"), str(ROOT / "tests"), str(ROOT)]
-
-import bpy  # noqa: E402
-from bpy_extras.object_utils import world_to_camera_view  # noqa: E402
-
-import scenes  # noqa: E402
-from blender_support import read_image, register_addon  # noqa: E402
-from scenes import (add_camera, add_light, analytic, diffuse_material,  # noqa: E402
-                    glass_material, mesh_object, metal_material, set_world_color,
-                    smooth_sphere)
 
 WIDTH, HEIGHT = 400, 300
 GALLERY = ROOT / "docs" / "gallery"
@@ -43,7 +48,7 @@ class Renderer:
         self.count = 0
 
     def stats(self):
-        return dict(self.addon.engine.render_engine.LAST_RENDER_STATS)
+        return dict(latest_render_stats())
 
     def linear(self, scene, name):
         """(linear RGBA (H, W, 4) top to bottom, stats) of one render of `scene`."""
@@ -267,7 +272,7 @@ def mirror(renderer):
 
 
 def refraction(renderer):
-    from engine.optics import fresnel_dielectric, fresnel_schlick
+    from engine.tracer.optics import fresnel_dielectric, fresnel_schlick
 
     scene = stage(world=(0.3, 0.35, 0.45))
     checker("Floor", 14.0, 14, [(0.85, 0.85, 0.85), (0.2, 0.2, 0.25)])
@@ -299,7 +304,7 @@ def refraction(renderer):
 def critical_angle():
     """The incidence angle (degrees) at which Lumina's refract() starts total internal
     reflection from glass (IOR 1.5) into air, by bisection."""
-    from engine.optics import refract
+    from engine.tracer.optics import refract
 
     low, high = 30.0, 60.0
     normal = np.array([[0.0], [0.0], [1.0]])

@@ -1,15 +1,34 @@
-"""Lumina's user interface: property groups and panels."""
+"""Lumina's user interface: property groups, panels by the editor tab they appear in, the
+operators, and the built-in panels Lumina shares with other engines."""
 
-from . import object_panels, panels, properties
+import bpy
+
+from . import (
+    builtin_panels,
+    light_panels,
+    material_panels,
+    object_panels,
+    operators,
+    properties,
+    render_panels,
+)
+
+# Registration order: a parent panel before its children, render panels in the order they
+# are shown.
+CLASS_MODULES = (operators, render_panels, light_panels, object_panels, material_panels)
 
 
 def register():
     properties.register()
-    panels.register()
-    object_panels.register()
+    for module in CLASS_MODULES:
+        for cls in module.CLASSES:
+            bpy.utils.register_class(cls)
+    builtin_panels.register()
 
 
 def unregister():
-    object_panels.unregister()
-    panels.unregister()
+    builtin_panels.unregister()
+    for module in reversed(CLASS_MODULES):
+        for cls in reversed(module.CLASSES):
+            bpy.utils.unregister_class(cls)
     properties.unregister()

@@ -4,8 +4,14 @@ The field names are Lumina's public Python API; keep them stable.
 """
 
 import bpy
-from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
-                       IntProperty, PointerProperty)
+from bpy.props import (
+    BoolProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    PointerProperty,
+)
 
 
 class LuminaSceneSettings(bpy.types.PropertyGroup):

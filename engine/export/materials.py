@@ -1,0 +1,219 @@
+"""Blender materials to Blinn-Phong parameters (the mapping is documented in docs/materials.md).
+
+Reads a material's node tree without importing bpy: only node and socket attributes are used,
+so this module stays importable by the pure tracer tests.
+"""
+
+import math
+import warnings
+
+# Blender's surface for faces without a material: a grey diffuse of albedo 0.8.
+DEFAULT_MATERIAL = {"name": "(no material)", "diffuse": (0.8, 0.8, 0.8),
+                    "specular": (0.0, 0.0, 0.0), "shininess": 1.0, "ambient": 1.0,
+                    "emission": (0.0, 0.0, 0.0), "mirror": (0.0, 0.0, 0.0),
+                    "transmission": False, "ior": 1.5,
+                    "absorption_color": (1.0, 1.0, 1.0), "absorption_distance": 1.0}
+
+# A Principled BSDF is a dielectric for Lumina above this Transmission Weight.
+TRANSMISSION_THRESHOLD = 0.5
+
+
+def roughness_to_shininess(roughness):
+    """Blinn-Phong exponent with the same highlight width as a microfacet lobe of roughness r:
+    alpha = r^2 (Disney / Principled), s = 2 / alpha^2 - 2 (Walter et al. 2007, "Microfacet
+    Models for Refraction through Rough Surfaces", eq. 30's Beckmann-Phong relation)."""
+    alpha = max(roughness * roughness, 1e-2)
+    return float(min(max(2.0 / (alpha * alpha) - 2.0, 1.0), 1e4))
+
+
+def dielectric_f0(ior):
+    """Normal-incidence Fresnel reflectance ((n - 1) / (n + 1))^2; 0 for an IOR that is not
+    above 0 (reported by `checked`, not divided by)."""
+    if not ior > 0.0:
+        return 0.0
+    return ((ior - 1.0) / (ior + 1.0)) ** 2
+
+
+def uses_nodes(datablock):
+    """use_nodes, which Blender 5.0 deprecates (always on there) and 4.x still honours."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return bool(getattr(datablock, "use_nodes", True))
+
+
+def socket_value(node, name, default):
+    """A node input's unlinked value; linked inputs (textures) fall back to that value too."""
+    socket = node.inputs.get(name) if node is not None else None
+    if socket is None or not hasattr(socket, "default_value"):
+        return default
+    value = socket.default_value
+    try:
+        return tuple(value)
+    except TypeError:
+        return float(value)
+
+
+def rgb(value):
+    return tuple(float(c) for c in tuple(value)[:3])
+
+
+def output_shader(node_tree, socket="Surface"):
+    """The node linked to the active material output's `socket` input, or None."""
+    if node_tree is None:
+        return None
+    outputs = [n for n in node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]
+    active = [n for n in outputs if getattr(n, "is_active_output", False)] or outputs
+    if not active:
+        return None
+    surface = active[0].inputs.get(socket)
+    if surface is None or not surface.is_linked:
+        return None
+    return surface.links[0].from_node
+
+
+def surface_shader(node_tree):
+    return output_shader(node_tree, "Surface")
+
+
+def principled_parameters(node):
+    base = rgb(socket_value(node, "Base Color", (0.8, 0.8, 0.8, 1.0)))
+    metallic = float(socket_value(node, "Metallic", 0.0))
+    roughness = float(socket_value(node, "Roughness", 0.5))
+    ior = float(socket_value(node, "IOR", 1.5))
+    level = float(socket_value(node, "Specular IOR Level", 0.5))
+    tint = rgb(socket_value(node, "Specular Tint", (1.0, 1.0, 1.0, 1.0)))
+    transmission = float(socket_value(node, "Transmission Weight", 0.0))
+    emission = rgb(socket_value(node, "Emission Color", (0.0, 0.0, 0.0, 1.0)))
+    strength = float(socket_value(node, "Emission Strength", 0.0))
+    # Principled v2: F0 = ((ior-1)/(ior+1))^2 * 2 * specular_ior_level * tint for dielectrics,
+    # the base colour for metals (Blender manual, Principled BSDF).
+    f0 = dielectric_f0(ior) * 2.0 * level
+    specular = tuple((1 - metallic) * f0 * t + metallic * b for t, b in zip(tint, base))
+    glass = transmission > TRANSMISSION_THRESHOLD
+    diffuse_weight = 0.0 if glass else (1.0 - metallic) * (1.0 - transmission)
+    return {"diffuse": tuple(diffuse_weight * b for b in base), "specular": specular,
+            "shininess": roughness_to_shininess(roughness),
+            "emission": tuple(strength * e for e in emission),
+            # Metals mirror their base colour (km = base x metallic); glass mirrors by Fresnel.
+            "mirror": (0.0,) * 3 if glass else tuple(metallic * b for b in base),
+            "transmission": glass, "ior": ior}
+
+
+def glass_parameters(node):
+    """Cycles' Glass BSDF: a dielectric of its IOR; its colour tints nothing in Lumina."""
+    return {"diffuse": (0.0, 0.0, 0.0), "specular": (0.0, 0.0, 0.0),
+            "transmission": True, "ior": float(socket_value(node, "IOR", 1.5))}
+
+
+def volume_absorption(node_tree):
+    """A Volume Absorption node on the Volume output, as Cycles reads it: absorption
+    coefficient sigma = density x (1 - colour) per unit length (svm_node_closure_volume), so
+    the light left after one unit is exp(-sigma): absorption_color at distance 1."""
+    node = output_shader(node_tree, "Volume")
+    if node is None or node.bl_idname != "ShaderNodeVolumeAbsorption":
+        return {}
+    colour = rgb(socket_value(node, "Color", (0.8, 0.8, 0.8, 1.0)))
+    density = float(socket_value(node, "Density", 1.0))
+    sigma = [max(density * (1.0 - c), 0.0) for c in colour]
+    return {"absorption_color": tuple(math.exp(-x) for x in sigma),
+            "absorption_distance": 1.0}
+
+
+# material.lumina fields used when its source is 'CUSTOM', and their SceneData names.
+CUSTOM_FIELDS = {"diffuse_color": "diffuse", "specular_color": "specular",
+                 "shininess": "shininess", "ambient": "ambient", "mirror_color": "mirror",
+                 "transmission": "transmission", "ior": "ior",
+                 "absorption_color": "absorption_color",
+                 "absorption_distance": "absorption_distance"}
+
+
+def custom_parameters(settings):
+    """Parameters from material.lumina (source 'CUSTOM')."""
+    params = {}
+    for prop, key in CUSTOM_FIELDS.items():
+        value = getattr(settings, prop)
+        params[key] = rgb(value) if hasattr(value, "__len__") else value
+    params["transmission"] = bool(params["transmission"])
+    if params["transmission"]:
+        # Glass has no diffuse term in Lumina's model (as with Principled transmission):
+        # ticking Glass makes the material glass, whatever Diffuse was left at.
+        params["diffuse"] = (0.0, 0.0, 0.0)
+    return params
+
+
+def material_parameters(material):
+    """Lumina's parameters of a Blender material (a bpy Material, or None): from
+    material.lumina when its source is 'CUSTOM', else from the node tree."""
+    if material is None:
+        return dict(DEFAULT_MATERIAL)
+    settings = getattr(material, "lumina", None)
+    if settings is not None and settings.source == "CUSTOM":
+        return checked(dict(DEFAULT_MATERIAL, name=material.name,
+                            **custom_parameters(settings)), material)
+    return checked(node_parameters(material), material)
+
+
+def node_parameters(material):
+    """Parameters derived from the material's nodes (docs/materials.md has the mapping)."""
+    params = dict(DEFAULT_MATERIAL, name=material.name)
+    tree = getattr(material, "node_tree", None)
+    shader = surface_shader(tree) if uses_nodes(material) else None
+    kind = shader.bl_idname if shader is not None else None
+    if kind == "ShaderNodeBsdfPrincipled":
+        params.update(principled_parameters(shader))
+    elif kind == "ShaderNodeBsdfGlass":
+        params.update(glass_parameters(shader))
+    elif kind == "ShaderNodeBsdfDiffuse":
+        params["diffuse"] = rgb(socket_value(shader, "Color", (0.8, 0.8, 0.8, 1.0)))
+    elif kind == "ShaderNodeEmission":
+        colour = rgb(socket_value(shader, "Color", (1.0, 1.0, 1.0, 1.0)))
+        strength = float(socket_value(shader, "Strength", 1.0))
+        params.update(diffuse=(0.0, 0.0, 0.0), emission=tuple(strength * c for c in colour))
+    else:
+        # No node tree, or a shader Lumina does not model: the viewport display colour.
+        params["diffuse"] = rgb(material.diffuse_color)
+        params["specular"] = (material.specular_intensity * 0.08,) * 3
+        params["shininess"] = roughness_to_shininess(material.roughness)
+    if params["transmission"] and shader is not None:
+        params.update(volume_absorption(tree))
+    return params
+
+
+def checked(params, material):
+    """Raise ValueError with what to fix for values the tracer cannot use."""
+    colours = params["diffuse"] + params["specular"] + params["mirror"]
+    if not all(math.isfinite(c) for c in colours):
+        raise ValueError(f"material '{material.name}' has a non-finite colour and renders "
+                         "grey; set its colours to finite numbers")
+    if params["transmission"] and not params["ior"] > 0.0:
+        raise ValueError(f"material '{material.name}' has IOR {params['ior']:g} and renders "
+                         "grey; set its IOR above 0 (glass is 1.5)")
+    return params
+
+
+def read_material(material, report):
+    """A material's parameters, or the default material's with a warning when they cannot
+    be read."""
+    try:
+        return material_parameters(material)
+    except ValueError as error:
+        report.warn(str(error))
+        return dict(DEFAULT_MATERIAL, name=material.name)
+
+
+def hidden_from_camera_by_shader(obj):
+    """True for an object all of whose materials drive their BSDF's Alpha from a Light
+    Path node: the trick that hides Blender's preview floor from camera rays in Cycles
+    and EEVEE. Lumina has no alpha, so previews leave such objects out."""
+    materials = [slot.material for slot in getattr(obj, "material_slots", [])]
+    return bool(materials) and all(alpha_from_light_path(m) for m in materials)
+
+
+def alpha_from_light_path(material):
+    tree = getattr(material, "node_tree", None) if material is not None else None
+    if tree is None:
+        return False
+    has_light_path = any(n.bl_idname == "ShaderNodeLightPath" for n in tree.nodes)
+    return has_light_path and any(
+        n.bl_idname == "ShaderNodeBsdfPrincipled" and n.inputs.get("Alpha") is not None
+        and n.inputs["Alpha"].is_linked for n in tree.nodes)

@@ -1,0 +1,91 @@
+"""Blender depsgraph -> SceneData: the walk over the evaluated object instances, handing each
+to the exporter of its datablock (meshes, spheres, lights), and the SceneData they make.
+
+The export modules read Blender data only through the objects they are handed (the depsgraph
+and its datablocks), so none of them imports bpy.
+"""
+
+import time
+
+import numpy as np
+
+from ..tracer.scene import Lights, Materials, SceneData
+from .camera import export_camera
+from .lights import export_light
+from .meshes import MeshCollector, is_analytic_sphere, ray_visibility
+from .report import ExportReport
+from .settings import export_settings
+from .world import export_world
+
+
+def export_scene(depsgraph, report=None, skip=None):
+    """Read the evaluated depsgraph into a SceneData (without the objects `skip(obj)`
+    names, when given)."""
+    report = report or ExportReport()
+    start = time.perf_counter()
+    scene = depsgraph.scene
+    camera = export_camera(scene, depsgraph)
+    geometry = MeshCollector(report)
+    light_rows = gather_instances(depsgraph, geometry, report, skip=skip)
+    data = scene_data(scene, camera, geometry.arrays(), geometry.spheres(),
+                      geometry.object_names, geometry.material_rows, light_rows, report,
+                      visibility=geometry.visibility(), view_layer=depsgraph.view_layer)
+    report.seconds = time.perf_counter() - start
+    return data
+
+
+def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=None):
+    """Hand every visible mesh-like instance and sphere to `geometry` (a MeshCollector);
+    return the light rows. The viewport shows what its own visibility shows, as Cycles does,
+    so it passes honour_hide_render=False."""
+    light_rows = []
+    for instance in depsgraph.object_instances:
+        obj = instance.object
+        # Instances render even where their source object is hidden (a geometry-nodes or
+        # collection source is usually hidden), as in Cycles: what hides them is their
+        # instancer's hide_render.
+        owner = instance.parent if instance.is_instance and instance.parent else obj
+        hidden = honour_hide_render and owner.original.hide_render
+        if hidden or not instance.show_self or (skip is not None and skip(obj)):
+            continue
+        matrix = np.array(instance.matrix_world, dtype=np.float64)
+        if is_analytic_sphere(obj):
+            geometry.add_sphere(obj, matrix, ray_visibility(instance))
+        elif obj.type == "MESH":
+            # Curves, surfaces, text and metaballs arrive twice: as their own object (curve
+            # data) and as a MESH instance of their evaluated geometry, the one rendered
+            # (Cycles too renders only Mesh data: blender/object.cpp, object_is_geometry).
+            geometry.add(obj, matrix, instance.is_instance, ray_visibility(instance))
+        elif obj.type == "LIGHT":
+            row = export_light(obj.data, matrix, report)
+            if row is not None:
+                light_rows.append(row)
+    return light_rows
+
+
+def scene_data(scene, camera, arrays, spheres, object_names, material_rows, light_rows,
+               report, world=None, visibility=None, view_layer=None):
+    """The SceneData of gathered geometry (MeshCollector.arrays()), materials and lights;
+    visibility: MeshCollector.visibility(); view_layer: the passes it asks for."""
+    vertices, faces, face_material, corner_normals, face_object = arrays
+    data = SceneData(
+        vertices=vertices, faces=faces, face_material=face_material,
+        materials=Materials.from_list(material_rows),
+        lights=Lights.from_list(light_rows), camera=camera,
+        world_color=export_world(scene.world, report) if world is None else world,
+        corner_normals=corner_normals, face_object=face_object,
+        object_names=list(object_names), settings=export_settings(scene, view_layer),
+        spheres=spheres, object_visibility=visibility)
+    warn_if_nothing_to_see(data, report)
+    return data
+
+
+def warn_if_nothing_to_see(data, report):
+    """Scenes that render only the world, or only black, say so."""
+    if not len(data.faces) and not len(data.spheres):
+        report.warn("the scene has no geometry Lumina renders: only the world is visible; "
+                    "add a mesh, or turn on Object Properties > Visibility > Renders")
+    elif (not len(data.lights) and not data.world_color.any()
+          and not data.materials.emission.any()):
+        report.warn("the scene has no lights, no emission and a black world: the image is "
+                    "black; add a light or give the world a colour")

@@ -1,0 +1,148 @@
+"""F12 and background renders: export, trace band by band, write the RenderResult.
+
+Bands finish in order of completion and are written with begin_result / end_result, so the
+image fills in; test_break is polled between bands, so Esc stops within the time of the
+bands in flight and keeps what is finished.
+
+Passes: Combined always; Blender's Depth and Normal passes when the view layer's Z and
+Normal passes are on; Lumina Samples when view_layer.lumina.use_pass_samples is. With
+scene.lumina.output == 'DEPTH' the Combined pass is the 8-bit depth map (tracer/depth.py,
+docs/depth.md).
+"""
+
+import numpy as np
+
+from .colour_management import output_colour_management
+from .export import ExportReport, export_scene
+from .tracer import depth as depth_map
+from .tracer.bands import BandRenderer
+
+SAMPLES_PASS = "Lumina Samples"
+
+
+def render_final(engine, depsgraph):
+    """Render the depsgraph's frame into `engine`'s RenderResult; the render's statistics
+    (trace_into_result), or None when nothing was traced (the problem is reported)."""
+    report = ExportReport()
+    engine.update_stats("", "Lumina | Exporting scene")
+    try:
+        data = export_scene(depsgraph, report)
+    except (ValueError, RuntimeError) as error:
+        engine.report({"ERROR"}, f"Lumina: {error}")
+        return None
+    for warning in report.warnings:
+        engine.report({"WARNING"}, f"Lumina: {warning}")
+    encoder = None
+    if data.settings.output == "DEPTH":
+        transfer, problems = output_colour_management(depsgraph.scene)
+        for _, problem in problems:
+            engine.report({"WARNING"}, f"Lumina: the depth map will not hold exact 8-bit "
+                                       f"levels: {problem}")
+        try:
+            encoder = depth_map.DepthMapEncoder(data.settings, transfer)
+        except ValueError as error:
+            engine.report({"ERROR"}, f"Lumina: {error}")
+            return None
+    engine.update_stats("", "Lumina | Building BVH")
+    try:
+        renderer = BandRenderer(data)
+    except (RuntimeError, MemoryError) as error:
+        engine.report({"ERROR"}, f"Lumina: {error}")
+        return None
+    return trace_into_result(engine, depsgraph, renderer, report, encoder)
+
+
+def trace_into_result(engine, depsgraph, renderer, report, encoder=None):
+    """Run `renderer`, writing each finished band into the engine's RenderResult and the
+    progress bar; return the render's statistics (render_stats)."""
+    film = renderer.film
+    layer = depsgraph.view_layer.name
+    ox, oy = film.region[:2]
+
+    def write(band):
+        pixels = film.band(band.y0, band.y1)
+        w, h = band.size
+        result = engine.begin_result(band.x0 - ox, band.y0 - oy, w, h, layer=layer)
+        passes = result.layers[0].passes
+        # One foreach_set for every pass: assigning each pass's `rect` went through
+        # Python sequences under the GIL (25-31 ms a band, 1.15 s of a 7 s showcase).
+        passes.foreach_set("rect", result_pixels(film, pixels, encoder, passes))
+        engine.end_result(result)
+
+    def write_band(band):
+        if encoder is not None:
+            encoder.observe(film.depth[film.band(band.y0, band.y1)])
+        write(band)
+        engine.update_progress(renderer.progress)
+        rays = renderer.accel.stats.total
+        engine.update_stats("", f"Lumina | Band {renderer.finished_bands}/"
+                                f"{len(renderer.bands)} | {rays / 1e6:.2f} M rays")
+
+    renderer.run(on_band=write_band, should_stop=engine.test_break)
+    if not renderer.done:
+        # Stopped before any band finished: hand Blender an (empty) frame anyway; a
+        # render result without pixels crashes its still writer.
+        engine.end_result(engine.begin_result(0, 0, film.width, film.height, layer=layer))
+    if encoder is not None and encoder.auto:
+        # The automatic range is the whole frame's, known only now: bands shown so far
+        # used the range of the bands before them; write every finished band again.
+        engine.update_stats("", "Lumina | Encoding the depth map")
+        for band in renderer.done:
+            write(band)
+    stats = render_stats(renderer, report, encoder)
+    seconds = report.seconds + renderer.build_seconds + renderer.render_seconds
+    state = "Cancelled" if renderer.cancelled else "Done"
+    engine.update_stats("", f"Lumina | {state} | {renderer.accel.stats.total / 1e6:.2f} M rays"
+                            f" in {seconds:.2f} s | stages: {stats['stages']}")
+    return stats
+
+
+def render_stats(renderer, report, encoder=None):
+    """What a finished (or cancelled) render measured: export, BVH build and tracing time,
+    rays per kind, the anti-aliasing mode and refined pixels, the stages that ran, and the
+    depth map's range."""
+    stats = {"export_seconds": report.seconds,
+             "build_seconds": renderer.build_seconds,
+             "render_seconds": renderer.render_seconds,
+             "rays": dict(renderer.accel.stats.rays),
+             "cancelled": renderer.cancelled,
+             "antialiasing": renderer.mode,
+             "refined_pixels": renderer.refined_pixels,
+             "output": renderer.scene.settings.output}
+    if encoder is not None:
+        stats["depth_range"] = encoder.range
+        stats["depth_transfer"] = encoder.transfer
+    stats["stages"] = ", ".join(stages_that_ran(renderer.accel.stats.rays,
+                                                renderer.refined_pixels,
+                                                depth_map=encoder is not None))
+    return stats
+
+
+def result_pixels(film, pixels, encoder, passes):
+    """Every pass of a band, in the order of `passes`, as one flat float32 buffer (what
+    RenderPasses.foreach_set("rect") takes); a pass the film does not hold is zero."""
+    n = len(film.count[pixels])
+    writers = {"Combined": lambda: (film.rgba(pixels) if encoder is None else
+                                    encoder.rgba(film.depth[pixels], film.alpha(pixels))),
+               "Depth": lambda: film.depth_pass(pixels),
+               SAMPLES_PASS: lambda: film.samples_pass(pixels)}
+    if film.normal_sum is not None:
+        writers["Normal"] = lambda: film.normal_pass(pixels)
+    buffers = [writers[p.name]() if p.name in writers else np.zeros((n, p.channels), np.float32)
+               for p in passes]
+    return np.concatenate([np.asarray(b, np.float32).reshape(-1) for b in buffers])
+
+
+# Ray kinds of Accelerator.stats and the stage that traced them, in pipeline order.
+RAY_STAGES = (("shadow", "shadows"), ("reflection", "reflection"),
+              ("refraction", "refraction"), ("sphere proxy", "analytic spheres"))
+
+
+def stages_that_ran(rays, refined_pixels, depth_map=False):
+    """The stages a render ran, read from its ray statistics (a stage that traced no ray
+    did not run): what the stats line lists."""
+    stages = ["camera"] + (["depth map"] if depth_map else ["shading"])
+    stages += [stage for kind, stage in RAY_STAGES if rays.get(kind, 0) > 0]
+    if refined_pixels:
+        stages.append("adaptive refinement")
+    return stages

@@ -1,0 +1,281 @@
+"""Ray queries against the scene's triangles through one Embree BVH (embreex).
+
+Facts about embreex that shape this module:
+- rays are float32 and tnear is fixed at 0; Embree accepts a hit at t = tnear, so the caller's
+  origin offset is all that keeps a ray off the surface it starts on;
+- `run()` overwrites the `dists` array it is given (it becomes tfar), so we pass a copy;
+- the BVH is built lazily on the first `run()`: we build it in the constructor so that two
+  threads never race to commit it;
+- `run()` releases the GIL, so two threads tracing two chunks use two cores.
+"""
+
+import threading
+import time
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import numpy as np
+
+from .scene import VISIBLE_CAMERA, VISIBLE_SHADOW, Spheres
+from .spheres import SphereSet
+from .vec import aos, cross, normalize
+
+try:
+    from embreex.mesh_construction import TriangleMesh
+    from embreex.rtcore_scene import EmbreeScene
+except ImportError as error:  # pragma: no cover - reported to the user by the engine
+    EmbreeScene = None
+    _EMBREE_IMPORT_ERROR = error
+else:
+    _EMBREE_IMPORT_ERROR = None
+
+# The longest ray we hand Embree; float32 max would overflow Embree's t * dir.
+T_INFINITY = np.float32(1e30)
+
+
+@dataclass
+class Hits:
+    """The nearest hit of each ray: a triangle (prim >= 0), a sphere (sphere >= 0), or
+    neither."""
+
+    t: np.ndarray  # (N,) ray parameter (directions are unit, so a distance)
+    prim: np.ndarray  # (N,) int32 triangle index, -1 where no triangle is the nearest hit
+    u: np.ndarray  # (N,) float32 barycentric of vertex 1
+    v: np.ndarray  # (N,) float32 barycentric of vertex 2
+    sphere: np.ndarray = None  # (N,) int32 sphere index, -1 where no sphere is nearest
+
+    def __post_init__(self):
+        if self.sphere is None:
+            self.sphere = np.full(len(self.prim), -1, np.int32)
+
+    @property
+    def hit(self):
+        return (self.prim >= 0) | (self.sphere >= 0)
+
+
+class TriangleTable:
+    """Per-triangle corners, unit normals and corner normals as rows of one (k, F) table, so
+    a batch of hits gathers all of them with one np.take."""
+
+    def __init__(self, vertices, faces, corner_normals=None):
+        # One (12, F) or (21, F) float32 table, so a batch of hits gathers everything with one
+        # np.take: rows 0-2 corner 0 xyz, 3-5 corner 1, 6-8 corner 2, 9-11 the unit normal,
+        # 12-20 the three corner normals (smooth meshes only). corners, normal and
+        # corner_normals are views of its rows.
+        corners = np.asarray(vertices, np.float32)[faces].reshape(-1, 9).T
+        p0, p1, p2 = corners[0:3], corners[3:6], corners[6:9]
+        e1 = p1.astype(np.float64) - p0
+        e2 = p2.astype(np.float64) - p0
+        parts = [corners, normalize(cross(e1, e2)).astype(np.float32)]
+        if corner_normals is not None:
+            parts.append(np.asarray(corner_normals, np.float32).reshape(-1, 9).T)
+        self.table = np.ascontiguousarray(np.concatenate(parts), np.float32)
+        self.corners, self.normal = self.table[0:9], self.table[9:12]
+        self.corner_normals = self.table[12:21] if corner_normals is not None else None
+
+
+class RayStats:
+    """Rays traced by kind and the time spent inside Embree, safe to update from threads."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self.rays = {}
+        self.embree_seconds = 0.0
+
+    def add(self, kind, count, seconds):
+        with self._lock:
+            self.rays[kind] = self.rays.get(kind, 0) + int(count)
+            self.embree_seconds += seconds
+
+    @property
+    def total(self):
+        return sum(self.rays.values())
+
+
+class Accelerator:
+    """One Embree BVH over all triangles of a SceneData (robust mode: watertight edges)."""
+
+    def __init__(self, scene, record_rays=False, stats=None):
+        """stats: the RayStats to count into (a visibility view shares its parent's)."""
+        if EmbreeScene is None:
+            raise RuntimeError(
+                "the embreex package (Embree) could not be imported; install the Lumina "
+                "extension zip for your platform (make extension), which bundles it for "
+                f"Blender 4.2 and newer (import failed: {_EMBREE_IMPORT_ERROR})")
+        view = stats is not None
+        self.stats = stats if view else RayStats()
+        self.recorded = [] if record_rays else None
+        self._scene = None
+        self.triangles = None
+        start = time.perf_counter()
+        self.spheres = SphereSet(scene.spheres, self.recorded) if len(scene.spheres) else None
+        if len(scene.faces):
+            if not view:  # a view only finds hits; its parent's table shades them
+                self.triangles = TriangleTable(scene.vertices, scene.faces,
+                                               scene.corner_normals)
+            self._scene = EmbreeScene(robust=True)
+            self._mesh = TriangleMesh(self._scene, scene.vertices, scene.faces)
+            self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
+                            dists=np.full(1, 1e-30, np.float32))
+        # Camera and shadow rays that must skip some objects trace their own BVH.
+        self.views = {} if view else visibility_views(scene, self.stats)
+        self.build_seconds = time.perf_counter() - start
+
+    def intersect(self, origins, directions, t_max, kind="camera"):
+        """Nearest hit of a triangle or a sphere along each ray ((3, N) origins and unit
+        directions) within t_max. kind names the rays for the statistics, or is a
+        {kind: count} dict for a mixed batch; camera rays skip objects hidden from the
+        camera."""
+        view = self.views.get(kind) if isinstance(kind, str) else None
+        if view is not None:
+            return view.intersect(origins, directions, t_max, kind)
+        hits, embree_rays = self._intersect_triangles(origins, directions, t_max, kind)
+        if self.spheres is not None and len(hits.t):
+            hits.t = hits.t.astype(np.float64)  # a sphere's t must stay float64
+            rows, t, sphere, traced = self.spheres.sphere_hits(
+                origins, directions, np.minimum(hits.t, np.asarray(t_max, np.float64)),
+                embree_rays)
+            self.stats.add("sphere proxy", traced, 0.0)
+            hits.t[rows] = t
+            hits.prim = hits.prim.astype(np.int32, copy=False)
+            hits.prim[rows] = -1
+            hits.sphere = np.full(len(hits.t), -1, np.int32)
+            hits.sphere[rows] = sphere
+        return hits
+
+    def _intersect_triangles(self, origins, directions, t_max, kind):
+        """Triangle hits, and the float32 (N, 3) rays handed to Embree (or None)."""
+        n = origins.shape[1]
+        if self._scene is None or n == 0:
+            return Hits(t=np.array(np.broadcast_to(t_max, (n,)), np.float64),
+                        prim=np.full(n, -1, np.int32),
+                        u=np.zeros(n, np.float32), v=np.zeros(n, np.float32)), None
+        o, d, dists = self._as_embree(origins, directions, t_max)
+        if self.recorded is not None:
+            self.recorded.append(("INTERSECT", o, d, dists.copy()))
+        start = time.perf_counter()
+        limit = dists.copy()
+        out = self._scene.run(o, d, dists=dists, output=1)
+        self._retry_vertex_misses(o, d, limit, out)
+        seconds = time.perf_counter() - start
+        for name, count in (kind.items() if isinstance(kind, dict) else [(kind, n)]):
+            self.stats.add(name, count, seconds * count / n)
+        return Hits(t=out["tfar"], prim=out["primID"], u=out["u"], v=out["v"]), (o, d)
+
+    # A relative nudge of a few float32 ulps, different per axis.
+    VERTEX_NUDGE = np.array([1.0 + 2.0 ** -20, 1.0 - 2.0 ** -20, 1.0 + 2.0 ** -20])
+
+    def _retry_vertex_misses(self, o, d, limit, out):
+        """Embree's robust mode is watertight across edges but not exactly at vertices: a
+        float32 ray aimed at a shared vertex can slip between its triangles (measured: 4 of
+        2562 vertices of a closed icosphere seen from inside). Rays that missed are traced
+        once more with the direction nudged by a few ulps; a hit there is kept. True misses
+        (the sky) pay one more cheap query."""
+        miss = np.flatnonzero(out["primID"] < 0)
+        if len(miss) == 0:
+            return
+        nudged = d[miss].astype(np.float64) * self.VERTEX_NUDGE
+        nudged /= np.linalg.norm(nudged, axis=1, keepdims=True)
+        retry = (np.ascontiguousarray(o[miss]), nudged.astype(np.float32), limit[miss])
+        if self.recorded is not None:  # rays Embree traces, so part of the benchmark's floor
+            self.recorded.append(("INTERSECT", *retry))
+        again = self._scene.run(retry[0], retry[1], dists=retry[2].copy(), output=1)
+        found = again["primID"] >= 0
+        rows = miss[found]
+        for key in ("primID", "geomID", "tfar", "u", "v"):
+            out[key][rows] = again[key][found]
+
+    def occluded(self, origins, directions, t_max, kind="shadow", live=None):
+        """True where anything lies along the ray within t_max. Origins and directions are
+        (N, 3) rows here (shadow rays are built in Embree's layout); a ray with t_max < 0 is
+        inactive and costs Embree almost nothing; `live` counts the active ones. Shadow rays
+        pass objects that cast no shadow."""
+        view = self.views.get(kind)
+        if view is not None:
+            return view.accel.occluded(origins, directions, t_max, kind, live)
+        # Embree's layout once: contiguous float32 rows, shared by both scenes.
+        o = np.ascontiguousarray(origins, np.float32)
+        d = np.ascontiguousarray(directions, np.float32)
+        blocked = self._occluded_triangles(o, d, t_max, kind, live)
+        if self.spheres is not None and len(blocked):
+            rows = np.flatnonzero(~blocked & (np.asarray(t_max) > 0))
+            if len(rows):
+                by_sphere, traced = self.spheres.any_hit(
+                    np.take(o, rows, axis=0), np.take(d, rows, axis=0),
+                    np.take(np.asarray(t_max), rows).astype(np.float64))
+                self.stats.add("sphere proxy", traced, 0.0)
+                blocked[rows[by_sphere]] = True
+        return blocked
+
+    def _occluded_triangles(self, o, d, t_max, kind, live):
+        """Triangle occlusion of contiguous float32 (N, 3) rays."""
+        n = len(o)
+        if self._scene is None or n == 0:
+            self.stats.add(kind, n if live is None else live, 0.0)
+            return np.zeros(n, bool)
+        dists = np.minimum(t_max, T_INFINITY).astype(np.float32)
+        if self.recorded is not None:
+            self.recorded.append(("OCCLUDED", o, d, dists.copy()))
+        start = time.perf_counter()
+        geom = self._scene.run(o, d, dists=dists, query="OCCLUDED")
+        self.stats.add(kind, n if live is None else live, time.perf_counter() - start)
+        return geom >= 0
+
+    def replay(self, batch):
+        """One recorded batch through a bare EmbreeScene.run call (the benchmark's floor)."""
+        query, o, d, t = batch[:4]
+        scene = batch[4] if len(batch) > 4 else self._scene  # sphere proxies: their scene
+        if query == "INTERSECT":
+            scene.run(o, d, dists=t.copy(), output=1)
+        else:
+            scene.run(o, d, dists=t.copy(), query=query)
+
+    @staticmethod
+    def _as_embree(origins, directions, t_max):
+        n = origins.shape[1]
+        dists = np.minimum(np.asarray(t_max, np.float64), T_INFINITY).astype(np.float32)
+        return aos(origins), aos(directions), np.array(np.broadcast_to(dists, (n,)))
+
+
+class VisibilityView:
+    """The objects one kind of ray sees, in a BVH of their own; hits are mapped back to the
+    scene's triangle and sphere indices, so shading never knows a view was used."""
+
+    def __init__(self, scene, faces, spheres, stats):
+        self.faces, self.spheres = faces, spheres
+        subset = SimpleNamespace(
+            vertices=scene.vertices, faces=scene.faces[faces], corner_normals=None,
+            spheres=Spheres(scene.spheres.object_to_world[spheres],
+                            scene.spheres.material[spheres],
+                            scene.spheres.object_id[spheres]))
+        self.accel = Accelerator(subset, stats=stats)
+
+    def intersect(self, origins, directions, t_max, kind):
+        hits = self.accel.intersect(origins, directions, t_max, kind)
+        hits.prim = scene_index(hits.prim, self.faces)
+        hits.sphere = scene_index(hits.sphere, self.spheres)
+        return hits
+
+
+def scene_index(view_index, table):
+    """View indices (-1: none) to the scene's indices through table."""
+    if len(table) == 0:
+        return view_index
+    return np.where(view_index >= 0, table[np.maximum(view_index, 0)], -1).astype(np.int32)
+
+
+def visibility_views(scene, stats):
+    """{"camera": view, "shadow": view} for the ray kinds that some object is hidden from;
+    empty (nothing to build, nothing to pay per ray) when every object is visible."""
+    visibility = getattr(scene, "object_visibility", None)
+    if visibility is None:
+        return {}
+    face_bits = visibility[scene.face_object]
+    sphere_bits = visibility[scene.spheres.object_id]
+    views = {}
+    for kind, bit in (("camera", VISIBLE_CAMERA), ("shadow", VISIBLE_SHADOW)):
+        if (face_bits & bit).all() and (sphere_bits & bit).all():
+            continue
+        views[kind] = VisibilityView(scene, np.flatnonzero(face_bits & bit),
+                                     np.flatnonzero(sphere_bits & bit), stats)
+    return views

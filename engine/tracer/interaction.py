@@ -1,0 +1,212 @@
+"""Surface interactions: hit points, their error bounds, normals, and offset ray origins.
+
+The error bound and the offset follow pbrt-v4 (Pharr, Jakob, Humphreys, "Physically Based
+Rendering", 4th ed., section 6.8: `Triangle::InteractionFromIntersection` and
+`OffsetRayOrigin` in ray.h). A fixed epsilon fails far from the origin and on thin objects,
+and an offset that scales only with |p| fails on triangles much larger than |p|; the bound
+below grows with the triangle's vertex magnitudes and never drops under one float32 ulp.
+All vectors are (3, N) rows (engine/tracer/vec.py).
+"""
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .spheres import matrix_rows, transform_rays
+from .vec import as_index, dot, gather, normalize, scatter
+
+FLOAT32_UNIT_ROUNDOFF = 2.0 ** -24
+
+
+def gamma(n):
+    """pbrt-v4's gamma(n) = n u / (1 - n u): the bound on n float32 roundings."""
+    return n * FLOAT32_UNIT_ROUNDOFF / (1.0 - n * FLOAT32_UNIT_ROUNDOFF)
+
+
+@dataclass
+class SurfaceInteraction:
+    """Where rays hit triangles, one column per hit ray."""
+
+    p: np.ndarray  # (3, N) hit point: float32 on triangles, float64 on spheres
+    p_error: np.ndarray  # (3, N) float32 conservative absolute error bound of p
+    ng: np.ndarray  # (3, N) float32 unit geometric normal, facing the incoming ray
+    ns: np.ndarray  # (3, N) float32 unit shading normal, on the same side as ng
+    wo: np.ndarray  # (3, N) float32 unit direction back towards the ray origin
+    material: np.ndarray  # (N,) int32
+    prim: np.ndarray  # (N,) int32
+    t: np.ndarray  # (N,) float32 ray distance
+    # (N,) bool: the ray arrived on the outward side of the surface (entering a closed
+    # object). Export keeps triangle winding outward for mirrored instances, so this holds
+    # for negative-scale objects too.
+    front: np.ndarray = None
+    # (3, N) float32: where shadow rays start from before their offset: p itself, or on a
+    # smooth triangle p lifted onto the curved surface its normals describe
+    # (terminator_safe_point).
+    p_shadow: np.ndarray = None
+
+    def take(self, rows, names=None):
+        """The interactions at `rows` (index array or mask); with `names`, only those
+        fields (the others None)."""
+        rows = as_index(rows)
+        return SurfaceInteraction(*(gather(getattr(self, f.name), rows)
+                                    if names is None or f.name in names else None
+                                    for f in fields(self)))
+
+
+def triangle_interaction(triangles, face_material, prim, u, v, directions, t):
+    """Interactions for rays that hit triangles `prim` at barycentrics (u, v)."""
+    # Float32 throughout, as in pbrt-v4: the bound below covers float32 evaluation.
+    # One gather of every per-triangle row (corners, normal, corner normals).
+    rows = np.take(triangles.table, prim, axis=1)
+    corners = rows[0:9]
+    p0, p1, p2 = corners[0:3], corners[3:6], corners[6:9]
+    b0 = np.float32(1.0) - u - v
+    bp0, bp1, bp2 = b0 * p0, u * p1, v * p2
+    p = bp0 + bp1 + bp2
+    # pbrt-v4: pAbsSum = |b0 p0| + |b1 p1| + |b2 p2|; pError = gamma(7) * pAbsSum.
+    p_error = np.float32(gamma(7)) * (np.abs(bp0) + np.abs(bp1) + np.abs(bp2))
+    wo = (-directions).astype(np.float32)
+    ng = rows[9:12]
+    front = dot(ng, wo) >= 0.0
+    ng *= np.where(front, np.float32(1.0), np.float32(-1.0))
+    corner_normals = rows[12:21] if triangles.corner_normals is not None else None
+    ns = shading_normals(triangles, prim, b0, u, v, ng, corner_normals)
+    p_shadow = terminator_safe_point(triangles, prim, p, corners, (b0, u, v), ns,
+                                     corner_normals)
+    return SurfaceInteraction(p=p, p_error=p_error, ng=ng, ns=ns, wo=wo,
+                              material=face_material[prim], prim=prim,
+                              t=np.asarray(t, np.float32), front=front, p_shadow=p_shadow)
+
+
+def terminator_safe_point(triangles, prim, p, corners, b, ns, corner_normals=None):
+    """Hanika, "Hacking the Shadow Terminator" (Ray Tracing Gems II, ch. 4, 2021): on a
+    smooth-shaded triangle, lift p onto the surface the vertex normals imply,
+    p' = p - sum_i b_i min(0, (p - v_i) . n_i) n_i, so shadow rays of a coarse sphere lit from
+    the side do not hit the neighbouring flat facets (the shadow-terminator artefact). Flat
+    triangles (all corner normals equal the face normal) give p' = p. Normals are taken on
+    the shading normal's side, so a surface seen from behind is lifted towards the viewer.
+    """
+    if triangles.corner_normals is None:
+        return p
+    n = gather(triangles.corner_normals, prim) if corner_normals is None else corner_normals
+    lifted = p.copy()
+    for i in range(3):
+        ni = n[3 * i:3 * i + 3]
+        ni = ni * np.where(dot(ni, ns) < 0.0, np.float32(-1.0), np.float32(1.0))
+        height = np.minimum(dot(p - corners[3 * i:3 * i + 3], ni), np.float32(0.0))
+        lifted -= b[i] * height * ni
+    return lifted
+
+
+def sphere_interaction(spheres, sphere, origins, directions, t, rows=None):
+    """Interactions on analytic spheres: the hit point is found in object space, projected
+    back onto the unit sphere (pbrt-v4's refinement: p *= 1 / |p|), and mapped to world
+    space; the normal is the inverse transpose of the matrix applied to the object-space
+    normal, which points outwards whatever the sign of the determinant. rows: the spheres'
+    (object_to_world, world_to_object) as matrix_rows tables, if the caller keeps them."""
+    if rows is None:
+        rows = matrix_rows(spheres.object_to_world), matrix_rows(spheres.world_to_object)
+    m = np.take(rows[0], sphere, axis=1)
+    inv = np.take(rows[1], sphere, axis=1)
+    o, d = transform_rays(inv, np.asarray(origins, np.float64),
+                          np.asarray(directions, np.float64))
+    p_obj = normalize(o + t * d)
+    zero = np.zeros_like(p_obj)
+    p, _ = transform_rays(m, p_obj, zero)  # M p_obj + T
+    # Error: the point is evaluated in float64 (a few float64 roundings of |M| |p_obj| + |T|)
+    # and kept in float32 (half a float32 ulp). A float32 bound here would be 10+ ulps on a
+    # ground sphere of radius 1e5 and push shadow rays past thin occluders.
+    abs_p = np.abs(p_obj)
+    magnitude, _ = transform_rays(np.abs(m), abs_p, zero)
+    float64_error = 8.0 * 2.0 ** -53 * magnitude
+    p_error = 0.5 * np.spacing(np.abs(p).astype(np.float32)) + float64_error
+    # The normal: the inverse's transpose applied to p_obj (rows of inv read as columns).
+    n_world = np.empty_like(p_obj)
+    for i in range(3):
+        n_world[i] = inv[i] * p_obj[0] + inv[4 + i] * p_obj[1] + inv[8 + i] * p_obj[2]
+    n_out = normalize(n_world).astype(np.float32)
+    wo = (-directions).astype(np.float32)
+    front = dot(n_out, wo) >= 0.0
+    ng = n_out * np.where(front, np.float32(1.0), np.float32(-1.0))
+    # p stays float64: a sphere of radius 1e-3 at 1e4 would be one float32 ulp across, and
+    # light vectors formed from a float32 p show bands (docs/spheres.md).
+    return SurfaceInteraction(p=p, p_error=p_error.astype(np.float32),
+                              ng=ng, ns=ng.copy(), wo=wo,
+                              material=spheres.material[sphere], prim=-1 - sphere,
+                              t=np.asarray(t, np.float32), front=front, p_shadow=p)
+
+
+def surface_interaction(scene, accel, hits, rows, origins, directions):
+    """Interactions of the rays `rows` (which hit something) with triangles or spheres,
+    in the order of rows. prim holds the triangle index, or -1 - sphere index."""
+    tri = hits.prim[rows] >= 0
+    if tri.all():
+        return triangle_interaction(accel.triangles, scene.face_material, hits.prim[rows],
+                                    hits.u[rows], hits.v[rows], gather(directions, rows),
+                                    hits.t[rows])
+    sph = rows[~tri]
+    tables = accel.spheres.object_to_world, accel.spheres.world_to_object
+    spheres = sphere_interaction(scene.spheres, hits.sphere[sph], gather(origins, sph),
+                                 gather(directions, sph), hits.t[sph], tables)
+    if not tri.any():
+        return spheres
+    tr = rows[tri]
+    triangles = triangle_interaction(accel.triangles, scene.face_material, hits.prim[tr],
+                                     hits.u[tr], hits.v[tr], gather(directions, tr),
+                                     hits.t[tr])
+    return merge_interactions(triangles, tri, spheres)
+
+
+def merge_interactions(first, first_mask, second):
+    """Rows of `first` where first_mask, of `second` elsewhere."""
+    n = len(first_mask)
+    # Index arrays, not the mask: numpy's boolean assignment into rows of (3, N) arrays
+    # costs several times a take-style index assignment.
+    rows_a, rows_b = np.flatnonzero(first_mask), np.flatnonzero(~first_mask)
+    values = {}
+    for f in fields(SurfaceInteraction):
+        a, b = getattr(first, f.name), getattr(second, f.name)
+        out = np.empty(a.shape[:-1] + (n,), np.result_type(a.dtype, b.dtype))
+        scatter(out, rows_a, a)
+        scatter(out, rows_b, b)
+        values[f.name] = out
+    return SurfaceInteraction(**values)
+
+
+def shading_normals(triangles, prim, b0, b1, b2, ng, corner_normals=None):
+    """Interpolated corner normals turned to ng's side (the side the viewer sees: corner
+    normals of a mesh seen from behind point away); ng where the scene is flat.
+    corner_normals: the (9, N) rows of prim, if the caller gathered them already."""
+    if triangles.corner_normals is None:
+        return ng.copy()
+    n = gather(triangles.corner_normals, prim) if corner_normals is None else corner_normals
+    ns = normalize(b0 * n[0:3] + b1 * n[3:6] + b2 * n[6:9])
+    ns *= np.where(dot(ns, ng) < 0.0, np.float32(-1.0), np.float32(1.0))
+    degenerate = dot(ns, ns) == 0.0
+    if degenerate.any():
+        ns[:, degenerate] = ng[:, degenerate]
+    return ns
+
+
+def offset_ray_origin(p, p_error, n, w):
+    """pbrt-v4 OffsetRayOrigin: move p along n, to w's side, past its error bound, then round
+    away from the surface so the float32 origin Embree sees lies strictly outside the bound.
+    p, p_error, n, w are (3, N); returns float32 (3, N) origins."""
+    d = np.abs(n[0]) * p_error[0] + np.abs(n[1]) * p_error[1] + np.abs(n[2]) * p_error[2]
+    # Floor of one float32 ulp of the point's largest coordinate: rounding p to float32 alone
+    # moves it by up to half of that.
+    biggest = np.maximum(np.maximum(np.abs(p[0]), np.abs(p[1])), np.abs(p[2]))
+    # (At p = 0 the ulp is subnormal; the floor of the smallest normal float32 keeps the
+    # offset alive where flush-to-zero is on.)
+    d = np.maximum(d, np.maximum(np.spacing(biggest.astype(np.float32)),
+                                 np.finfo(np.float32).tiny))
+    d = np.where(dot(w, n) < 0.0, -d, d)
+    offset = d * n
+    # In float64 whatever p's type, then rounded once: the same origin for a hit whether
+    # its batch holds float32 (triangle) or float64 (sphere) points.
+    po = (p.astype(np.float64) + offset).astype(np.float32)
+    # Round each component away from p, as pbrt-v4 does with NextFloatUp / NextFloatDown
+    # (one nextafter towards +inf, -inf, or po itself where the offset is zero).
+    toward = np.where(offset > 0, np.float32(np.inf),
+                      np.where(offset < 0, np.float32(-np.inf), po))
+    return np.nextafter(po, toward)

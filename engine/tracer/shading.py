@@ -1,0 +1,199 @@
+"""Direct lighting: shadow rays towards every light and the Blinn-Phong reflection model.
+
+Where lights are sampled (hard lights: one direction; lights with a size: k x k stratified
+samples) is lights.py. Vectors are (3, N) rows (vec.py); colours are (3, N)
+float32 rows too.
+"""
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import numpy as np
+
+from .interaction import offset_ray_origin
+from .lights import point_key, sample_light, soft_light_sampler, stratum_sample
+from .vec import dot
+
+# A shadow ray ends this fraction short of the light, as pbrt-v4's SpawnRayTo does
+# (ShadowEpsilon), so geometry at the light's own position never occludes it.
+SHADOW_EPSILON = 1e-4
+INV_PI = np.float32(1.0 / np.pi)
+
+
+@dataclass
+class SurfaceMaterial:
+    """Material parameters gathered for each interaction, as (3, N) / (N,) float32 rows;
+    None for a term no material of the scene has."""
+
+    diffuse: np.ndarray
+    specular: np.ndarray
+    shininess: np.ndarray
+    ambient: np.ndarray
+    emission: np.ndarray
+    mirror: np.ndarray = None
+    transmission: np.ndarray = None
+    ior: np.ndarray = None
+    absorption: np.ndarray = None
+
+    @classmethod
+    def gather(cls, table, index, rows):
+        """table: Materials.table, rows: Materials.TABLE_ROWS, restricted to the terms the
+        scene needs (ShadingPlan)."""
+        # np.take gives contiguous rows; a strided view (table[:, index]) sends numpy's
+        # float32 power down a second code path that differs in the last bit, and only
+        # for some allocations, which made renders differ from run to run.
+        values = np.take(table, index, axis=1)
+        return cls(**{name: (values[r] if r is not None else None) for name, r in rows.items()})
+
+
+class ShadingPlan:
+    """What shading a scene needs, decided once per render: terms that are zero for every
+    material, light or the world are never computed."""
+
+    def __init__(self, scene):
+        mats = scene.materials
+        rows = dict(mats.TABLE_ROWS)
+        if not mats.specular.any():
+            rows["specular"] = rows["shininess"] = None
+        if not mats.emission.any():
+            rows["emission"] = None
+        self.ambient = bool(scene.world_color.any() and mats.ambient.any())
+        if not self.ambient:
+            rows["ambient"] = None
+        # Secondary rays only when some material reflects or refracts.
+        self.bounces = bool((mats.mirror.any() or mats.transmission.any())
+                            and scene.settings.max_depth >= 0)
+        if not self.bounces:
+            rows["mirror"] = rows["transmission"] = rows["ior"] = rows["absorption"] = None
+        self.rows = rows
+        # What direct lighting reads; the secondary-ray stage reads `rows`.
+        self.shading_rows = {k: rows[k] for k in ("diffuse", "specular", "shininess",
+                                                  "ambient", "emission")}
+        self.table = mats.table
+        self.absorption = np.ascontiguousarray(mats.absorption.T, np.float32)
+        self.lights = [i for i in range(len(scene.lights)) if scene.lights.intensity[i].max() > 0]
+        self.shadows = bool(scene.settings.shadows)
+        # Lights with a size take light_samples^2 stratified samples; hard lights one.
+        self.soft_lights = {i for i in self.lights if scene.lights.is_soft(i)}
+        self.light_samples = max(1, int(scene.settings.light_samples))
+        self.seed = int(scene.settings.seed)
+
+
+def blinn_phong_specular(mat, si, to_light):
+    """The specular lobe of the normalised Blinn-Phong BRDF, ks excluded: (s + 8) / (8 pi)
+    (n.h)^s (Akenine-Moeller et al., "Real-Time Rendering", 4th ed., eq. 9.59's
+    normalisation). The diffuse lobe is kd / pi, so kd is the albedo a diffuse Cycles
+    surface has."""
+    h = si.wo + to_light
+    h *= 1.0 / np.maximum(np.sqrt(dot(h, h)), np.float32(1e-20))
+    cos_h = np.maximum(dot(si.ns, h), np.float32(0.0))
+    s = mat.shininess
+    return (s + 8.0) * (INV_PI / 8.0) * cos_h ** s
+
+
+def spawn_shadow_origins(si):
+    """One origin per interaction, offset to the side of ng that the viewer (and every
+    light that can light the point) is on; shared by the shadow rays of all lights. Returned
+    as (N, 3) rows, the layout Embree reads."""
+    return np.ascontiguousarray(offset_ray_origin(si.p_shadow, si.p_error, si.ng, si.ng).T)
+
+
+def shadow_ray_t_max(dist):
+    return np.where(np.isfinite(dist), dist * np.float32(1.0 - SHADOW_EPSILON), np.inf)
+
+
+# Below this fraction of rays that need a shadow ray, the live ones are gathered into a
+# compact batch; above it, the others are handed to Embree as inactive rays (tfar < tnear),
+# which costs Embree almost nothing and saves the gather and the scatter.
+COMPACT_BELOW = 0.5
+
+
+def trace_shadow_rays(accel, origins, to_light, dist, lit):
+    """Visibility of the light along each ray where `lit`; False elsewhere."""
+    live = np.count_nonzero(lit)
+    if live == 0:
+        return lit
+    if live < COMPACT_BELOW * len(lit):
+        rows = np.flatnonzero(lit)
+        blocked = accel.occluded(origins[rows], to_light[:, rows].T,
+                                 shadow_ray_t_max(dist[rows]), live=live)
+        visible = lit.copy()
+        visible[rows[blocked]] = False
+        return visible
+    t_max = np.where(lit, shadow_ray_t_max(dist), -1.0)
+    return lit & ~accel.occluded(origins, to_light.T, t_max, live=live)
+
+
+def direct_lighting(scene, accel, si, plan):
+    """Emission, ambient (albedo x world colour: what a uniform world gives an unoccluded
+    diffuse surface) and, for every light, Blinn-Phong times unoccluded irradiance: one
+    shadow ray for a hard light, the mean of k x k stratified samples for one with a size.
+
+    Per light sample only scalars per ray are accumulated (cosine x irradiance scale x
+    visibility); the light's colour and the material's colours multiply once per channel."""
+    mat = SurfaceMaterial.gather(plan.table, si.material, plan.shading_rows)
+    n = si.p.shape[1]
+    light = LightAccumulator(accel, si, mat, n)
+    origins = spawn_shadow_origins(si) if plan.shadows and plan.lights else None
+    lights = scene.lights
+    key = point_key(si.p) if plan.soft_lights else None
+    for index in plan.lights:
+        colour = lights.intensity[index][:, None]
+        shadow_origins = origins if lights.cast_shadow[index] else None
+        if index not in plan.soft_lights:
+            light.add(shadow_origins, colour, *sample_light(lights, index, si.p))
+            continue
+        k = plan.light_samples
+        share = np.float32(1.0 / (k * k))
+        sampler = soft_light_sampler(lights, index, si.p, si.ns)
+        for stratum in range(k * k):
+            u, v = stratum_sample(plan.seed, key, index, stratum, k)
+            to_light, dist, scale = sampler.sample(u, v)
+            light.add(shadow_origins, colour, to_light, dist, scale * share)
+    radiance = mat.diffuse * INV_PI * light.diffuse
+    if light.specular is not None:
+        radiance += mat.specular * light.specular
+    if mat.emission is not None:
+        radiance += mat.emission
+    if mat.ambient is not None:
+        radiance += (mat.ambient * mat.diffuse) * scene.world_color[:, None]
+    return radiance
+
+
+class LightAccumulator:
+    """Diffuse and specular irradiance (3, N) summed over light samples."""
+
+    def __init__(self, accel, si, mat, n):
+        self.accel, self.si, self.mat = accel, si, mat
+        self.diffuse = np.zeros((3, n), np.float32)
+        self.specular = np.zeros((3, n), np.float32) if mat.specular is not None else None
+
+    def add(self, origins, colour, to_light, dist, scale):
+        """One sample per hit: direction, distance and irradiance scale (engine/tracer/lights.py);
+        origins None traces no shadow rays."""
+        si = self.si
+        # Only lights in front of the shading normal, with light to give, get a ray. (On a
+        # smooth mesh a light may be behind a facet's plane yet in front of its shading
+        # normal: the lifted shadow origin decides whether it is seen.)
+        lit = (dot(si.ns, to_light) > 0.0) & (scale > 0.0)
+        if origins is not None:
+            lit = trace_shadow_rays(self.accel, origins, to_light, dist, lit)
+        weight = np.maximum(dot(si.ns, to_light), np.float32(0.0)) * scale * lit
+        self.diffuse += colour * weight
+        if self.specular is not None:
+            self.specular += colour * (weight * specular_where_lit(self.mat, si, to_light, weight))
+
+
+def specular_where_lit(mat, si, to_light, weight):
+    """blinn_phong_specular where weight > 0 and 0 elsewhere (where it is multiplied by a
+    zero weight anyway): the float32 power is the lobe's cost, and on a typical frame many
+    light samples are behind the surface or in shadow. Elementwise, so bit-identical to the
+    lobe of every row."""
+    rows = np.flatnonzero(weight)
+    if len(rows) >= COMPACT_BELOW * len(weight):
+        return blinn_phong_specular(mat, si, to_light)
+    lit = SimpleNamespace(wo=np.take(si.wo, rows, axis=1), ns=np.take(si.ns, rows, axis=1))
+    lobe = np.zeros(len(weight), np.float32)
+    lobe[rows] = blinn_phong_specular(SimpleNamespace(shininess=np.take(mat.shininess, rows)),
+                                      lit, np.take(to_light, rows, axis=1))
+    return lobe

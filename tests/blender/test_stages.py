@@ -1,0 +1,41 @@
+"""The render stats line lists the stages that ran (issue 9): read from the ray statistics,
+so a diffuse scene names only camera, shading and shadows, and the showcase every stage."""
+
+import bpy
+
+from tests.support.cycles import ensure_lumina, fresh_scene, scenes, stats
+
+
+def stages_that_ran(*args, **kwargs):
+    return ensure_lumina().engine.final_render.stages_that_ran(*args, **kwargs)
+
+
+def test_stages_from_ray_statistics():
+    assert stages_that_ran({"camera": 10, "shadow": 4}, 0) == ["camera", "shading", "shadows"]
+    assert stages_that_ran({"camera": 10, "shadow": 0, "reflection": 0}, 0) == \
+        ["camera", "shading"]
+    assert stages_that_ran({"camera": 10, "shadow": 4, "reflection": 2, "refraction": 1,
+                            "sphere proxy": 9}, 5) == \
+        ["camera", "shading", "shadows", "reflection", "refraction", "analytic spheres",
+         "adaptive refinement"]
+    assert stages_that_ran({"camera": 10}, 0, depth_map=True) == ["camera", "depth map"]
+
+
+def test_diffuse_scene_runs_only_camera_shading_and_shadows():
+    scene = fresh_scene(width=64, height=36)
+    scenes.mesh_object("Ground", [(-5, -5, 0), (5, -5, 0), (5, 5, 0), (-5, 5, 0)],
+                       [(0, 1, 2, 3)], scenes.diffuse_material("Grey", (0.5, 0.5, 0.5),
+                                                               specular=0.0))
+    scenes.add_light("POINT", "Lamp", (0, 0, 3), 100.0)
+    scenes.add_camera((0, -6, 3), (0, 0, 0))
+    scene.lumina.antialiasing = "NONE"
+    bpy.ops.render.render()
+    assert stats()["stages"] == "camera, shading, shadows"
+
+
+def test_showcase_lists_every_stage():
+    scene = scenes.build_showcase(96, 54)
+    scene.render.engine = "LUMINA"
+    bpy.ops.render.render()
+    assert stats()["stages"] == ("camera, shading, shadows, reflection, refraction, "
+                                 "analytic spheres, adaptive refinement")

@@ -1,0 +1,388 @@
+"""The extension (issue 8).
+
+- `make extension` (scripts/build_extension.py): Blender's own builder (blender_ext.py,
+  --split-platforms) makes one validated zip per platform, each with only its platform's
+  embreex wheels, which bundle Embree and need only Blender's numpy.
+- The linux zip, installed into a fresh temporary Blender user profile through Blender's
+  extension installer (a subprocess: the profile's environment variables must be set before
+  bpy starts; the venv's own embreex is hidden, as Blender has none), is enabled, renders a
+  frame with the installed copy, and is disabled and uninstalled leaving no class, panel,
+  property or COMPAT_ENGINES entry behind and no exception printed.
+- Render warnings reach the user through RenderEngine.report, once each per render, each
+  saying what to do (Blender prints reports with C stdio in background mode; RenderEngine
+  methods cannot be monkeypatched, so the printed lines are read, as in test_bad_input).
+
+The build downloads the wheels into wheels/ once (PyPI, as `make venv` needs); later runs
+reuse them. Without the network on a fresh clone the build test fails and says so.
+"""
+
+import ctypes
+import json
+import os
+import sys
+import tomllib
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from scripts import build_extension
+from tests.support.processes import run_python
+
+ROOT = Path(__file__).resolve().parents[2]
+PLATFORMS = {"linux-x64": "manylinux", "windows-x64": "win_amd64",
+             "macos-arm64": "macosx_13_0_arm64", "macos-x64": "macosx_13_0_x86_64"}
+# The shared library each platform's embreex wheel must carry (Blender users have no Embree).
+EMBREE_LIBRARY = {"linux-x64": "embreex.libs/libembree4",
+                  "windows-x64": "embreex.libs/embree4.dll",
+                  "macos-arm64": "embreex/.dylibs/libembree4",
+                  "macos-x64": "embreex/.dylibs/libembree4"}
+PACKAGE = "bl_ext.user_default.lumina"
+
+
+# --- the child process: a fresh Blender profile ------------------------------------------
+
+def profile_environment(profile):
+    """Blender's user-profile variables, all inside `profile` (a developer's own
+    BLENDER_USER_* must not leak in: the install would go into their real profile)."""
+    env = dict(os.environ)
+    env.update(BLENDER_USER_RESOURCES=str(profile),
+               BLENDER_USER_CONFIG=str(profile / "config"),
+               BLENDER_USER_SCRIPTS=str(profile / "scripts"),
+               BLENDER_USER_DATAFILES=str(profile / "datafiles"),
+               BLENDER_USER_EXTENSIONS=str(profile / "extensions"))
+    return env
+def hide_site_packages_embreex():
+    """Make `import embreex` ignore the venv's site-packages, so only the wheel the
+    extension installs can satisfy it (Blender's Python has numpy but no embreex)."""
+    import importlib.abc
+    import importlib.machinery
+    import site
+
+    hidden = set(site.getsitepackages())
+
+    class Finder(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path=None, target=None):
+            if name != "embreex":
+                return None
+            visible = [p for p in sys.path if p not in hidden]
+            return importlib.machinery.PathFinder.find_spec(name, visible) or _missing(name)
+
+    def _missing(name):
+        raise ModuleNotFoundError(f"No module named {name!r} outside site-packages")
+
+    sys.meta_path.insert(0, Finder())
+def subclasses(cls):
+    found, stack = set(), [cls]
+    while stack:
+        for sub in stack.pop().__subclasses__():
+            if sub not in found:
+                found.add(sub)
+                stack.append(sub)
+    return found
+def lumina_traces(bpy, package):
+    """What Lumina leaves in Blender: its classes still registered, its property groups on
+    Blender's types, Blender's own panels whose COMPAT_ENGINES hold LUMINA, and whether LUMINA
+    is a selectable engine."""
+    classes = {cls for name, module in list(sys.modules.items())
+               if name == package or name.startswith(package + ".")
+               for cls in vars(module).values()
+               if isinstance(cls, type) and issubclass(cls, bpy.types.bpy_struct)
+               and cls.__module__.startswith(package)}
+    registered = sorted(c.__name__ for c in classes
+                        if c.__name__ in dir(bpy.types) or getattr(c, "is_registered", False))
+    properties = sorted(t for t in ("Scene", "Material", "Object", "ViewLayer", "Light")
+                        if hasattr(getattr(bpy.types, t), "lumina"))
+    compat = sorted(p.__name__ for p in subclasses(bpy.types.Panel)
+                    if not p.__module__.startswith(package)
+                    and "LUMINA" in (getattr(p, "COMPAT_ENGINES", None) or ()))
+    scene = bpy.context.scene
+    previous = scene.render.engine
+    try:
+        scene.render.engine = "LUMINA"
+        engine = True
+    except TypeError:
+        engine = False
+    finally:
+        try:
+            scene.render.engine = previous
+        except TypeError:
+            pass
+    return {"classes": registered, "properties": properties, "compat_panels": compat,
+            "engine": engine, "class_count": len(classes)}
+def installed_wheel_tags(site_packages):
+    """The Tag lines of embreex's WHEEL file in the profile's site-packages."""
+    wheel = next(Path(site_packages).glob("embreex-*.dist-info/WHEEL"), None)
+    if wheel is None:
+        return []
+    return [line.split(":", 1)[1].strip() for line in wheel.read_text().splitlines()
+            if line.startswith("Tag:")]
+def child(zip_path, profile):
+    """Install, enable, render, disable, uninstall; print one JSON line of facts."""
+    profile = Path(profile).resolve()
+    hide_site_packages_embreex()
+    import bpy
+
+    facts = {}
+    extensions = Path(bpy.utils.user_resource("EXTENSIONS"))
+    if profile not in extensions.parents:
+        raise SystemExit(f"the extensions directory {extensions} is outside the temporary "
+                         f"profile {profile}; refusing to install")
+    repo = next(r for r in bpy.context.preferences.extensions.repos if r.module == "user_default")
+    facts["repo_directory"] = repo.directory
+    facts["before"] = lumina_traces(bpy, PACKAGE)
+
+    result = bpy.ops.extensions.package_install_files(
+        filepath=str(zip_path), repo="user_default", enable_on_install=True)
+    facts["install"] = sorted(result)
+    facts["enabled"] = PACKAGE in {a.module for a in bpy.context.preferences.addons}
+    facts["module_file"] = sys.modules[PACKAGE].__file__
+    import embreex
+    facts["embreex_file"] = embreex.__file__
+    site_packages = Path(embreex.__file__).parent.parent
+    facts["wheel_tags"] = installed_wheel_tags(site_packages)
+    facts["enabled_traces"] = lumina_traces(bpy, PACKAGE)
+
+    # The factory startup scene (cube, light, camera) rendered with the installed engine.
+    scene = bpy.context.scene
+    scene.render.engine = "LUMINA"
+    scene.render.resolution_x, scene.render.resolution_y = 64, 48
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.filepath = str(profile / "frame.png")
+    scene.render.use_file_extension = False
+    from tests.support.blender import latest_render_stats, record_render_stats
+
+    record_render_stats(sys.modules[PACKAGE].engine)  # the installed copy's renders
+    facts["render"] = sorted(bpy.ops.render.render(write_still=True))
+    image = bpy.data.images.load(str(profile / "frame.png"))
+    pixels = list(image.pixels)
+    w, h = image.size
+    centre = pixels[4 * (w * (h // 2) + w // 2):][:3]
+    corner = pixels[:3]
+    facts["centre"], facts["corner"], facts["size"] = centre, corner, [w, h]
+    bpy.data.images.remove(image)
+    facts["rays"] = latest_render_stats().get("rays", {})
+
+    facts["disable"] = sorted(bpy.ops.preferences.addon_disable(module=PACKAGE))
+    facts["enabled_after_disable"] = PACKAGE in {a.module for a in
+                                                 bpy.context.preferences.addons}
+    facts["disabled_traces"] = lumina_traces(bpy, PACKAGE)
+
+    facts["uninstall"] = sorted(bpy.ops.extensions.package_uninstall(
+        repo_directory=repo.directory, pkg_id="lumina"))
+    facts["package_dir_left"] = (Path(repo.directory) / "lumina").exists()
+    facts["embreex_left"] = sorted(p.name for p in site_packages.glob("embreex*"))
+    facts["enabled_after_uninstall"] = PACKAGE in {a.module for a in
+                                                   bpy.context.preferences.addons}
+    facts["uninstalled_traces"] = lumina_traces(bpy, PACKAGE)
+    print("LUMINA-EXTENSION-FACTS " + json.dumps(facts), flush=True)
+
+
+if __name__ == "__main__":
+    child(sys.argv[1], sys.argv[2])
+    sys.exit(0)
+
+
+# --- the tests -----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """The zips `make extension` makes, built into a temporary directory."""
+    out = tmp_path_factory.mktemp("dist")
+    try:
+        zips = build_extension.build(out, log=lambda line: None)
+    except build_extension.BuildError as error:
+        pytest.fail(f"make extension failed: {error}", pytrace=False)
+    return {p.name: p for p in zips}
+
+
+def manifest():
+    with open(ROOT / "blender_manifest.toml", "rb") as handle:
+        return tomllib.load(handle)
+
+
+def test_manifest_declares_what_blender_needs_and_no_permissions():
+    data = manifest()
+    assert data["id"] == "lumina" and data["type"] == "add-on"
+    assert data["blender_version_min"] == "4.2.0"
+    assert "permissions" not in data  # Lumina reads the scene and writes the render only
+    assert sorted(data["platforms"]) == sorted(PLATFORMS)
+    wheels = [Path(w).name for w in data["wheels"]]
+    pin = build_extension.pinned_version("embreex")
+    for python in ("cp311", "cp313"):  # Blender 4.2-5.0 and 5.1+
+        for platform, tag in PLATFORMS.items():
+            matches = [w for w in wheels if f"-{python}-{python}-" in w and tag in w]
+            assert len(matches) == 1, (python, platform, wheels)
+            assert matches[0].startswith(f"embreex-{pin}-")
+    assert len(wheels) == 2 * len(PLATFORMS)
+
+
+@pytest.mark.network
+def test_build_makes_one_validated_zip_per_platform(built):
+    data = manifest()
+    expected = {f"lumina-{data['version']}-{p.replace('-', '_')}.zip": p for p in PLATFORMS}
+    assert sorted(built) == sorted(expected)
+    for name, platform in expected.items():
+        with zipfile.ZipFile(built[name]) as archive:
+            names = archive.namelist()
+            generated = tomllib.loads(archive.read("blender_manifest.toml").decode())
+            wheels = [n for n in names if n.endswith(".whl")]
+            assert generated["build"]["generated"]["platforms"] == [platform]
+            # Only this platform's wheels, both Python versions, and no numpy wheel.
+            assert len(wheels) == 2 and all(PLATFORMS[platform] in w for w in wheels), wheels
+            assert all(Path(w).name.startswith("embreex-") for w in wheels)
+            for wheel in wheels:
+                with zipfile.ZipFile(archive.open(wheel)) as inner:
+                    assert any(n.startswith(EMBREE_LIBRARY[platform])
+                               for n in inner.namelist()), (wheel, "bundles no Embree")
+            assert "__init__.py" in names and "engine/render_engine.py" in names
+            for package in ("engine/tracer", "engine/export", "ui"):
+                shipped = {n for n in names if n.startswith(package + "/")}
+                expected_sources = {str(p.relative_to(ROOT)) for p in (ROOT / package).glob("*.py")}
+                assert shipped == expected_sources, (package, shipped ^ expected_sources)
+            for excluded in ("tests/", "docs/", "scripts/", ".venv", "__pycache__", "out/",
+                             "Makefile", ".git", "pyproject.toml", "requirements-dev.txt"):
+                assert not any(excluded in n for n in names), (name, excluded)
+        print(f"\nEXTENSION | {name} | {built[name].stat().st_size / 2**20:.1f} MiB | "
+              f"{', '.join(Path(w).name for w in wheels)}")
+
+
+@pytest.mark.network
+def test_install_enable_render_disable_uninstall_in_a_fresh_profile(built, tmp_path):
+    profile = tmp_path / "profile"
+    profile.mkdir()
+    zip_path = next(p for n, p in built.items() if n.endswith("linux_x64.zip"))
+    run = run_python(["-m", "tests.packaging.test_extension", str(zip_path), str(profile)],
+                     env=profile_environment(profile), timeout=300)
+    output = run.stdout + run.stderr
+    assert run.returncode == 0, output
+    assert "Traceback" not in output and "Error" not in output, output
+    line = next(text for text in run.stdout.splitlines()
+                if text.startswith("LUMINA-EXTENSION-FACTS "))
+    facts = json.loads(line.split(" ", 1)[1])
+    inside = str(profile.resolve())
+
+    before = facts["before"]
+    assert not before["engine"] and not before["compat_panels"] and not before["properties"]
+    assert facts["repo_directory"].startswith(inside)
+    assert facts["install"] == ["FINISHED"] and facts["enabled"]
+    # The installed copy ran, with the embreex wheel of this Python that Blender installed.
+    assert facts["module_file"].startswith(inside), facts["module_file"]
+    assert facts["embreex_file"].startswith(inside), facts["embreex_file"]
+    assert any(tag.startswith(f"cp{sys.version_info.major}{sys.version_info.minor}-")
+               for tag in facts["wheel_tags"]), facts["wheel_tags"]
+    enabled = facts["enabled_traces"]
+    assert enabled["engine"] and enabled["classes"] and "Scene" in enabled["properties"]
+    assert "RENDER_PT_format" in enabled["compat_panels"], enabled["compat_panels"]
+
+    assert facts["render"] == ["FINISHED"] and facts["size"] == [64, 48]
+    assert facts["rays"].get("camera", 0) >= 64 * 48 and facts["rays"].get("shadow", 0) > 0
+    # The default cube, lit, in the middle of the frame; the world grey at the corner.
+    assert max(facts["centre"]) > max(facts["corner"]) + 0.05, (facts["centre"],
+                                                                facts["corner"])
+
+    for stage in ("disabled_traces", "uninstalled_traces"):
+        traces = facts[stage]
+        assert traces["class_count"] == enabled["class_count"] > 0
+        assert traces["classes"] == [], (stage, traces["classes"])
+        assert traces["properties"] == [], (stage, traces["properties"])
+        assert traces["compat_panels"] == [], (stage, traces["compat_panels"])
+        assert not traces["engine"], stage
+    assert facts["disable"] == ["FINISHED"] and not facts["enabled_after_disable"]
+    assert facts["uninstall"] == ["FINISHED"] and not facts["enabled_after_uninstall"]
+    assert not facts["package_dir_left"] and facts["embreex_left"] == []
+    print(f"\nEXTENSION | install, render, disable, uninstall | rays {facts['rays']} | "
+          f"wheel {facts['wheel_tags']}")
+
+
+# --- reports: once each, saying what to do --------------------------------------------------
+
+def printed_reports(capfd):
+    """Lumina's reports printed since the last call (Blender prints them with C stdio)."""
+    ctypes.CDLL(None).fflush(None)
+    printed = capfd.readouterr()
+    return sorted(line.split("Lumina: ", 1)[1] for line in
+                  (printed.out + printed.err).splitlines() if "Lumina: " in line)
+
+
+@pytest.fixture
+def blender():
+    """The Blender test helpers (tests/support/cycles.py); Lumina is registered from the
+    repository by the autouse `lumina` fixture."""
+    from tests.support import cycles
+
+    return cycles
+
+
+def render_reports(blender, scene, path, capfd):
+    capfd.readouterr()
+    image = blender.render_linear(scene, path, "LUMINA")
+    blender.assert_finite(image)
+    return printed_reports(capfd)
+
+
+def test_each_warning_reaches_the_user_once_per_render_with_what_to_do(blender, tmp_path,
+                                                                        capfd):
+    """Five problems in one scene, two of them on two objects each: every render reports
+    each problem once, as a sentence that says what Lumina did and what to change."""
+    import bpy
+
+    scenes = blender.scenes
+    scene = blender.fresh_scene("LUMINA", 40, 30, world=(0.05, 0.05, 0.05))
+    tree = scene.world.node_tree
+    clouds = tree.nodes.new("ShaderNodeTexNoise")
+    clouds.name = "Clouds"
+    tree.links.new(clouds.outputs["Color"], tree.nodes["Background"].inputs["Color"])
+    grey = blender.diffuse_bsdf_material("Grey", (0.8, 0.8, 0.8))
+    blender.plane("Ground", 10.0, grey)
+    bad_glass = scenes.glass_material("Bad Glass", 0.0)
+    for name, x in (("Block A", -1.0), ("Block B", 1.0)):
+        scenes.mesh_object(name, [(0, 0, 0), (0.5, 0, 0), (0, 0.5, 0), (0, 0, 0), (0, 0, 0)],
+                           [(0, 1, 2), (0, 3, 4)], bad_glass, location=(x, 0.0, 0.2))
+    for name in ("Dot A", "Dot B"):
+        dot = bpy.data.objects.new(name, None)
+        dot.empty_display_type = "SPHERE"
+        dot.scale = (0.0, 0.0, 0.0)
+        scene.collection.objects.link(dot)
+    scenes.add_light("SUN", "Sun", (0.0, 0.0, 5.0), 2.0)
+    scenes.add_camera((0.0, -6.0, 4.0), (0.0, 0.0, 0.0))
+    expected = sorted([
+        "the world colour comes from node 'Clouds', which Lumina does not evaluate: it "
+        "renders the Background node's own Color; unlink that input to see and set it",
+        "sphere 'Dot A' has a zero scale or size and is not rendered; give it a non-zero scale",
+        "sphere 'Dot B' has a zero scale or size and is not rendered; give it a non-zero scale",
+        "material 'Bad Glass' has IOR 0 and renders grey; set its IOR above 0 (glass is 1.5)",
+        "2 degenerate triangles (zero area or non-finite vertices) were dropped",
+    ])
+    first = render_reports(blender, scene, tmp_path / "first.exr", capfd)
+    second = render_reports(blender, scene, tmp_path / "second.exr", capfd)
+    print(f"\nREPORTS | {len(first)} per render | " + " | ".join(first))
+    assert first == expected
+    assert second == expected  # nothing accumulates across renders, nothing is dropped
+
+
+@pytest.mark.parametrize("case", ["nothing", "dark", "world shader"])
+def test_scene_level_warnings_say_what_to_do(blender, tmp_path, capfd, case):
+    scenes = blender.scenes
+    scene = blender.fresh_scene("LUMINA", 32, 24)
+    scenes.add_camera((0.0, -6.0, 4.0), (0.0, 0.0, 0.0))
+    if case != "nothing":
+        blender.plane("Ground", 10.0, blender.diffuse_bsdf_material("Grey", (0.8,) * 3))
+    if case == "world shader":
+        tree = scene.world.node_tree
+        sky = tree.nodes.new("ShaderNodeEmission")
+        sky.name = "Glow"
+        output = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputWorld")
+        tree.links.new(sky.outputs[0], output.inputs["Surface"])
+        scene.world.color = (0.2, 0.2, 0.2)
+    expected = {
+        "nothing": "the scene has no geometry Lumina renders: only the world is visible; "
+                   "add a mesh, or turn on Object Properties > Visibility > Renders",
+        "dark": "the scene has no lights, no emission and a black world: the image is "
+                "black; add a light or give the world a colour",
+        "world shader": "world shader 'Glow' is not a Background node, so Lumina renders the "
+                        "world's viewport colour; connect a Background node to the World "
+                        "Output, or set World Properties > Viewport Display > Color",
+    }[case]
+    assert render_reports(blender, scene, tmp_path / "scene.exr", capfd) == [expected]

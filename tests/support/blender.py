@@ -1,0 +1,78 @@
+"""Driving real Blender (the bpy module) from tests: load and register the add-on under the
+package name Blender gives an extension, build scenes, render, read images back."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+PACKAGE = "lumina"
+
+
+def load_addon():
+    """Import the repository root as the package `lumina` (as Blender would) and return it."""
+    if PACKAGE in sys.modules:
+        return sys.modules[PACKAGE]
+    spec = importlib.util.spec_from_file_location(
+        PACKAGE, REPO_ROOT / "__init__.py", submodule_search_locations=[str(REPO_ROOT)])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[PACKAGE] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def register_addon():
+    """Register Lumina once per process (idempotent), its render statistics recorded."""
+    import bpy
+
+    addon = load_addon()
+    if not hasattr(bpy.types.Scene, "lumina"):
+        addon.register()
+    record_render_stats(addon.engine)
+    return addon
+
+
+# The statistics of the latest render in this process (record_render_stats keeps them).
+LATEST_RENDER_STATS = {}
+
+
+def record_render_stats(engine_package):
+    """Keep the statistics that each final render and preview of this add-on returns
+    (engine/final_render.py's render_stats) in LATEST_RENDER_STATS; idempotent. The
+    RenderEngine that Blender creates for a render is gone when bpy.ops.render.render
+    returns, so tests and scripts read the numbers here."""
+    for module, name in ((engine_package.final_render, "render_final"),
+                         (engine_package.preview, "render_preview")):
+        function = getattr(module, name)
+        if getattr(function, "records_stats", False):
+            continue
+
+        def recording(*args, _function=function, **kwargs):
+            stats = _function(*args, **kwargs)
+            LATEST_RENDER_STATS.clear()
+            LATEST_RENDER_STATS.update(stats or {})
+            return stats
+
+        recording.records_stats = True
+        setattr(module, name, recording)
+
+
+def latest_render_stats():
+    """The statistics of the latest render in this process (empty before the first)."""
+    return LATEST_RENDER_STATS
+
+
+def read_image(path):
+    """An image file read back through Blender as float RGBA (H, W, 4), rows top to bottom."""
+    import bpy
+
+    image = bpy.data.images.load(str(path), check_existing=False)
+    try:
+        w, h = image.size
+        pixels = np.empty(w * h * 4, np.float32)
+        image.pixels.foreach_get(pixels)
+    finally:
+        bpy.data.images.remove(image)
+    return pixels.reshape(h, w, 4)[::-1]

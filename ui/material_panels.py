@@ -1,0 +1,71 @@
+"""Lumina's panel in Material Properties: the parameters Lumina renders with, derived from
+the node tree (greyed out) or Lumina's own fields."""
+
+import bpy
+
+from ..engine.export.materials import material_parameters
+from .base import LuminaPanel, split_layout
+
+
+class LUMINA_PT_material(LuminaPanel, bpy.types.Panel):
+    """Shows what Lumina uses: derived from the nodes (greyed out) or Lumina's own fields."""
+
+    bl_label = "Lumina"
+    bl_context = "material"
+    context_attribute = "material"
+
+    def draw(self, context):
+        material = context.material
+        settings = material.lumina
+        layout = split_layout(self.layout)
+        layout.prop(settings, "source")
+        if settings.source == "CUSTOM":
+            draw_custom(layout, settings)
+        else:
+            draw_derived(layout, material)
+
+
+def draw_custom(layout, settings):
+    diffuse = layout.column()
+    diffuse.active = not settings.transmission  # glass has no diffuse term
+    diffuse.prop(settings, "diffuse_color")
+    for name in ("specular_color", "shininess", "ambient", "mirror_color"):
+        layout.prop(settings, name)
+    layout.prop(settings, "transmission")
+    glass = layout.column()
+    glass.active = settings.transmission
+    for name in ("ior", "absorption_color", "absorption_distance"):
+        glass.prop(settings, name)
+
+
+def draw_derived(layout, material):
+    """The values Lumina derives from the nodes, read-only (greyed), so a user sees them."""
+    try:
+        params = material_parameters(material)
+    except ValueError as error:
+        layout.label(text=str(error), icon="ERROR")
+        return
+    column = layout.column(align=True)
+    column.enabled = False
+    rows = [("Diffuse", params["diffuse"]), ("Specular", params["specular"]),
+            ("Shininess", params["shininess"]), ("Ambient", params["ambient"]),
+            ("Mirror", params["mirror"]), ("Glass", "yes" if params["transmission"] else "no")]
+    if params["transmission"]:
+        rows += [("IOR", params["ior"]), ("Absorption", params["absorption_color"]),
+                 ("Absorption Distance", params["absorption_distance"])]
+    for label, value in rows:
+        split = column.split(factor=0.4)
+        split.alignment = "RIGHT"
+        split.label(text=label)
+        split.label(text=format_value(value))
+
+
+def format_value(value):
+    if isinstance(value, (tuple, list)):
+        return "  ".join(f"{v:.3f}" for v in value)
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+CLASSES = (LUMINA_PT_material,)
