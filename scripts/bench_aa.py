@@ -159,6 +159,10 @@ SCENES = {"showcase": scenes.build_showcase, "fence": build_fence, "checker": bu
 
 # --- rendering and errors -------------------------------------------------------------------
 
+def yes_no(ok):
+    return "yes" if ok else "no"
+
+
 def srgb_levels(linear):
     """The view transform of the error measure: sRGB OETF of clipped linear values, in
     8-bit units (float, 0..255)."""
@@ -313,9 +317,8 @@ def print_target(all_rows, scene_names, threshold=DEFAULT):
             wall = r["seconds"] / uniform["seconds"]
             cpu = r["cpu"] / uniform["cpu"]
             mark = " (default)" if r["threshold"] == threshold else ""
-            yes = lambda ok: "yes" if ok else "no"  # noqa: E731
             print(f"| {name} | {r['threshold']:g}{mark} | {rmse:.3f} | {wall:.3f} | {cpu:.3f} "
-                  f"| {yes(rmse <= 1.1)} | {yes(wall <= 0.35)}, {yes(cpu <= 0.35)} |")
+                  f"| {yes_no(rmse <= 1.1)} | {yes_no(wall <= 0.35)}, {yes_no(cpu <= 0.35)} |")
 
 
 def print_sweep(all_rows, name):
@@ -356,7 +359,7 @@ def plot(all_rows, infos, path):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import matplotlib.ticker  # noqa: F401
+    from matplotlib import ticker
 
     names = [i["scene"] for i in infos]
     fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.6), dpi=80)
@@ -382,9 +385,9 @@ def plot(all_rows, infos, path):
         ax.set_xscale("log")
         ax.set_yscale("log")
         for axis in (ax.xaxis, ax.yaxis):
-            axis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
-            axis.set_minor_locator(matplotlib.ticker.LogLocator(subs=(2.0, 5.0)))
-            axis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+            axis.set_major_formatter(ticker.FormatStrFormatter("%g"))
+            axis.set_minor_locator(ticker.LogLocator(subs=(2.0, 5.0)))
+            axis.set_minor_formatter(ticker.FormatStrFormatter("%g"))
         ax.tick_params(which="minor", labelsize=6)
         ax.set_title(f"{info['scene']} {info['size']}", fontsize=10)
         ax.set_xlabel("wall time, s (2 threads)", fontsize=9)

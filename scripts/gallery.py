@@ -293,7 +293,10 @@ def refraction(renderer):
     tir = np.zeros(3, bool)
     schlick = fresnel_schlick(cos_i, cos_t, 1.0, 1.5, tir)
     exact = fresnel_dielectric(cos_i, cos_t, 1.0, 1.5, tir)
-    values = lambda r: " / ".join(f"{v:.3f}" for v in r)  # noqa: E731
+
+    def values(r):
+        return " / ".join(f"{v:.3f}" for v in r)
+
     return ("refraction", "Refraction with Schlick's Fresnel",
             "A glass ball (IOR 1.5) turns the stripes and the floor upside down and reflects "
             "the sky at its rim; Schlick's reflectance at 0 / 60 / 80 degrees is "
@@ -371,7 +374,10 @@ def beer(renderer):
         samples.append(image[row - 3:row + 4, col - 3:col + 4, :3].reshape(-1, 3).mean(0))
     measured = samples[3] / samples[1]
     predicted = np.array(colour) ** ((thicknesses[3] - thicknesses[1]) / distance)
-    fmt = lambda c: "(" + ", ".join(f"{v:.3f}" for v in c) + ")"  # noqa: E731
+
+    def fmt(c):
+        return "(" + ", ".join(f"{v:.3f}" for v in c) + ")"
+
     return ("beer", "Beer's law",
             f"Four slabs of one tinted glass (absorption colour {fmt(colour)} per "
             f"{distance} units), {', '.join(map(str, thicknesses))} thick, against a white "

@@ -342,12 +342,13 @@ def escape_at(lumina, monkeypatch, stage):
 
     def run(self, on_band=None, should_stop=None):
         seen["renderer"] = self
-        if stage in ("export", "bvh"):
-            stop = lambda: True  # noqa: E731
-        elif stage == "first pass":
-            stop = lambda: self.finished_bands >= 1  # noqa: E731
-        else:
-            stop = lambda: self.finished_bands > len(self.bands)  # noqa: E731
+        def stop():
+            if stage in ("export", "bvh"):
+                return True
+            if stage == "first pass":
+                return self.finished_bands >= 1
+            return self.finished_bands > len(self.bands)
+
         return original(self, on_band=on_band, should_stop=stop)
 
     monkeypatch.setattr(bands.BandRenderer, "run", run)

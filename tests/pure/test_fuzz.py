@@ -159,7 +159,7 @@ def test_random_scenes_finish_with_finite_non_negative_pixels():
                 failures.append((seed, "non-finite or negative pixel"))
             if depth is not None and np.isnan(depth).any():
                 failures.append((seed, "NaN depth"))
-        except Exception as error:  # noqa: BLE001 - every failure is reported with its seed
+        except Exception as error:  # every failure is reported with its seed
             failures.append((seed, f"{type(error).__name__}: {error}"))
     print(f"\nFUZZ | {COUNT} scenes from seed {FIRST_SEED} | {len(failures)} failures")
     assert not failures, failures[:10]

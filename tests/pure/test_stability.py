@@ -460,7 +460,10 @@ def test_case09_mirrored_glass_is_the_flipped_image(reverse_winding):
     original = image(render_scene(mirror_scene(False, False)))[..., :3]
     mirrored = image(render_scene(mirror_scene(True, reverse_winding)))[..., :3]
     diff = np.abs(mirrored[:, ::-1] - original)
-    encode = lambda x: np.clip(x, 0, 1) ** (1 / 2.2)  # noqa: E731  (display-like)
+
+    def encode(x):  # display-like
+        return np.clip(x, 0, 1) ** (1 / 2.2)
+
     display = np.abs(encode(mirrored[:, ::-1]) - encode(original))
     record("9 mirrored glass", f"winding {'reversed' if reverse_winding else 'as mirrored'}: "
            "max |difference| linear / display (x255)",

@@ -198,7 +198,10 @@ def test_no_self_shadowing_on_a_huge_quad_seen_near_the_origin(slope):
     """A +-1e5 quad (z = sx x + sy y + 0.25): the hit points are near the origin but the
     corners, which set Embree's float32 error, are 1e5 away."""
     h = 1e5
-    height = lambda x, y: slope[0] * x + slope[1] * y + 0.25  # noqa: E731
+
+    def height(x, y):
+        return slope[0] * x + slope[1] * y + 0.25
+
     mesh = quad([(x, y, height(x, y)) for x, y in ((-h, -h), (h, -h), (h, h), (-h, h))])
     normal = np.array([-slope[0], -slope[1], 1.0]) / math.hypot(*slope, 1.0)
     t1, t2 = tangent_frame(normal)
