@@ -66,13 +66,15 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
 def scene_data(scene, camera, arrays, spheres, object_names, material_rows, light_rows,
                report, world=None, visibility=None, view_layer=None):
     """The SceneData of gathered geometry (MeshCollector.arrays()), materials and lights;
-    visibility: MeshCollector.visibility(); view_layer: the passes it asks for."""
+    world: export_world's World (None: read it); visibility: MeshCollector.visibility();
+    view_layer: the passes it asks for."""
     vertices, faces, face_material, corner_normals, face_object = arrays
+    world = export_world(scene.world, report) if world is None else world
     data = SceneData(
         vertices=vertices, faces=faces, face_material=face_material,
         materials=Materials.from_list(material_rows),
         lights=Lights.from_list(light_rows), camera=camera,
-        world_color=export_world(scene.world, report) if world is None else world,
+        world_color=world.color, environment=world.environment, world_camera=world.camera,
         corner_normals=corner_normals, face_object=face_object,
         object_names=list(object_names), settings=export_settings(scene, view_layer),
         spheres=spheres, object_visibility=visibility)

@@ -86,7 +86,7 @@ def trace_camera_samples(scene, accel, px, py, plan=None):
         camera = RayBatch(origins, directions, t_max, np.ones((3, n), np.float32),
                           np.arange(n), np.full(n, -1, np.int32), np.zeros(n, bool))
         first = trace_paths(scene, accel, plan, camera, hits, rgb,
-                            primary_background=not transparent)
+                            primary_background=scene.world_camera and not transparent)
         if first is not None:
             normal[:, hit] = first.ns
             material[hit] = first.material
@@ -122,7 +122,6 @@ def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
     reflected and refracted descendants bring back. Returns the interactions of the first
     bounce (None if nothing was hit)."""
     settings = scene.settings
-    background = scene.world_color[:, None]
     first = None
     for bounce in range(settings.max_depth + 1):
         if bounce:
@@ -132,7 +131,8 @@ def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
         miss = ~hits.hit
         unique = bounce == 0  # camera rays: one per sample, so a plain indexed add
         if (bounce or primary_background) and miss.any():
-            splat(rgb, batch.pixel[miss], batch.weight[:, miss] * background, unique)
+            splat(rgb, batch.pixel[miss],
+                  batch.weight[:, miss] * world_radiance(scene, batch.directions, miss), unique)
         rows = np.flatnonzero(hits.hit)
         if len(rows) == 0:
             return first
@@ -150,8 +150,16 @@ def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
         if bounce == settings.max_depth:
             # Rays past the depth limit return the background (documented in
             # docs/materials.md; the assignment's black is the world colour set to black).
-            splat(rgb, batch.pixel, batch.weight * background)
+            splat(rgb, batch.pixel, batch.weight * world_radiance(scene, batch.directions))
     return first
+
+
+def world_radiance(scene, directions, rows=None):
+    """(3, N) radiance of the world along the rays' directions (at `rows`, a mask or an
+    index, when given): the environment image's, or the uniform colour as (3, 1)."""
+    if scene.environment is None:
+        return scene.world_color[:, None]
+    return scene.environment.radiance(directions if rows is None else directions[:, rows])
 
 
 def attenuate_inside_media(plan, batch, hits):

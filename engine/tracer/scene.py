@@ -359,11 +359,18 @@ class SceneData:
     # (O,) uint8 VISIBLE_* bits per object id (face_object, spheres.object_id), or None when
     # every object is seen by every ray (then no ray pays for visibility).
     object_visibility: np.ndarray = None
+    # An environment image (tracer/environment.py) instead of the uniform world colour; then
+    # world_color is its mean radiance.
+    environment: object = None
+    # The world's Ray Visibility > Camera: False shows black behind the scene (as Cycles).
+    world_camera: bool = True
 
     def __post_init__(self):
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float32).reshape(-1, 3)
         self.faces = np.ascontiguousarray(self.faces, dtype=np.int32).reshape(-1, 3)
         self.face_material = np.ascontiguousarray(self.face_material, dtype=np.int32).reshape(-1)
+        if self.environment is not None:
+            self.world_color = self.environment.mean_radiance()
         self.world_color = np.asarray(self.world_color, dtype=np.float32).reshape(3)
         if self.face_object is None:
             self.face_object = np.zeros(len(self.faces), np.int32)

@@ -156,8 +156,17 @@ def direct_lighting(scene, accel, si, plan):
     if mat.emission is not None:
         radiance += mat.emission
     if mat.ambient is not None:
-        radiance += (mat.ambient * mat.diffuse) * scene.world_color[:, None]
+        radiance += (mat.ambient * mat.diffuse) * ambient_radiance(scene, si)
     return radiance
+
+
+def ambient_radiance(scene, si):
+    """The L of the ambient term ka kd L: the uniform world colour, or under an environment
+    E(ns) / pi, its SH9 irradiance at the shading normal over pi (tracer/environment.py),
+    which is L again for a uniform environment."""
+    if scene.environment is None:
+        return scene.world_color[:, None]
+    return scene.environment.irradiance(si.ns) * INV_PI
 
 
 class LightAccumulator:

@@ -4,6 +4,7 @@ the benchmark and the end-to-end tests. Later features add their objects here.""
 import math
 
 import bpy
+import numpy as np
 
 
 def reset_scene():
@@ -104,6 +105,42 @@ def set_world_color(scene, colour, strength=1.0):
     background = world.node_tree.nodes["Background"]
     background.inputs["Color"].default_value = (*colour, 1.0)
     background.inputs["Strength"].default_value = strength
+
+
+def float_image(name, texels):
+    """A float image made in code from (H, W, 3 or 4) linear texels, rows from the bottom
+    (Blender's pixel order)."""
+    texels = np.asarray(texels, np.float32)
+    height, width = texels.shape[:2]
+    rgba = np.ones((height, width, 4), np.float32)
+    rgba[..., :texels.shape[2]] = texels
+    image = bpy.data.images.new(name, width, height, alpha=True, float_buffer=True)
+    image.pixels.foreach_set(rgba.reshape(-1))
+    image.update()
+    return image
+
+
+def set_environment_world(scene, image, projection="EQUIRECTANGULAR", strength=1.0,
+                          rotation=None, interpolation="Linear"):
+    """The world's Background fed by an Environment Texture of `image`; with `rotation`
+    (Euler XYZ, radians), through a Mapping node from Texture Coordinate > Generated."""
+    world = scene.world
+    ensure_node_tree(world)
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    background = nodes["Background"]
+    texture = nodes.new("ShaderNodeTexEnvironment")
+    texture.image = image
+    texture.projection = projection
+    texture.interpolation = interpolation
+    links.new(texture.outputs["Color"], background.inputs["Color"])
+    background.inputs["Strength"].default_value = strength
+    if rotation is not None:
+        coordinates = nodes.new("ShaderNodeTexCoord")
+        mapping = nodes.new("ShaderNodeMapping")
+        mapping.inputs["Rotation"].default_value = rotation
+        links.new(coordinates.outputs["Generated"], mapping.inputs["Vector"])
+        links.new(mapping.outputs["Vector"], texture.inputs["Vector"])
+    return texture
 
 
 def add_light(kind, name, location, energy, colour=(1.0, 1.0, 1.0), rotation=(0, 0, 0),

@@ -1,0 +1,226 @@
+"""Environment worlds: an image around the scene (an HDRI), looked up as Cycles looks it up,
+and the ambient light it gives, from its order-2 spherical-harmonic projection.
+
+Cycles' Environment Texture (kernel/svm/image.h svm_node_tex_environment): the direction is
+normalised, mapped to (u, v) by an equirectangular or mirror-ball projection
+(kernel/camera/projection.h), and the image is read like an Image Texture with Repeat
+extension (kernel/device/cpu/image.h: texel centres at (i + 0.5) / size). An 8-bit sRGB image
+is interpolated as stored and converted to linear after the lookup; float images are linear.
+
+The radiance of a direction d is `scale * texture(d) + offset` (colours), which covers the
+world graphs export/world.py reads: a Background fed by the texture, by a Mix / Add / Multiply
+of it with a colour, times the Background's Strength.
+
+Ambient: a diffuse surface under a uniform world L receives E = pi L, which Lumina's ambient
+term ka kd L already gives. Under an environment the irradiance at the shading normal n is
+E(n) = integral of L(w) max(0, n.w) dw; Ramamoorthi and Hanrahan ("An Efficient
+Representation for Irradiance Environment Maps", SIGGRAPH 2001) show that the order-2
+spherical-harmonic projection of L (9 coefficients) gives E to a few per cent, because the
+clamped cosine's SH coefficients fall off fast (A0 = pi, A1 = 2 pi / 3, A2 = pi / 4). The
+projection is computed once per export from the lookup itself, on a latitude-longitude grid
+of directions, so mapping rotations and colour mixes are included.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+EQUIRECTANGULAR, MIRROR_BALL = "EQUIRECTANGULAR", "MIRROR_BALL"
+INTERPOLATIONS = ("Linear", "Closest", "Cubic")
+
+
+@dataclass
+class VectorStep:
+    """One affine step of the texture vector: v <- matrix v + offset, then normalised when
+    `normalize` (a Mapping node of type Normal). Mapping nodes and the texture's own texture
+    mapping become steps, in the order Blender applies them."""
+
+    matrix: np.ndarray  # (3, 3)
+    offset: np.ndarray  # (3,)
+    normalize: bool = False
+
+
+@dataclass
+class Environment:
+    """An environment image and how a direction reads it (module docstring)."""
+
+    image: np.ndarray  # (H, W, 3) float32, row 0 at the bottom (Blender's pixel order)
+    projection: str = EQUIRECTANGULAR
+    interpolation: str = "Linear"
+    srgb: bool = False  # 8-bit sRGB texels: converted to linear after interpolation
+    vector_steps: tuple = ()
+    scale: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
+    name: str = "environment"
+    # Filled by __post_init__: the SH9 projection (9, 3) of the radiance used for ambient
+    # light (the whole environment, or what is left after a sun was taken out of it).
+    sh: np.ndarray = None
+
+    def __post_init__(self):
+        image = np.asarray(self.image, np.float32)
+        if image.ndim != 3 or image.shape[2] < 3 or min(image.shape[:2]) < 1:
+            raise ValueError(f"environment image '{self.name}' must be H x W x 3 (or 4); "
+                             f"it is {image.shape}")
+        self.image = np.ascontiguousarray(np.nan_to_num(image[..., :3], nan=0.0, posinf=0.0,
+                                                        neginf=0.0))
+        if self.projection not in (EQUIRECTANGULAR, MIRROR_BALL):
+            raise ValueError(f"unknown environment projection {self.projection!r}")
+        if self.interpolation not in INTERPOLATIONS:
+            raise ValueError(f"unknown interpolation {self.interpolation!r}")
+        self.scale = np.asarray(self.scale, np.float32).reshape(3)
+        self.offset = np.asarray(self.offset, np.float32).reshape(3)
+        if self.sh is None:
+            directions, weights = sphere_grid(*grid_size(self.image.shape))
+            self.sh = project_sh9(self.radiance(directions), directions, weights)
+
+    def radiance(self, directions):
+        """(3, N) float32 radiance seen along (3, N) world directions."""
+        d = texture_vector(np.asarray(directions, np.float64), self.vector_steps)
+        u, v = (direction_to_mirrorball(d) if self.projection == MIRROR_BALL
+                else direction_to_equirectangular(d))
+        texels = lookup(self.image, u, v, self.interpolation)
+        if self.srgb:
+            texels = srgb_to_linear(texels)
+        return (self.scale[:, None] * texels + self.offset[:, None]).astype(np.float32)
+
+    def mean_radiance(self):
+        """The radiance averaged over all directions (the DC term of the SH projection)."""
+        return (self.sh[0] * SH_Y00).astype(np.float32)
+
+    def irradiance(self, normals):
+        """(3, N) irradiance E(n) at unit normals from the SH9 projection (eq. 8 of
+        Ramamoorthi and Hanrahan 2001: E = sum_lm A_l L_lm Y_lm(n))."""
+        basis = sh9_basis(np.asarray(normals, np.float64))  # (9, N)
+        coefficients = self.sh * SH_BAND_WEIGHT[:, None]  # (9, 3)
+        return np.maximum(coefficients.T @ basis, 0.0).astype(np.float32)
+
+
+# --- direction -> texture coordinates (Cycles kernel/camera/projection.h) ---------------
+
+def texture_vector(directions, steps):
+    """The Environment Texture's Vector: the direction through each Mapping step, then
+    normalised (svm_node_tex_environment's safe_normalize)."""
+    v = directions
+    for step in steps:
+        v = np.asarray(step.matrix, np.float64) @ v + np.asarray(step.offset)[:, None]
+        if step.normalize:
+            v = safe_normalize(v)
+    return safe_normalize(v)
+
+
+def safe_normalize(v):
+    length = np.sqrt((v * v).sum(axis=0))
+    return np.where(length > 0.0, v / np.where(length > 0.0, length, 1.0), 0.0)
+
+
+def direction_to_equirectangular(d):
+    """Cycles' direction_to_equirectangular with range (-2 pi, pi, -pi, pi):
+    u = (atan2(y, x) - pi) / (-2 pi), v = (acos(z) - pi) / (-pi): +x is u = 0.5, +z is
+    v = 1 (the image's top row). The acos argument is clamped: a unit z may round past 1."""
+    u = (np.arctan2(d[1], d[0]) - math.pi) / (-2.0 * math.pi)
+    v = (np.arccos(np.clip(d[2], -1.0, 1.0)) - math.pi) / (-math.pi)
+    return u, v
+
+
+def direction_to_mirrorball(d):
+    """Cycles' direction_to_mirrorball: the inverse of the reflection off a unit sphere seen
+    along +y (the ball's centre faces -y)."""
+    x, y, z = d[0], d[1] - 1.0, d[2]
+    div = 2.0 * np.sqrt(np.maximum(-0.5 * y, 0.0))
+    inv = np.where(div > 0.0, 1.0 / np.where(div > 0.0, div, 1.0), 1.0)
+    return 0.5 * (x * inv + 1.0), 0.5 * (z * inv + 1.0)
+
+
+# --- image lookups (Cycles kernel/device/cpu/image.h, extension Repeat) ------------------
+
+def lookup(image, u, v, interpolation):
+    """(3, N) texels at (u, v), Repeat extension, Cycles' texel-centre convention."""
+    height, width = image.shape[:2]
+    if interpolation == "Closest":
+        ix = np.floor(u * width).astype(np.int64) % width
+        iy = np.floor(v * height).astype(np.int64) % height
+        return image[iy, ix].T
+    x, y = u * width - 0.5, v * height - 0.5
+    ix, iy = np.floor(x), np.floor(y)
+    tx, ty = x - ix, y - iy
+    ix, iy = ix.astype(np.int64), iy.astype(np.int64)
+    offsets, wx, wy = ((0, 1), linear_weights(tx), linear_weights(ty))
+    if interpolation == "Cubic":
+        offsets, wx, wy = (-1, 0, 1, 2), cubic_bspline_weights(tx), cubic_bspline_weights(ty)
+    out = np.zeros((3, len(ix)), np.float64)
+    for j, oy in enumerate(offsets):
+        rows = (iy + oy) % height
+        for i, ox in enumerate(offsets):
+            texel = image[rows, (ix + ox) % width].T
+            out += texel * (wx[i] * wy[j])
+    return out
+
+
+def linear_weights(t):
+    return (1.0 - t, t)
+
+
+def cubic_bspline_weights(t):
+    """The uniform cubic B-spline weights Cycles' Cubic interpolation uses (cubic_weights in
+    kernel/device/cpu/image.h)."""
+    t2, t3 = t * t, t * t * t
+    return ((-t3 + 3.0 * t2 - 3.0 * t + 1.0) / 6.0, (3.0 * t3 - 6.0 * t2 + 4.0) / 6.0,
+            (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) / 6.0, t3 / 6.0)
+
+
+def srgb_to_linear(c):
+    """IEC 61966-2-1, as Cycles' color_srgb_to_linear (negative values to 0)."""
+    c = np.maximum(c, 0.0)
+    return np.where(c < 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+# --- spherical harmonics (Ramamoorthi and Hanrahan 2001) -------------------------------
+
+SH_Y00 = 0.282095
+# A_l of the clamped cosine per coefficient: pi for l = 0, 2 pi / 3 for l = 1, pi / 4 for l = 2.
+SH_BAND_WEIGHT = np.array([math.pi] + [2.0 * math.pi / 3.0] * 3 + [math.pi / 4.0] * 5)
+
+
+def sh9_basis(n):
+    """The 9 real SH basis functions Y_00 .. Y_22 at unit directions (3, N) -> (9, N), with
+    the constants of Ramamoorthi and Hanrahan 2001, eq. 3."""
+    x, y, z = n[0], n[1], n[2]
+    return np.stack([np.full_like(x, SH_Y00),
+                     0.488603 * y, 0.488603 * z, 0.488603 * x,
+                     1.092548 * x * y, 1.092548 * y * z, 0.315392 * (3.0 * z * z - 1.0),
+                     1.092548 * x * z, 0.546274 * (x * x - y * y)])
+
+
+def project_sh9(radiance, directions, weights):
+    """L_lm = integral of L Y_lm dw by quadrature: (3, M) radiance at (3, M) directions with
+    solid-angle weights (M,) -> (9, 3)."""
+    return (sh9_basis(directions) * weights) @ np.asarray(radiance, np.float64).T
+
+
+def grid_size(image_shape):
+    """A latitude-longitude quadrature grid at about the image's resolution (at least
+    256 x 128 directions, at most 1024 x 512)."""
+    columns = int(min(max(image_shape[1], 256), 1024))
+    return columns // 2, columns
+
+
+def sphere_grid(rows, columns):
+    """Directions (3, rows * columns) at the centres of a latitude-longitude grid, z up, and
+    the exact solid angles of their cells, 2 pi (cos theta0 - cos theta1) / columns, which
+    sum to 4 pi (so a constant integrates exactly)."""
+    edges = np.arange(rows + 1) * (math.pi / rows)
+    theta = (edges[:-1] + edges[1:]) / 2.0
+    phi = (np.arange(columns) + 0.5) * (2.0 * math.pi / columns)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    directions = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)])
+    band = (np.cos(edges[:-1]) - np.cos(edges[1:])) * (2.0 * math.pi / columns)
+    weights = np.repeat(band, columns)
+    return directions.reshape(3, -1), weights
+
+
+def cosine_irradiance(radiance, directions, weights, normals):
+    """The exact cosine convolution E(n) = sum L max(0, n.w) dw on the same grid (3, K): the
+    reference the SH9 approximation is measured against."""
+    cosines = np.maximum(np.asarray(normals, np.float64).T @ directions, 0.0)  # (K, M)
+    return (np.asarray(radiance, np.float64) * weights) @ cosines.T

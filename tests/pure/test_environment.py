@@ -1,0 +1,216 @@
+"""Environment worlds in the tracer (engine/tracer/environment.py): Cycles' direction-to-image
+mappings and lookups, the SH9 irradiance against the exact cosine convolution, and renders
+that see the environment in the background, in mirrors and as ambient light."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from engine.tracer.bands import render_scene
+from engine.tracer.environment import (
+    Environment,
+    VectorStep,
+    cosine_irradiance,
+    direction_to_equirectangular,
+    direction_to_mirrorball,
+    lookup,
+    project_sh9,
+    sphere_grid,
+)
+from engine.tracer.scene import Lights, Materials, SceneData
+from tests.support.scenes_pure import icosphere, perspective_camera, quad
+
+
+def smooth_texels(width, height):
+    """A smooth image whose every texel differs: colour varies with u and v."""
+    u = (np.arange(width) + 0.5) / width
+    v = (np.arange(height) + 0.5) / height
+    uu, vv = np.meshgrid(u, v)
+    return np.stack([0.5 + 0.4 * np.cos(2 * np.pi * uu),
+                     0.5 + 0.4 * np.sin(4 * np.pi * uu) * np.sin(np.pi * vv),
+                     0.1 + 0.8 * vv ** 2], axis=-1).astype(np.float32)
+
+
+def unit(*v):
+    v = np.array(v, np.float64)
+    return (v / np.linalg.norm(v))[:, None]
+
+
+def test_equirectangular_mapping_is_cycles():
+    # +x is the image's centre column, +y a quarter to the left, +z the top row.
+    for d, (u, v) in (((1, 0, 0), (0.5, 0.5)), ((0, 1, 0), (0.25, 0.5)),
+                      ((0, -1, 0), (0.75, 0.5)), ((0, 0, 1), (None, 1.0)),
+                      ((0, 0, -1), (None, 0.0))):
+        uu, vv = direction_to_equirectangular(unit(*d))
+        assert vv[0] == pytest.approx(v, abs=1e-12)
+        if u is not None:
+            assert uu[0] == pytest.approx(u, abs=1e-12)
+
+
+def test_mirror_ball_mapping_is_cycles():
+    # The ball faces -y: looking back along -y is its centre; +x and +z its right and top.
+    for d, (u, v) in (((0, -1, 0), (0.5, 0.5)), ((1, 0, 0), (0.5 + 0.5 / math.sqrt(2), 0.5)),
+                      ((0, 0, 1), (0.5, 0.5 + 0.5 / math.sqrt(2)))):
+        uu, vv = direction_to_mirrorball(unit(*d))
+        assert (uu[0], vv[0]) == (pytest.approx(u, abs=1e-12), pytest.approx(v, abs=1e-12))
+
+
+def test_linear_lookup_hits_texel_centres_and_wraps_around():
+    image = smooth_texels(8, 4)
+    centres_u = (np.arange(8) + 0.5) / 8
+    texels = lookup(image, centres_u, np.full(8, 1.5 / 4), "Linear")
+    np.testing.assert_allclose(texels.T, image[1], atol=1e-7)
+    # u = 0 lies halfway between the last and the first column (Repeat).
+    seam = lookup(image, np.array([0.0]), np.array([1.5 / 4]), "Linear")[:, 0]
+    np.testing.assert_allclose(seam, (image[1, 0] + image[1, 7]) / 2, atol=1e-7)
+    closest = lookup(image, np.array([0.01, 0.99]), np.array([0.6, 0.6]), "Closest")
+    np.testing.assert_array_equal(closest.T, image[[2, 2], [0, 7]])
+
+
+def test_cubic_bspline_keeps_constants_and_smooths():
+    flat = np.full((4, 8, 3), 0.25, np.float32)
+    u = np.linspace(0.0, 1.0, 17)
+    np.testing.assert_allclose(lookup(flat, u, u, "Cubic"), 0.25, atol=1e-7)
+    spike = np.zeros((4, 8, 3), np.float32)
+    spike[1, 3] = 1.0
+    at_centre = lookup(spike, np.array([3.5 / 8]), np.array([1.5 / 4]), "Cubic")[0, 0]
+    assert at_centre == pytest.approx((4 / 6) ** 2)  # a B-spline, not interpolating
+
+
+def test_srgb_bytes_are_linearised_after_the_lookup():
+    image = np.zeros((1, 2, 3), np.float32)
+    image[0, 1] = 1.0
+    env = Environment(image, srgb=True)
+    halfway = env.radiance(np.array([[1.0], [0.0], [0.0]]))  # u = 0.5: between the texels
+    np.testing.assert_allclose(halfway[:, 0], ((0.5 + 0.055) / 1.055) ** 2.4, rtol=1e-6)
+
+
+def test_a_mapping_rotation_turns_the_image():
+    image = smooth_texels(64, 32)
+    quarter = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 degrees, z
+    turned = Environment(image, vector_steps=(VectorStep(quarter, np.zeros(3)),))
+    plain = Environment(image)
+    np.testing.assert_allclose(turned.radiance(unit(1, 0, 0)), plain.radiance(unit(0, 1, 0)),
+                               atol=1e-6)
+
+
+def sky_and_ground(width=256, height=128):
+    """A bright upper hemisphere over a dim, coloured ground: a hard horizon, which SH9
+    represents exactly (a hemisphere's irradiance is linear in n.z)."""
+    image = np.zeros((height, width, 3), np.float32)
+    image[height // 2:] = (1.0, 1.0, 1.0)
+    image[:height // 2] = (0.2, 0.1, 0.05)
+    return image
+
+
+def sky_with_sun(width=256, height=128):
+    """A dim sky and a small, very bright patch (a sun of about 3 degrees): the case SH9
+    handles worst, since the irradiance of a point-like source is the clamped cosine
+    itself, whose order-2 projection rings."""
+    image = np.full((height, width, 3), 0.1, np.float32)
+    image[96:99, 64:68] = 2000.0
+    return image
+
+
+@pytest.mark.parametrize("name", ["constant", "smooth", "sky and ground", "sky with sun"])
+def test_sh9_irradiance_against_the_exact_cosine_convolution(name):
+    image = {"constant": np.full((64, 128, 3), 0.7, np.float32),
+             "smooth": smooth_texels(256, 128), "sky and ground": sky_and_ground(),
+             "sky with sun": sky_with_sun()}[name]
+    env = Environment(image)
+    directions, weights = sphere_grid(256, 512)
+    normals = np.random.default_rng(3).normal(size=(3, 200))
+    normals /= np.linalg.norm(normals, axis=0)
+    exact = cosine_irradiance(env.radiance(directions), directions, weights, normals)
+    sh = env.irradiance(normals)
+    error = np.abs(sh - exact).sum() / exact.sum()
+    worst = float(np.max(np.abs(sh - exact).sum(axis=0) / exact.sum(axis=0)))
+    print(f"\nSH9 | {name} | mean relative error {error:.4f} | worst normal {worst:.4f}")
+    if name == "constant":
+        np.testing.assert_allclose(sh, math.pi * 0.7, rtol=1e-4)  # quadrature: ~3e-5
+    assert error < {"constant": 1e-4, "smooth": 0.005, "sky and ground": 0.002,
+                    "sky with sun": 0.2}[name]
+
+
+def test_sh9_projection_of_a_basis_function_is_that_coefficient():
+    directions, weights = sphere_grid(128, 256)
+    z = directions[2][None].repeat(3, axis=0)  # L = cos(theta) = Y_10 / 0.488603
+    sh = project_sh9(z, directions, weights)
+    assert sh[2, 0] == pytest.approx(1 / 0.488603, rel=1e-3)
+    assert np.abs(np.delete(sh[:, 0], 2)).max() < 1e-6
+
+
+# --- renders --------------------------------------------------------------------------
+
+MIRROR, DIFFUSE = 1, 2
+
+
+def environment_scene(environment=None, world_color=(0.0, 0.0, 0.0), **settings):
+    """A diffuse ball and a mirror floor under the world alone (no lights)."""
+    floor = quad([(-4, -4, 0), (4, -4, 0), (4, 4, 0), (-4, 4, 0)])
+    ball = icosphere((0.0, 0.0, 1.0), 0.8, 3)
+    vertices = np.concatenate([floor[0], ball[0]])
+    faces = np.concatenate([floor[1], ball[1] + len(floor[0])])
+    normals = np.concatenate([np.tile([0.0, 0.0, 1.0], (len(floor[1]), 3, 1)), ball[2]])
+    face_material = np.array([MIRROR] * len(floor[1]) + [DIFFUSE] * len(ball[1]), np.int32)
+    materials = Materials.from_list([
+        {"diffuse": (0.8, 0.8, 0.8)},
+        {"diffuse": (0.0, 0.0, 0.0), "mirror": (0.9, 0.9, 0.9)},
+        {"diffuse": (0.7, 0.7, 0.7)}])
+    data = SceneData(vertices=vertices, faces=faces, face_material=face_material,
+                     materials=materials, lights=Lights.from_list([]),
+                     camera=perspective_camera((0.0, -6.0, 2.5), (0.0, 0.0, 0.8), 50.0,
+                                               size=(80, 60)),
+                     corner_normals=normals, world_color=np.array(world_color, np.float32),
+                     environment=environment)
+    data.settings = replace(data.settings, antialiasing="NONE", **settings)
+    return data
+
+
+def test_a_constant_environment_renders_as_the_uniform_world():
+    colour = np.array([0.3, 0.5, 0.7], np.float32)
+    env = Environment(np.broadcast_to(colour, (16, 32, 3)).copy())
+    with_env = render_scene(environment_scene(env)).film.rgba()
+    uniform = render_scene(environment_scene(world_color=colour)).film.rgba()
+    np.testing.assert_allclose(with_env, uniform, rtol=1e-4, atol=1e-6)
+
+
+def test_background_mirror_and_depth_limit_see_the_environment():
+    env = Environment(smooth_texels(128, 64))
+    scene = environment_scene(env, max_depth=1)
+    film = render_scene(scene).film
+    rgb = film.rgba()[:, :3].reshape(60, 80, 3)
+    # The top row of pixels is sky: the camera ray's own direction reads the image.
+    from engine.tracer.camera import generate_camera_rays, region_pixel_centres
+    px, py = region_pixel_centres(0, 59, 80, 60)
+    _, directions, _, _ = generate_camera_rays(scene.camera, px, py)
+    np.testing.assert_allclose(rgb[59], env.radiance(directions).T, rtol=1e-5, atol=1e-6)
+    # Below the ball, the mirror floor shows the environment (km 0.9) of the reflected ray.
+    px, py = region_pixel_centres(5, 2, 6, 3)
+    origin, d, _, _ = generate_camera_rays(scene.camera, px, py)
+    reflected = d * np.array([[1.0], [1.0], [-1.0]])
+    np.testing.assert_allclose(rgb[2, 5], 0.9 * env.radiance(reflected)[:, 0], rtol=1e-4)
+
+
+def test_world_camera_visibility_off_shows_black_but_still_lights():
+    env = Environment(smooth_texels(64, 32))
+    scene = environment_scene(env)
+    scene.world_camera = False
+    rgba = render_scene(scene).film.rgba().reshape(60, 80, 4)
+    np.testing.assert_array_equal(rgba[59, :, :3], 0.0)
+    np.testing.assert_array_equal(rgba[59, :, 3], 1.0)
+    assert rgba[30, 40, :3].min() > 0.05  # the ball, lit by the hidden world
+
+
+def test_ambient_is_the_sh9_irradiance_over_pi():
+    env = Environment(sky_and_ground(128, 64))
+    scene = environment_scene(env, passes=frozenset({"NORMAL"}))
+    film = render_scene(scene).film
+    rgb = film.rgba()[:, :3]
+    normal = film.normal_pass(slice(None))
+    ball = (np.abs(normal).sum(axis=1) > 0) & (normal[:, 2] < 0.99)  # not the floor
+    assert ball.sum() > 200
+    expected = 0.7 * env.irradiance(normal[ball].T.astype(np.float64)) / math.pi
+    np.testing.assert_allclose(rgb[ball], expected.T, rtol=1e-5, atol=1e-6)
