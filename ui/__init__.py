@@ -11,11 +11,13 @@ from . import (
     operators,
     properties,
     render_panels,
+    world_panels,
 )
 
 # Registration order: a parent panel before its children, render panels in the order they
 # are shown.
-CLASS_MODULES = (operators, render_panels, light_panels, object_panels, material_panels)
+CLASS_MODULES = (operators, render_panels, light_panels, object_panels, material_panels,
+                 world_panels)
 
 
 def register():

@@ -81,6 +81,12 @@ class LuminaSceneSettings(bpy.types.PropertyGroup):
         description="Depth that maps to black (or white when inverted)")
     depth_invert: BoolProperty(
         name="Invert", default=False, description="Near is black and far is white")
+    environment_sun: BoolProperty(
+        name="Sun from Environment", default=False,
+        description="Light the scene with the environment image's brightest compact region "
+                    "(its sun) as a directional light with sharp shadows, taken out of the "
+                    "environment's ambient light; the background and reflections still show "
+                    "the image as it is")
 
 
 def colour(name, default, description):

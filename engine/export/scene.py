@@ -79,7 +79,22 @@ def scene_data(scene, camera, arrays, spheres, object_names, material_rows, ligh
         object_names=list(object_names), settings=export_settings(scene, view_layer),
         spheres=spheres, object_visibility=visibility)
     warn_if_nothing_to_see(data, report)
+    warn_if_no_environment_sun(data, report)
     return data
+
+
+def warn_if_no_environment_sun(data, report):
+    """Sun from Environment asks for a sun that the world may not have."""
+    if not data.settings.environment_sun:
+        return
+    if data.environment is None:
+        report.warn("Sun from Environment is on, but the world has no environment image: "
+                    "no sun is added; connect an Environment Texture to the Background")
+    elif data.environment.sun() is None:
+        report.warn(f"Sun from Environment is on, but environment '{data.environment.name}' "
+                    "has no compact bright region (its brightest texels are less than 50 "
+                    "times its median, or a Mapping offset hides where they are): no sun is "
+                    "added; its light stays ambient")
 
 
 def warn_if_nothing_to_see(data, report):

@@ -29,4 +29,4 @@ SETTINGS_FIELDS = {"max_depth": int, "shadows": bool, "threads": int, "seed": in
                    "adaptive_threshold": float,
                    "fresnel": str, "min_throughput": float, "output": str,
                    "depth_encoding": str, "depth_auto": bool, "depth_near": float,
-                   "depth_far": float, "depth_invert": bool}
+                   "depth_far": float, "depth_invert": bool, "environment_sun": bool}

@@ -53,9 +53,9 @@ class Environment:
     scale: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
     offset: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
     name: str = "environment"
-    # Filled by __post_init__: the SH9 projection (9, 3) of the radiance used for ambient
-    # light (the whole environment, or what is left after a sun was taken out of it).
+    # Filled by __post_init__: the SH9 projection (9, 3) of the radiance (ambient light).
     sh: np.ndarray = None
+    _sun: object = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
         image = np.asarray(self.image, np.float32)
@@ -88,12 +88,35 @@ class Environment:
         """The radiance averaged over all directions (the DC term of the SH projection)."""
         return (self.sh[0] * SH_Y00).astype(np.float32)
 
-    def irradiance(self, normals):
+    def irradiance(self, normals, sh=None):
         """(3, N) irradiance E(n) at unit normals from the SH9 projection (eq. 8 of
-        Ramamoorthi and Hanrahan 2001: E = sum_lm A_l L_lm Y_lm(n))."""
-        basis = sh9_basis(np.asarray(normals, np.float64))  # (9, N)
-        coefficients = self.sh * SH_BAND_WEIGHT[:, None]  # (9, 3)
-        return np.maximum(coefficients.T @ basis, 0.0).astype(np.float32)
+        Ramamoorthi and Hanrahan 2001: E = sum_lm A_l L_lm Y_lm(n)); `sh` another
+        projection (the environment without its sun)."""
+        return sh9_irradiance(self.sh if sh is None else sh, normals)
+
+    def sun(self):
+        """The environment's sun (EnvironmentSun), or None where it has no compact bright
+        region; found once and kept (the image does not change)."""
+        if self._sun is None:
+            self._sun = find_sun(self) or False
+        return self._sun or None
+
+    def texels(self):
+        """Every texel as (directions (3, M) in world space, solid angles (M,), radiance
+        (3, M)), or None where the texture vector's steps cannot be inverted (an offset, a
+        Normal-type step)."""
+        if any(step.normalize or np.any(step.offset) for step in self.vector_steps):
+            return None
+        height, width = self.image.shape[:2]
+        directions, weights = texel_directions(self.projection, width, height)
+        for step in self.vector_steps:  # world -> texture was v <- M v: invert in reverse
+            directions = safe_normalize(np.linalg.solve(step.matrix, directions))
+        texels = self.image.reshape(-1, 3).T.astype(np.float64)
+        if self.srgb:
+            texels = srgb_to_linear(texels)
+        radiance = self.scale[:, None] * texels + self.offset[:, None]
+        keep = weights > 0.0
+        return directions[:, keep], weights[keep], radiance[:, keep]
 
 
 # --- direction -> texture coordinates (Cycles kernel/camera/projection.h) ---------------
@@ -175,6 +198,80 @@ def srgb_to_linear(c):
     return np.where(c < 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
+def texel_directions(projection, width, height):
+    """Texture-space directions of texel centres and their solid angles: the inverse
+    mappings (Cycles' equirectangular_to_direction, mirrorball_to_direction). The mirror ball
+    maps area to solid angle uniformly (dw = 4 dA on the unit disc: the reflected angle is
+    twice the incidence angle), so each texel inside the disc covers 16 / (W H)."""
+    u = (np.arange(width) + 0.5) / width
+    v = (np.arange(height) + 0.5) / height
+    uu, vv = (a.reshape(-1) for a in np.meshgrid(u, v))
+    if projection == MIRROR_BALL:
+        x, z = 2.0 * uu - 1.0, 2.0 * vv - 1.0
+        inside = x * x + z * z <= 1.0
+        y = -np.sqrt(np.maximum(1.0 - x * x - z * z, 0.0))
+        n = np.stack([x, y, z])
+        incident = np.array([[0.0], [-1.0], [0.0]])
+        directions = 2.0 * (n * incident).sum(axis=0) * n - incident
+        return directions, np.where(inside, 16.0 / (width * height), 0.0)
+    phi = -2.0 * math.pi * uu + math.pi
+    theta = -math.pi * vv + math.pi
+    directions = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
+                           np.cos(theta)])
+    top, bottom = math.pi * (1.0 - (np.arange(height) + 1.0) / height), \
+        math.pi * (1.0 - np.arange(height) / height)
+    band = (np.cos(top) - np.cos(bottom)) * (2.0 * math.pi / width)  # per row, from v = 0
+    return directions, np.repeat(band, width)
+
+
+# --- the sun in an environment ---------------------------------------------------------
+
+SUN_MAX_RADIUS = math.radians(8.0)  # a compact region: within 8 degrees of its peak
+SUN_MIN_CONTRAST = 50.0  # its peak at least 50 x the median luminance of the environment
+
+
+@dataclass
+class EnvironmentSun:
+    """The brightest compact region of an environment as a directional light: `direction`
+    towards it (3,), its irradiance (3,) at normal incidence, and the SH9 projection of the
+    environment without it (for the ambient term)."""
+
+    direction: np.ndarray
+    irradiance: np.ndarray
+    sh_without: np.ndarray
+    solid_angle: float
+
+
+def find_sun(environment):
+    """The EnvironmentSun, or None. The region: texels within SUN_MAX_RADIUS of the
+    brightest one whose luminance exceeds T = sqrt(peak x median) (the geometric mean, a
+    threshold between sky and sun whatever the HDR's exposure); each keeps min(L, T L / Y),
+    and what it loses goes to the light, so energy is conserved."""
+    texels = environment.texels()
+    if texels is None:
+        return None
+    directions, weights, radiance = texels
+    luminance = LUMINANCE @ radiance
+    peak = int(np.argmax(luminance))
+    median = float(np.median(luminance))
+    if not luminance[peak] > SUN_MIN_CONTRAST * max(median, 1e-12):
+        return None
+    threshold = math.sqrt(float(luminance[peak]) * max(median, 1e-12))
+    near = directions.T @ directions[:, peak] > math.cos(SUN_MAX_RADIUS)
+    region = near & (luminance > threshold)
+    keep = np.minimum(1.0, threshold / np.maximum(luminance[region], 1e-30))
+    removed = radiance[:, region] * (1.0 - keep)  # (3, K)
+    w = weights[region]
+    irradiance = (removed * w).sum(axis=1)
+    towards = (directions[:, region] * (LUMINANCE @ removed) * w).sum(axis=1)
+    sh_without = environment.sh - project_sh9(removed, directions[:, region], w)
+    return EnvironmentSun(towards / np.linalg.norm(towards), irradiance.astype(np.float32),
+                          sh_without, float(w.sum()))
+
+
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 (Blender's default scene linear)
+
+
 # --- spherical harmonics (Ramamoorthi and Hanrahan 2001) -------------------------------
 
 SH_Y00 = 0.282095
@@ -190,6 +287,13 @@ def sh9_basis(n):
                      0.488603 * y, 0.488603 * z, 0.488603 * x,
                      1.092548 * x * y, 1.092548 * y * z, 0.315392 * (3.0 * z * z - 1.0),
                      1.092548 * x * z, 0.546274 * (x * x - y * y)])
+
+
+def sh9_irradiance(sh, normals):
+    """E(n) = sum_lm A_l L_lm Y_lm(n) (Ramamoorthi and Hanrahan 2001, eq. 8), (3, N)."""
+    basis = sh9_basis(np.asarray(normals, np.float64))  # (9, N)
+    coefficients = sh * SH_BAND_WEIGHT[:, None]  # (9, 3)
+    return np.maximum(coefficients.T @ basis, 0.0).astype(np.float32)
 
 
 def project_sh9(radiance, directions, weights):

@@ -334,6 +334,9 @@ class Settings:
     depth_near: float = 0.1
     depth_far: float = 100.0
     depth_invert: bool = False  # False: near is white, far is black
+    # An environment world's brightest compact region as a directional light with shadows,
+    # taken out of its ambient SH (tracer/environment.py find_sun).
+    environment_sun: bool = False
     # Passes beyond Combined, Depth and Lumina Samples that the film accumulates, by name
     # ("NORMAL"); a pass nobody asked for costs nothing.
     passes: frozenset = frozenset()

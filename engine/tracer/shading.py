@@ -77,6 +77,12 @@ class ShadingPlan:
         self.soft_lights = {i for i in self.lights if scene.lights.is_soft(i)}
         self.light_samples = max(1, int(scene.settings.light_samples))
         self.seed = int(scene.settings.seed)
+        environment = scene.environment
+        self.environment_sun = (environment.sun() if environment is not None
+                                and scene.settings.environment_sun else None)
+        # The ambient term's SH9 projection: the environment's, without its sun if one lights.
+        self.ambient_sh = (None if environment is None else environment.sh
+                           if self.environment_sun is None else self.environment_sun.sh_without)
 
 
 def blinn_phong_specular(mat, si, to_light):
@@ -126,7 +132,8 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit):
 
 def direct_lighting(scene, accel, si, plan):
     """Emission, ambient (albedo x world colour: what a uniform world gives an unoccluded
-    diffuse surface) and, for every light, Blinn-Phong times unoccluded irradiance: one
+    diffuse surface; under an environment its SH9 irradiance / pi) and, for every light (and
+    an environment's sun), Blinn-Phong times unoccluded irradiance: one
     shadow ray for a hard light, the mean of k x k stratified samples for one with a size.
 
     Per light sample only scalars per ray are accumulated (cosine x irradiance scale x
@@ -134,7 +141,8 @@ def direct_lighting(scene, accel, si, plan):
     mat = SurfaceMaterial.gather(plan.table, si.material, plan.shading_rows)
     n = si.p.shape[1]
     light = LightAccumulator(accel, si, mat, n)
-    origins = spawn_shadow_origins(si) if plan.shadows and plan.lights else None
+    lit_by_lights = plan.lights or plan.environment_sun is not None
+    origins = spawn_shadow_origins(si) if plan.shadows and lit_by_lights else None
     lights = scene.lights
     key = point_key(si.p) if plan.soft_lights else None
     for index in plan.lights:
@@ -150,23 +158,33 @@ def direct_lighting(scene, accel, si, plan):
             u, v = stratum_sample(plan.seed, key, index, stratum, k)
             to_light, dist, scale = sampler.sample(u, v)
             light.add(shadow_origins, colour, to_light, dist, scale * share)
+    if plan.environment_sun is not None:
+        add_environment_sun(light, origins, plan.environment_sun, n)
     radiance = mat.diffuse * INV_PI * light.diffuse
     if light.specular is not None:
         radiance += mat.specular * light.specular
     if mat.emission is not None:
         radiance += mat.emission
     if mat.ambient is not None:
-        radiance += (mat.ambient * mat.diffuse) * ambient_radiance(scene, si)
+        radiance += (mat.ambient * mat.diffuse) * ambient_radiance(scene, si, plan)
     return radiance
 
 
-def ambient_radiance(scene, si):
+def ambient_radiance(scene, si, plan):
     """The L of the ambient term ka kd L: the uniform world colour, or under an environment
     E(ns) / pi, its SH9 irradiance at the shading normal over pi (tracer/environment.py),
     which is L again for a uniform environment."""
     if scene.environment is None:
         return scene.world_color[:, None]
-    return scene.environment.irradiance(si.ns) * INV_PI
+    return scene.environment.irradiance(si.ns, plan.ambient_sh) * INV_PI
+
+
+def add_environment_sun(light, origins, sun, n):
+    """The environment's sun as a hard directional light: towards `sun.direction`, with its
+    irradiance at normal incidence, shadowed like a Blender sun of angle 0."""
+    to_light = np.repeat(sun.direction.astype(np.float32)[:, None], n, axis=1)
+    light.add(origins, sun.irradiance[:, None], to_light, np.full(n, np.inf, np.float32),
+              np.ones(n, np.float32))
 
 
 class LightAccumulator:

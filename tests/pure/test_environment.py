@@ -147,14 +147,16 @@ def test_sh9_projection_of_a_basis_function_is_that_coefficient():
 MIRROR, DIFFUSE = 1, 2
 
 
-def environment_scene(environment=None, world_color=(0.0, 0.0, 0.0), **settings):
-    """A diffuse ball and a mirror floor under the world alone (no lights)."""
+def environment_scene(environment=None, world_color=(0.0, 0.0, 0.0), floor=MIRROR, **settings):
+    """A diffuse ball over a mirror (or diffuse) floor under the world alone (no lights)."""
+    floor_material = floor
     floor = quad([(-4, -4, 0), (4, -4, 0), (4, 4, 0), (-4, 4, 0)])
     ball = icosphere((0.0, 0.0, 1.0), 0.8, 3)
     vertices = np.concatenate([floor[0], ball[0]])
     faces = np.concatenate([floor[1], ball[1] + len(floor[0])])
     normals = np.concatenate([np.tile([0.0, 0.0, 1.0], (len(floor[1]), 3, 1)), ball[2]])
-    face_material = np.array([MIRROR] * len(floor[1]) + [DIFFUSE] * len(ball[1]), np.int32)
+    face_material = np.array([floor_material] * len(floor[1]) + [DIFFUSE] * len(ball[1]),
+                             np.int32)
     materials = Materials.from_list([
         {"diffuse": (0.8, 0.8, 0.8)},
         {"diffuse": (0.0, 0.0, 0.0), "mirror": (0.9, 0.9, 0.9)},
@@ -214,3 +216,49 @@ def test_ambient_is_the_sh9_irradiance_over_pi():
     assert ball.sum() > 200
     expected = 0.7 * env.irradiance(normal[ball].T.astype(np.float64)) / math.pi
     np.testing.assert_allclose(rgb[ball], expected.T, rtol=1e-5, atol=1e-6)
+
+
+# --- the sun of an environment ----------------------------------------------------------
+
+def test_the_sun_is_found_where_it_is_with_its_energy():
+    image = sky_with_sun()
+    env = Environment(image)
+    sun = env.sun()
+    # The patch: rows 96-98 of 128 (v about 0.76), columns 64-67 of 256 (u about 0.26).
+    u, v = direction_to_equirectangular(sun.direction[:, None])
+    assert (u[0], v[0]) == (pytest.approx(66 / 256, abs=1 / 256), pytest.approx(97.5 / 128,
+                                                                              abs=1 / 128))
+    # All of the patch's energy above the threshold, and none of the sky's.
+    directions, weights, radiance = env.texels()
+    patch = radiance[0] > 1000.0
+    threshold = math.sqrt(2000.0 * 0.1)
+    expected = ((2000.0 - threshold) * weights[patch]).sum()
+    assert sun.irradiance[0] == pytest.approx(expected, rel=1e-5)
+    # Sun and residual ambient together give the whole environment's irradiance.
+    n = np.array([[0.0], [0.0], [1.0]])
+    whole = env.irradiance(n)[0, 0]
+    split = env.irradiance(n, sun.sh_without)[0, 0] + sun.irradiance[0] * max(sun.direction[2], 0)
+    assert split == pytest.approx(whole, rel=0.15)  # SH9 of a point source rings: see docs
+
+
+def test_no_sun_in_a_smooth_environment_or_through_an_offset_mapping():
+    assert Environment(smooth_texels(128, 64)).sun() is None
+    offset = VectorStep(np.eye(3), np.array([0.0, 0.0, 0.5]))
+    assert Environment(sky_with_sun(), vector_steps=(offset,)).sun() is None
+
+
+def test_the_environment_sun_casts_a_hard_shadow():
+    env = Environment(sky_with_sun())
+    sun = env.sun()
+    shadowed = render_scene(environment_scene(env, floor=DIFFUSE, environment_sun=True))
+    unshadowed = render_scene(environment_scene(env, floor=DIFFUSE, environment_sun=True,
+                                                shadows=False))
+    without = render_scene(environment_scene(env, floor=DIFFUSE))
+    assert without.accel.stats.rays.get("shadow", 0) == 0
+    assert shadowed.accel.stats.rays["shadow"] > 0
+    # Where the ball blocks the sun, the floor loses exactly the sun's diffuse term,
+    # kd / pi x E cos(theta) (kd 0.7 on the floor's row 2): a hard shadow, one ray a point.
+    loss = (unshadowed.film.rgba() - shadowed.film.rgba())[:, 0]
+    full = 0.7 / math.pi * sun.irradiance[0] * sun.direction[2]
+    assert (np.abs(loss - full) < 1e-4 * full).sum() > 20  # the umbra
+    assert ((loss > 1e-4 * full) & (loss < full * (1 - 1e-4))).sum() == 0  # no penumbra
