@@ -13,6 +13,7 @@ import bpy
 import numpy as np
 import pytest
 
+from tests.support.blender import draw_panel
 from tests.support.cycles import (
     dilate,
     ensure_lumina,
@@ -336,38 +337,9 @@ def test_bad_fixed_range_is_an_error_not_a_crash(tmp_path):
 
 # --- the panel ---------------------------------------------------------------------------
 
-class Layout:
-    """Records what a panel's draw() puts in its layout, and whether each item is active."""
-
-    def __init__(self, log, parent=None):
-        self.log, self.parent, self.active = log, parent, True
-        self.use_property_split = self.use_property_decorate = None
-
-    def is_active(self):
-        return self.active and (self.parent is None or self.parent.is_active())
-
-    def prop(self, data, name, **kwargs):
-        self.log.append(("prop", name, self.is_active()))
-
-    def column(self, **kwargs):
-        return Layout(self.log, self)
-
-    row = box = column
-
-    def label(self, text="", **kwargs):
-        self.log.append(("label", text, self.is_active()))
-
-    def operator(self, idname, **kwargs):
-        self.log.append(("operator", idname, self.is_active()))
-
-
 def draw_depth_panel(scene):
-    from types import SimpleNamespace
-
     panels = ensure_lumina().ui.render_panels
-    log = []
-    layout = Layout(log)
-    panels.LUMINA_PT_depth.draw(SimpleNamespace(layout=layout), SimpleNamespace(scene=scene))
+    layout, log = draw_panel(panels.LUMINA_PT_depth, scene=scene)
     assert layout.use_property_split is True
     return log
 
@@ -396,5 +368,5 @@ def test_depth_panel():
 
     scene.view_settings.view_transform = "Filmic"
     log = draw_depth_panel(scene)
-    assert ("operator", "lumina.depth_exact_output", True) in log
+    assert ("operator", "lumina.depth_exact_output", True, None) in log
     assert any(e[0] == "label" and "Filmic" in e[1] for e in log)

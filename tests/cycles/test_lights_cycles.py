@@ -21,6 +21,7 @@ import bpy
 import numpy as np
 import pytest
 
+from tests.support.blender import drawn_properties
 from tests.support.cycles import (
     assert_finite,
     diffuse_bsdf_material,
@@ -157,38 +158,6 @@ def test_area_light_renders_and_warnings_reach_the_user(tmp_path, capfd):
 
 # --- panels -----------------------------------------------------------------------------
 
-class Layout:
-    """Records the properties a panel's draw() shows."""
-
-    def __init__(self, log):
-        self.log = log
-        self.use_property_split = self.use_property_decorate = None
-        self.active = True
-
-    def prop(self, data, name, **kwargs):
-        self.log.append(name)
-
-    def column(self, **kwargs):
-        return Layout(self.log)
-
-    row = box = column
-
-    def separator(self, **kwargs):
-        pass
-
-    def label(self, **kwargs):
-        pass
-
-
-def drawn(panel, **context):
-    from types import SimpleNamespace
-
-    log = []
-    layout = Layout(log)
-    panel.draw(SimpleNamespace(layout=layout), SimpleNamespace(**context))
-    return log
-
-
 def test_light_panel_shows_each_types_size():
     panels = ensure_lumina().ui.light_panels
     fresh_scene("LUMINA", 32, 24)
@@ -198,7 +167,7 @@ def test_light_panel_shows_each_types_size():
         light = bpy.data.lights.new(f"{kind}{shape}", kind)
         if shape:
             light.shape = shape
-        shown[shape or kind] = drawn(panels.LUMINA_PT_light, light=light)
+        shown[shape or kind] = drawn_properties(panels.LUMINA_PT_light, light=light)
     for name in ("POINT", "SPOT"):
         assert {"shadow_soft_size", "use_soft_falloff"} <= set(shown[name])
         assert "angle" not in shown[name] and "size" not in shown[name]
@@ -215,7 +184,7 @@ def test_sampling_lights_panel_and_property():
     scene = fresh_scene("LUMINA", 32, 24)
     assert panels.LUMINA_PT_sampling_lights.is_registered
     assert panels.LUMINA_PT_sampling_lights.bl_parent_id == "LUMINA_PT_sampling"
-    assert drawn(panels.LUMINA_PT_sampling_lights, scene=scene) == ["light_samples"]
+    assert drawn_properties(panels.LUMINA_PT_sampling_lights, scene=scene) == ["light_samples"]
     prop = scene.lumina.bl_rna.properties["light_samples"]
     assert (prop.default, prop.hard_min, prop.hard_max) == (4, 1, 32)
 

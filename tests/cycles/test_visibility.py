@@ -9,6 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
+from tests.support.blender import draw_panel
 from tests.support.cycles import (
     comparison_mask,
     diffuse_bsdf_material,
@@ -137,19 +138,6 @@ def test_export_reads_visibility_and_an_instancers():
 
 # --- the panel ---------------------------------------------------------------------------
 
-class Layout:
-    """Records what a panel draws."""
-
-    def __init__(self):
-        self.props = []
-
-    def column(self, **_):
-        return self
-
-    def prop(self, data, name, **_):
-        self.props.append((data, name))
-
-
 def test_ray_visibility_panel_under_blenders_visibility_panel():
     from types import SimpleNamespace
 
@@ -164,6 +152,6 @@ def test_ray_visibility_panel_under_blenders_visibility_panel():
     assert panel.poll(SimpleNamespace(object=cube, engine="LUMINA"))
     assert not panel.poll(SimpleNamespace(object=cube, engine="CYCLES"))
     assert not panel.poll(SimpleNamespace(object=light, engine="LUMINA"))
-    layout = Layout()
-    panel.draw(SimpleNamespace(layout=layout), SimpleNamespace(object=cube))
-    assert layout.props == [(cube, "visible_camera"), (cube, "visible_shadow")]
+    _, log = draw_panel(panel, object=cube)
+    assert [(e[3], e[1]) for e in log if e[0] == "prop"] == [(cube, "visible_camera"),
+                                                             (cube, "visible_shadow")]

@@ -76,3 +76,49 @@ def read_image(path):
     finally:
         bpy.data.images.remove(image)
     return pixels.reshape(h, w, 4)[::-1]
+
+
+class RecordingLayout:
+    """A stand-in for a panel's UILayout (panels cannot be drawn in a background Blender):
+    records ("prop", name, active, data), ("label", text, active, None) and ("operator",
+    idname, active, None) in `log`, active as Blender greys items (an inactive parent greys
+    its children)."""
+
+    def __init__(self, log, parent=None):
+        self.log, self.parent, self.active = log, parent, True
+        self.use_property_split = self.use_property_decorate = None
+
+    def is_active(self):
+        return self.active and (self.parent is None or self.parent.is_active())
+
+    def prop(self, data, name, **kwargs):
+        self.log.append(("prop", name, self.is_active(), data))
+
+    def column(self, **kwargs):
+        return RecordingLayout(self.log, self)
+
+    row = box = column
+
+    def separator(self, **kwargs):
+        pass
+
+    def label(self, text="", **kwargs):
+        self.log.append(("label", text, self.is_active(), None))
+
+    def operator(self, idname, **kwargs):
+        self.log.append(("operator", idname, self.is_active(), None))
+
+
+def draw_panel(panel, **context):
+    """(layout, log) of a panel class's draw() in `context` (keyword attributes)."""
+    from types import SimpleNamespace
+
+    log = []
+    layout = RecordingLayout(log)
+    panel.draw(SimpleNamespace(layout=layout), SimpleNamespace(**context))
+    return layout, log
+
+
+def drawn_properties(panel, **context):
+    """The property names a panel class's draw() shows in `context`."""
+    return [entry[1] for entry in draw_panel(panel, **context)[1] if entry[0] == "prop"]
