@@ -72,6 +72,24 @@ def test_background_and_mirror_reflection_match_cycles(tmp_path, projection, rot
     assert value < 0.01 and abs(bias) < 0.01
 
 
+@pytest.mark.parametrize("vector_type", ["TEXTURE", "POINT"])
+def test_a_mapping_with_location_and_scale_matches_cycles(tmp_path, vector_type):
+    """Location and Scale act on the direction before Cycles normalises it."""
+    def build(engine):
+        scene, texture = environment_scene(engine, rotation=(0.4, 0.2, -0.6))
+        mapping = texture.inputs["Vector"].links[0].from_node
+        mapping.vector_type = vector_type
+        mapping.inputs["Location"].default_value = (0.3, -0.2, 0.25)
+        mapping.inputs["Scale"].default_value = (1.0, 2.0, 0.7)
+        mirror_ball()
+        return scene
+
+    lumina, cycles = both_engines(tmp_path, build, "mapping")
+    value, bias = relative_difference(lumina, cycles, comparison_mask(lumina, cycles))
+    record_parity(f"environment mapping {vector_type.lower()}", "mean relative", value, 0.01)
+    assert value < 0.01 and abs(bias) < 0.01
+
+
 def test_a_mix_with_a_colour_and_strength_match_cycles(tmp_path):
     def build(engine):
         scene, texture = environment_scene(engine)
