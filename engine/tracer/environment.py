@@ -71,8 +71,7 @@ class Environment:
         self.scale = np.asarray(self.scale, np.float32).reshape(3)
         self.offset = np.asarray(self.offset, np.float32).reshape(3)
         if self.sh is None:
-            directions, weights = sphere_grid(*grid_size(self.image.shape))
-            self.sh = project_sh9(self.radiance(directions), directions, weights)
+            self.sh = self.project()
 
     def radiance(self, directions):
         """(3, N) float32 radiance seen along (3, N) world directions."""
@@ -104,19 +103,40 @@ class Environment:
     def texels(self):
         """Every texel as (directions (3, M) in world space, solid angles (M,), radiance
         (3, M)), or None where the texture vector's steps cannot be inverted (an offset, a
-        Normal-type step)."""
+        Normal-type step): then only lookups know where a texel is seen."""
         if any(step.normalize or np.any(step.offset) for step in self.vector_steps):
             return None
         height, width = self.image.shape[:2]
         directions, weights = texel_directions(self.projection, width, height)
-        for step in self.vector_steps:  # world -> texture was v <- M v: invert in reverse
-            directions = safe_normalize(np.linalg.solve(step.matrix, directions))
-        texels = self.image.reshape(-1, 3).T.astype(np.float64)
+        if self.vector_steps:  # unit texture-space directions back to world space
+            to_texture = np.eye(3)
+            for step in self.vector_steps:
+                to_texture = np.asarray(step.matrix, np.float64) @ to_texture
+            directions = safe_normalize(np.linalg.inv(to_texture) @ directions)
+        texels = self.image.reshape(-1, 3).T
         if self.srgb:
             texels = srgb_to_linear(texels)
         radiance = self.scale[:, None] * texels + self.offset[:, None]
         keep = weights > 0.0
-        return directions[:, keep], weights[keep], radiance[:, keep]
+        if not keep.all():
+            return directions[:, keep], weights[keep], radiance[:, keep]
+        return directions, weights, radiance
+
+    def project(self):
+        """The SH9 projection of the radiance: summed over the image's own texels where it
+        is large (from 512 columns: each texel's energy counted once, so a small sun's is
+        exact) and their directions are known, else over a latitude-longitude grid of at
+        least 256 x 128 lookups (a small image's rows are too coarse a quadrature for the
+        l = 2 terms: 2e-3 on a 32 x 16 constant image)."""
+        texels = self.texels() if self.image.shape[1] >= TEXEL_QUADRATURE_COLUMNS else None
+        if texels is None:
+            directions, weights = sphere_grid(*grid_size(self.image.shape))
+            return project_sh9(self.radiance(directions), directions, weights)
+        directions, weights, radiance = texels
+        return project_sh9(radiance, directions, weights)
+
+
+TEXEL_QUADRATURE_COLUMNS = 512
 
 
 # --- direction -> texture coordinates (Cycles kernel/camera/projection.h) ---------------
@@ -133,8 +153,10 @@ def texture_vector(directions, steps):
 
 
 def safe_normalize(v):
-    length = np.sqrt((v * v).sum(axis=0))
-    return np.where(length > 0.0, v / np.where(length > 0.0, length, 1.0), 0.0)
+    """v / |v| per column, 0 for a zero vector (Cycles' safe_normalize)."""
+    length = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    inverse = np.divide(1.0, length, out=np.zeros_like(length), where=length > 0.0)
+    return v * inverse
 
 
 def direction_to_equirectangular(d):
@@ -199,28 +221,29 @@ def srgb_to_linear(c):
 
 
 def texel_directions(projection, width, height):
-    """Texture-space directions of texel centres and their solid angles: the inverse
-    mappings (Cycles' equirectangular_to_direction, mirrorball_to_direction). The mirror ball
-    maps area to solid angle uniformly (dw = 4 dA on the unit disc: the reflected angle is
-    twice the incidence angle), so each texel inside the disc covers 16 / (W H)."""
+    """Texture-space directions of texel centres, row by row from the bottom, and their
+    solid angles: the inverse mappings (Cycles' equirectangular_to_direction,
+    mirrorball_to_direction). The mirror ball maps area to solid angle uniformly (dw = 4 dA
+    on the unit disc: the reflected angle is twice the incidence angle), so each texel
+    inside the disc covers 16 / (W H); an equirectangular row covers its band's exact area."""
     u = (np.arange(width) + 0.5) / width
     v = (np.arange(height) + 0.5) / height
-    uu, vv = (a.reshape(-1) for a in np.meshgrid(u, v))
     if projection == MIRROR_BALL:
-        x, z = 2.0 * uu - 1.0, 2.0 * vv - 1.0
+        x = np.broadcast_to(2.0 * u - 1.0, (height, width)).reshape(-1)
+        z = np.repeat(2.0 * v - 1.0, width)
         inside = x * x + z * z <= 1.0
         y = -np.sqrt(np.maximum(1.0 - x * x - z * z, 0.0))
-        n = np.stack([x, y, z])
-        incident = np.array([[0.0], [-1.0], [0.0]])
-        directions = 2.0 * (n * incident).sum(axis=0) * n - incident
+        # Reflection of the view ray I = (0, -1, 0) about the ball's normal n: 2 (n.I) n - I.
+        directions = np.stack([-2.0 * y * x, 1.0 - 2.0 * y * y, -2.0 * y * z])
         return directions, np.where(inside, 16.0 / (width * height), 0.0)
-    phi = -2.0 * math.pi * uu + math.pi
-    theta = -math.pi * vv + math.pi
-    directions = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
-                           np.cos(theta)])
+    phi = -2.0 * math.pi * u + math.pi
+    theta = math.pi * (1.0 - v)
+    sin_t, cos_t = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    directions = np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi),
+                           np.broadcast_to(cos_t, (height, width))]).reshape(3, -1)
     top, bottom = math.pi * (1.0 - (np.arange(height) + 1.0) / height), \
         math.pi * (1.0 - np.arange(height) / height)
-    band = (np.cos(top) - np.cos(bottom)) * (2.0 * math.pi / width)  # per row, from v = 0
+    band = (np.cos(top) - np.cos(bottom)) * (2.0 * math.pi / width)
     return directions, np.repeat(band, width)
 
 
@@ -296,10 +319,18 @@ def sh9_irradiance(sh, normals):
     return np.maximum(coefficients.T @ basis, 0.0).astype(np.float32)
 
 
-def project_sh9(radiance, directions, weights):
+def project_sh9(radiance, directions, weights, chunk=1 << 18):
     """L_lm = integral of L Y_lm dw by quadrature: (3, M) radiance at (3, M) directions with
-    solid-angle weights (M,) -> (9, 3)."""
-    return (sh9_basis(directions) * weights) @ np.asarray(radiance, np.float64).T
+    solid-angle weights (M,) -> (9, 3). Chunks in float32 (8x faster than float64 here, which
+    is memory-bound; 2e-6 relative on a 2048 x 1024 image), summed in float64, so a 4k
+    image's basis stays small."""
+    sh = np.zeros((9, 3))
+    for start in range(0, len(weights), chunk):
+        rows = slice(start, start + chunk)
+        basis = sh9_basis(np.asarray(directions[:, rows], np.float32))
+        basis *= np.asarray(weights[rows], np.float32)
+        sh += basis @ np.asarray(radiance[:, rows], np.float32).T
+    return sh
 
 
 def grid_size(image_shape):

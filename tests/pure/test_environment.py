@@ -10,6 +10,7 @@ import pytest
 
 from engine.tracer.bands import render_scene
 from engine.tracer.environment import (
+    MIRROR_BALL,
     Environment,
     VectorStep,
     cosine_irradiance,
@@ -129,8 +130,8 @@ def test_sh9_irradiance_against_the_exact_cosine_convolution(name):
     worst = float(np.max(np.abs(sh - exact).sum(axis=0) / exact.sum(axis=0)))
     print(f"\nSH9 | {name} | mean relative error {error:.4f} | worst normal {worst:.4f}")
     if name == "constant":
-        np.testing.assert_allclose(sh, math.pi * 0.7, rtol=1e-4)  # quadrature: ~3e-5
-    assert error < {"constant": 1e-4, "smooth": 0.005, "sky and ground": 0.002,
+        np.testing.assert_allclose(sh, math.pi * 0.7, rtol=3e-4)  # 64 rows' quadrature
+    assert error < {"constant": 3e-4, "smooth": 0.005, "sky and ground": 0.002,
                     "sky with sun": 0.2}[name]
 
 
@@ -176,7 +177,7 @@ def test_a_constant_environment_renders_as_the_uniform_world():
     env = Environment(np.broadcast_to(colour, (16, 32, 3)).copy())
     with_env = render_scene(environment_scene(env)).film.rgba()
     uniform = render_scene(environment_scene(world_color=colour)).film.rgba()
-    np.testing.assert_allclose(with_env, uniform, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(with_env, uniform, rtol=3e-4, atol=1e-6)
 
 
 def test_background_mirror_and_depth_limit_see_the_environment():
@@ -262,3 +263,19 @@ def test_the_environment_sun_casts_a_hard_shadow():
     full = 0.7 / math.pi * sun.irradiance[0] * sun.direction[2]
     assert (np.abs(loss - full) < 1e-4 * full).sum() > 20  # the umbra
     assert ((loss > 1e-4 * full) & (loss < full * (1 - 1e-4))).sum() == 0  # no penumbra
+
+
+def test_texel_quadrature_of_a_large_image_equals_the_lookup_grid():
+    """From 512 columns the projection sums texels (each counted once): it agrees with a
+    fine grid of bilinear lookups, rotated or not, and for both projections."""
+    from engine.tracer.environment import TEXEL_QUADRATURE_COLUMNS, grid_size
+
+    rotation = VectorStep(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]),
+                          np.zeros(3))
+    for projection, shape in (("EQUIRECTANGULAR", (256, 512)), (MIRROR_BALL, (512, 512))):
+        env = Environment(smooth_texels(shape[1], shape[0]), projection=projection,
+                          vector_steps=(rotation,))
+        assert shape[1] >= TEXEL_QUADRATURE_COLUMNS and env.texels() is not None
+        directions, weights = sphere_grid(*grid_size((1024, 2048)))
+        lookups = project_sh9(env.radiance(directions), directions, weights)
+        np.testing.assert_allclose(env.sh, lookups, atol=2e-3 * np.abs(lookups).max())
