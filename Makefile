@@ -35,12 +35,14 @@ bench: $(STAMP)
 	$(PY) -m scripts.bench
 	$(PY) -m scripts.bench_spheres
 	$(PY) -m scripts.bench_aa
+	$(PY) -m scripts.bench_environment
 
 # A smoke run of every benchmark at small sizes, one run each (about a minute).
 bench-quick: $(STAMP)
 	$(PY) -m scripts.bench --quick
 	$(PY) -m scripts.bench_spheres --quick
 	$(PY) -m scripts.bench_aa --quick
+	$(PY) -m scripts.bench_environment --quick
 
 fuzz: $(STAMP)
 	LUMINA_FUZZ_SCENES=5000 $(PY) -m pytest tests/pure/test_fuzz.py -q
