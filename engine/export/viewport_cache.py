@@ -29,7 +29,8 @@ class SceneChanges:
     added or removed: anything but a material, the world or a camera); only the meshes of
     `objects` / `data` (original datablock addresses) whose geometry changed are read.
     materials: evaluated materials to read again (all of them with all_materials: a node
-    group changed). world: the world colour.
+    group changed). world: the world (its colour or environment image; an image's update
+    reads it again too).
     """
 
     def __init__(self):
@@ -75,7 +76,8 @@ class SceneChanges:
             # group may be used by any material or the world.
             if not getattr(datablock, "is_embedded_data", False):
                 self.all_materials = self.world = True
-        elif kind == "WORLD":
+        elif kind in ("WORLD", "IMAGE"):
+            # An image (reloaded, painted, another file) may be the world's environment.
             self.world = True
         elif kind in GEOMETRY_IDS:
             if update.is_updated_geometry:

@@ -151,3 +151,12 @@ def test_the_viewport_cache_keeps_the_environment_while_the_world_is_unchanged()
     first = cache.sync(depsgraph, camera)
     second = cache.sync(depsgraph, camera, updates=[])
     assert second.environment is first.environment is not None
+
+
+def test_an_image_update_reads_the_world_again_and_nothing_else():
+    from types import SimpleNamespace
+
+    changes = ensure_lumina().engine.export.viewport_cache.SceneChanges.from_updates(
+        [SimpleNamespace(id=SimpleNamespace(id_type="IMAGE"), is_updated_geometry=False,
+                         is_updated_transform=False, is_updated_shading=True)])
+    assert changes.world and not changes.walk and not changes.materials
