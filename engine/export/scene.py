@@ -66,18 +66,35 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
 def scene_data(scene, camera, arrays, spheres, object_names, material_rows, light_rows,
                report, world=None, visibility=None, view_layer=None):
     """The SceneData of gathered geometry (MeshCollector.arrays()), materials and lights;
-    visibility: MeshCollector.visibility(); view_layer: the passes it asks for."""
+    world: export_world's World (None: read it); visibility: MeshCollector.visibility();
+    view_layer: the passes it asks for."""
     vertices, faces, face_material, corner_normals, face_object = arrays
+    world = export_world(scene.world, report) if world is None else world
     data = SceneData(
         vertices=vertices, faces=faces, face_material=face_material,
         materials=Materials.from_list(material_rows),
         lights=Lights.from_list(light_rows), camera=camera,
-        world_color=export_world(scene.world, report) if world is None else world,
+        world_color=world.color, environment=world.environment, world_camera=world.camera,
         corner_normals=corner_normals, face_object=face_object,
         object_names=list(object_names), settings=export_settings(scene, view_layer),
         spheres=spheres, object_visibility=visibility)
     warn_if_nothing_to_see(data, report)
+    warn_if_no_environment_sun(data, report)
     return data
+
+
+def warn_if_no_environment_sun(data, report):
+    """Sun from Environment asks for a sun that the world may not have."""
+    if not data.settings.environment_sun:
+        return
+    if data.environment is None:
+        report.warn("Sun from Environment is on, but the world has no environment image: "
+                    "no sun is added; connect an Environment Texture to the Background")
+    elif data.environment.sun() is None:
+        report.warn(f"Sun from Environment is on, but environment '{data.environment.name}' "
+                    "has no compact bright region (its brightest texels are less than 50 "
+                    "times its median, or a Mapping offset hides where they are): no sun is "
+                    "added; its light stays ambient")
 
 
 def warn_if_nothing_to_see(data, report):

@@ -334,6 +334,9 @@ class Settings:
     depth_near: float = 0.1
     depth_far: float = 100.0
     depth_invert: bool = False  # False: near is white, far is black
+    # An environment world's brightest compact region as a directional light with shadows,
+    # taken out of its ambient SH (tracer/environment.py find_sun).
+    environment_sun: bool = False
     # Passes beyond Combined, Depth and Lumina Samples that the film accumulates, by name
     # ("NORMAL"); a pass nobody asked for costs nothing.
     passes: frozenset = frozenset()
@@ -359,11 +362,18 @@ class SceneData:
     # (O,) uint8 VISIBLE_* bits per object id (face_object, spheres.object_id), or None when
     # every object is seen by every ray (then no ray pays for visibility).
     object_visibility: np.ndarray = None
+    # An environment image (tracer/environment.py) instead of the uniform world colour; then
+    # world_color is its mean radiance.
+    environment: object = None
+    # The world's Ray Visibility > Camera: False shows black behind the scene (as Cycles).
+    world_camera: bool = True
 
     def __post_init__(self):
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float32).reshape(-1, 3)
         self.faces = np.ascontiguousarray(self.faces, dtype=np.int32).reshape(-1, 3)
         self.face_material = np.ascontiguousarray(self.face_material, dtype=np.int32).reshape(-1)
+        if self.environment is not None:
+            self.world_color = self.environment.mean_radiance()
         self.world_color = np.asarray(self.world_color, dtype=np.float32).reshape(3)
         if self.face_object is None:
             self.face_object = np.zeros(len(self.faces), np.int32)
