@@ -154,8 +154,9 @@ def colour_term(socket, world, report):
     instead = np.array(socket.default_value[:3], np.float32)
     what = ("a Sky Texture, which Lumina does not evaluate" if kind == "ShaderNodeTexSky"
             else f"node '{node.name}' ({node.bl_label}), which Lumina does not evaluate")
-    report.warn(f"world '{world.name}': the background colour comes from {what}; it uses the "
-                f"input's own colour ({', '.join(f'{c:.3g}' for c in instead)}) instead")
+    report.warn(f"world '{world.name}': the background colour comes from {what}; it renders "
+                f"the input's own colour ({', '.join(f'{c:.3g}' for c in instead)}) instead; "
+                "use an Environment Texture or a colour there, or unlink the input to set it")
     return ColourTerm(instead)
 
 

@@ -348,8 +348,10 @@ def test_each_warning_reaches_the_user_once_per_render_with_what_to_do(blender, 
     scenes.add_light("SUN", "Sun", (0.0, 0.0, 5.0), 2.0)
     scenes.add_camera((0.0, -6.0, 4.0), (0.0, 0.0, 0.0))
     expected = sorted([
-        "the world colour comes from node 'Clouds', which Lumina does not evaluate: it "
-        "renders the Background node's own Color; unlink that input to see and set it",
+        "world 'World': the background colour comes from node 'Clouds' (Noise Texture), "
+        "which Lumina does not evaluate; it renders the input's own colour (0.05, 0.05, "
+        "0.05) instead; use an Environment Texture or a colour there, or unlink the input "
+        "to set it",
         "sphere 'Dot A' has a zero scale or size and is not rendered; give it a non-zero scale",
         "sphere 'Dot B' has a zero scale or size and is not rendered; give it a non-zero scale",
         "material 'Bad Glass' has IOR 0 and renders grey; set its IOR above 0 (glass is 1.5)",
