@@ -32,6 +32,12 @@ else:
 # The longest ray we hand Embree; float32 max would overflow Embree's t * dir.
 T_INFINITY = np.float32(1e30)
 
+# The nearest-hit rays of a shadow ray's walk through glass (engine/tracer/transmittance.py),
+# counted as their own kind; they see what shadow rays see (objects that cast no shadow
+# are passed), so they trace the shadow rays' visibility view.
+SHADOW_THROUGH_GLASS = "shadow through glass"
+VIEW_OF_KIND = {SHADOW_THROUGH_GLASS: "shadow"}
+
 
 @dataclass
 class Hits:
@@ -125,8 +131,8 @@ class Accelerator:
         """Nearest hit of a triangle or a sphere along each ray ((3, N) origins and unit
         directions) within t_max. kind names the rays for the statistics, or is a
         {kind: count} dict for a mixed batch; camera rays skip objects hidden from the
-        camera."""
-        view = self.views.get(kind) if isinstance(kind, str) else None
+        camera, and the glass walk of shadow rays objects hidden from shadow rays."""
+        view = self.views.get(VIEW_OF_KIND.get(kind, kind)) if isinstance(kind, str) else None
         if view is not None:
             return view.intersect(origins, directions, t_max, kind)
         hits, embree_rays = self._intersect_triangles(origins, directions, t_max, kind)

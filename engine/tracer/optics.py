@@ -66,3 +66,19 @@ def beer_transmittance(sigma, distance):
         optical_depth = sigma * distance
     return np.exp(-np.nan_to_num(optical_depth, nan=0.0))
 
+
+
+def fresnel_transmittance(cos_i, eta_i, eta_t, fresnel="SCHLICK"):
+    """T = 1 - R of an interface crossed at cos_i > 0 from index eta_i into eta_t, with
+    Snell's cos_t = sqrt(1 - (eta_i / eta_t)^2 (1 - cos_i^2)) (refract's k); 0 under total
+    internal reflection (k < 0). R is Schlick's or the exact equations (fresnel "SCHLICK" or
+    "EXACT", as for refracted rays). What a shadow ray keeps of its light at each glass
+    surface it crosses unbent (engine/tracer/transmittance.py)."""
+    eta = eta_i / eta_t
+    k = 1.0 - eta * eta * (1.0 - cos_i * cos_i)
+    tir = k < 0.0
+    cos_t = np.sqrt(np.maximum(k, 0.0))
+    equation = fresnel_dielectric if fresnel == "EXACT" else fresnel_schlick
+    with np.errstate(invalid="ignore", divide="ignore"):  # 0 / 0 at grazing TIR: R = 1
+        reflectance = equation(cos_i, cos_t, eta_i, eta_t, tir)
+    return 1.0 - np.clip(reflectance, 0.0, 1.0)
