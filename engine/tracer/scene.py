@@ -325,6 +325,9 @@ class Settings:
     light_samples: int = 4
     adaptive_threshold: float = 0.05  # per-channel colour contrast that makes an edge
     fresnel: str = "SCHLICK"  # or "EXACT": the dielectric Fresnel equations
+    # "OPAQUE": any surface blocks a shadow ray; "FILTERED": shadow rays pass dielectrics,
+    # attenuated by Fresnel and Beer's law (engine/tracer/transmittance.py).
+    glass_shadows: str = "OPAQUE"
     min_throughput: float = 1.0 / 512.0  # rays that cannot change an 8-bit pixel stop
     # What the Combined pass holds: "COLOR" (shaded image) or "DEPTH" (the 8-bit depth map;
     # only camera rays are traced).

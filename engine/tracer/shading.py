@@ -12,7 +12,8 @@ import numpy as np
 
 from .interaction import offset_ray_origin
 from .lights import point_key, sample_light, soft_light_sampler, stratum_sample
-from .vec import dot
+from .transmittance import GlassFilter, shadow_transmittance
+from .vec import dot, scatter
 
 # A shadow ray ends this fraction short of the light, as pbrt-v4's SpawnRayTo does
 # (ShadowEpsilon), so geometry at the light's own position never occludes it.
@@ -73,6 +74,9 @@ class ShadingPlan:
         self.absorption = np.ascontiguousarray(mats.absorption.T, np.float32)
         self.lights = [i for i in range(len(scene.lights)) if scene.lights.intensity[i].max() > 0]
         self.shadows = bool(scene.settings.shadows)
+        # glass_shadows 'FILTERED' in a scene with glass: shadow rays that something blocks
+        # are walked through dielectrics (transmittance.py); None: OPAQUE's path.
+        self.glass = GlassFilter.for_scene(scene) if self.shadows else None
         # Lights with a size take light_samples^2 stratified samples; hard lights one.
         self.soft_lights = {i for i in self.lights if scene.lights.is_soft(i)}
         self.light_samples = max(1, int(scene.settings.light_samples))
@@ -124,6 +128,26 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit):
     return lit & ~accel.occluded(origins, to_light.T, t_max, live=live)
 
 
+def trace_filtered_shadow_rays(accel, glass, origins, to_light, dist, lit):
+    """Visibility and transmittance (3, N) of shadow rays through glass (None when nothing
+    blocked any ray): OPAQUE's occlusion test first, then only the blocked rays are walked
+    through the dielectrics on their way (transmittance.py). A ray that passes glass stays
+    visible with its transmittance; one an opaque surface stops is not visible."""
+    visible = trace_shadow_rays(accel, origins, to_light, dist, lit)
+    blocked = np.flatnonzero(lit & ~visible)
+    if len(blocked) == 0:
+        return visible, None
+    dist = dist[blocked]
+    passed = shadow_transmittance(accel, glass, np.take(origins, blocked, axis=0).T,
+                                  np.take(to_light, blocked, axis=1), dist,
+                                  shadow_ray_t_max(dist))
+    transmittance = np.ones(to_light.shape, np.float32)
+    scatter(transmittance, blocked, passed)
+    visible = visible.copy()
+    visible[blocked] = passed.max(axis=0) > 0.0
+    return visible, transmittance
+
+
 def direct_lighting(scene, accel, si, plan):
     """Emission, ambient (albedo x world colour: what a uniform world gives an unoccluded
     diffuse surface) and, for every light, Blinn-Phong times unoccluded irradiance: one
@@ -133,7 +157,7 @@ def direct_lighting(scene, accel, si, plan):
     visibility); the light's colour and the material's colours multiply once per channel."""
     mat = SurfaceMaterial.gather(plan.table, si.material, plan.shading_rows)
     n = si.p.shape[1]
-    light = LightAccumulator(accel, si, mat, n)
+    light = LightAccumulator(accel, si, mat, n, plan.glass)
     origins = spawn_shadow_origins(si) if plan.shadows and plan.lights else None
     lights = scene.lights
     key = point_key(si.p) if plan.soft_lights else None
@@ -163,8 +187,9 @@ def direct_lighting(scene, accel, si, plan):
 class LightAccumulator:
     """Diffuse and specular irradiance (3, N) summed over light samples."""
 
-    def __init__(self, accel, si, mat, n):
-        self.accel, self.si, self.mat = accel, si, mat
+    def __init__(self, accel, si, mat, n, glass=None):
+        """glass: the plan's GlassFilter, or None (every surface blocks shadow rays)."""
+        self.accel, self.si, self.mat, self.glass = accel, si, mat, glass
         self.diffuse = np.zeros((3, n), np.float32)
         self.specular = np.zeros((3, n), np.float32) if mat.specular is not None else None
 
@@ -176,8 +201,13 @@ class LightAccumulator:
         # smooth mesh a light may be behind a facet's plane yet in front of its shading
         # normal: the lifted shadow origin decides whether it is seen.)
         lit = (dot(si.ns, to_light) > 0.0) & (scale > 0.0)
-        if origins is not None:
+        if origins is not None and self.glass is None:
             lit = trace_shadow_rays(self.accel, origins, to_light, dist, lit)
+        elif origins is not None:
+            lit, transmittance = trace_filtered_shadow_rays(self.accel, self.glass, origins,
+                                                            to_light, dist, lit)
+            if transmittance is not None:  # the light's colour as the glass lets it through
+                colour = colour * transmittance
         weight = np.maximum(dot(si.ns, to_light), np.float32(0.0)) * scale * lit
         self.diffuse += colour * weight
         if self.specular is not None:
