@@ -12,7 +12,12 @@ share nothing but the specification:
 - shading: emission + ambient * diffuse * world + sum over visible lights of the normalised
   Blinn-Phong BRDF  kd / pi + ks (s + 8) / (8 pi) max(0, ns.h)^s  times max(0, ns.l) times the
   irradiance E of a surface facing the light (I / d^2 for points, I / d^2 * spot factor for
-  spots, the sun's irradiance for suns); any surface on a shadow ray blocks it, glass too;
+  spots, the sun's irradiance for suns); any surface on a shadow ray blocks it, glass too
+  (Settings.glass_shadows 'OPAQUE'). With 'FILTERED' the shadow ray goes on through
+  dielectrics unbent, multiplied at each interface by 1 - R at cos = |d.N| / |N| (entering
+  when d.N < 0 for the winding normal N, eta as for refraction, 0 under total internal
+  reflection) and by exp(-sigma s) over each segment inside a dielectric (the one a leaving
+  hit ends, or the one an entering hit began); any other surface blocks it;
 - recursion (Whitted), one ray at a time, depth-first:
   * a mirror (mirror colour km > 0, not a dielectric) adds km * L(r), r = d - 2 (d.n) n;
   * a dielectric (transmission) adds R * L(reflected) + (1 - R) * L(refracted). The ray enters
@@ -334,15 +339,70 @@ def shade(scene, soup, hit, shadow_epsilon):
         to_light, distance, irradiance = light_at(scene.lights, index, hit.p)
         if dot(hit.ng, to_light) <= 0.0:  # the light is behind the surface
             continue
+        passed = (1.0, 1.0, 1.0)
         if scene.settings.shadows:
             # ng faces the light here, so the start point is on the lit side of the plane.
             start = add(hit.p, scale(hit.ng, shadow_epsilon))
-            if soup.occluded(start, to_light, 0.0, distance):
+            if getattr(scene.settings, "glass_shadows", "OPAQUE") == "FILTERED":
+                passed = shadow_transmittance(scene, soup, start, to_light, distance,
+                                              shadow_epsilon)
+            elif soup.occluded(start, to_light, 0.0, distance):
                 continue
         brdf_cos = blinn_phong(mats, hit, to_light)
         for c in range(3):
-            radiance[c] += brdf_cos[c] * irradiance[c]
+            radiance[c] += brdf_cos[c] * irradiance[c] * passed[c]
     return radiance
+
+
+# Interfaces a filtered shadow ray may cross before it counts as blocked (Lumina's bound).
+MAX_SHADOW_INTERFACES = 16
+
+
+def shadow_transmittance(scene, soup, origin, direction, distance, epsilon):
+    """What a 'FILTERED' shadow ray lets through to a light `distance` away, per channel:
+    hit by hit, an opaque surface gives 0; a dielectric multiplies by the Fresnel
+    transmittance of the unbent ray and Beer's law over the segment inside; the ray goes on
+    from epsilon past the surface, unless what it carries fell below min_throughput."""
+    mats = scene.materials
+    exact = scene.settings.fresnel == "EXACT"
+    passed = [1.0, 1.0, 1.0]
+    medium = None  # the dielectric an entering hit put the ray in
+    for _ in range(MAX_SHADOW_INTERFACES):
+        nearest = soup.nearest(origin, direction, 0.0, distance)
+        if nearest is None:
+            return tuple(p * b for p, b in zip(passed, beer(mats, medium, distance)))
+        t, triangle = nearest[0], nearest[1]
+        m = int(scene.face_material[triangle])
+        if not float(mats.transmission[m]) > 0.5:
+            return (0.0, 0.0, 0.0)
+        winding = normalize(as_vec(np.cross(soup.e1[triangle], soup.e2[triangle])))
+        cos_n = dot(direction, winding)
+        entering = cos_n < 0.0
+        inside = medium if entering else m
+        n_i, n_t = (1.0, float(mats.ior[m])) if entering else (float(mats.ior[m]), 1.0)
+        cos_i = abs(cos_n)
+        k = 1.0 - (n_i / n_t) ** 2 * (1.0 - cos_i * cos_i)
+        if k < 0.0:  # total internal reflection of the unbent ray
+            return (0.0, 0.0, 0.0)
+        fresnel = exact_reflectance if exact else schlick_reflectance
+        through = 1.0 - fresnel(cos_i, math.sqrt(k), n_i, n_t)
+        passed = [p * b * through for p, b in zip(passed, beer(mats, inside, t))]
+        if max(passed) <= 0.0 or max(passed) < scene.settings.min_throughput:
+            return (0.0, 0.0, 0.0)  # stopped by the cutoff, as a secondary ray
+        medium = m if entering else None
+        # Past the surface: along the winding normal, to the side the ray goes on to.
+        p = add(origin, scale(direction, t))
+        origin = add(p, scale(winding, epsilon if cos_n > 0.0 else -epsilon))
+        distance -= t
+    return (0.0, 0.0, 0.0)
+
+
+def beer(mats, medium, s):
+    """exp(-sigma s) per channel inside material `medium` (1 outside, or for sigma 0)."""
+    if medium is None:
+        return (1.0, 1.0, 1.0)
+    return tuple(1.0 if sigma == 0.0 else math.exp(-float(sigma) * s)
+                 for sigma in mats.absorption[medium])
 
 
 def scene_scale(scene):
