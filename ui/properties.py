@@ -54,6 +54,16 @@ class LuminaSceneSettings(bpy.types.PropertyGroup):
         items=[("SCHLICK", "Schlick", "Schlick's approximation R0 + (1 - R0)(1 - cos)^5"),
                ("EXACT", "Exact", "The dielectric Fresnel equations for unpolarised light")],
         description="How glass splits light between reflection and refraction")
+    glass_shadows: EnumProperty(
+        name="Glass Shadows", default="OPAQUE",
+        items=[("OPAQUE", "Opaque", "Any surface blocks a shadow ray, glass too: glass casts "
+                                    "a black shadow (the classic Whitted rule; no extra cost)"),
+               ("FILTERED", "Filtered", "Shadow rays pass through glass unbent, dimmed by its "
+                                        "Fresnel transmittance at each surface and by its "
+                                        "absorption inside (Beer's law): tinted, partial "
+                                        "shadows, and what stands behind or inside glass is "
+                                        "lit. No caustics")],
+        description="What a shadow ray does when it meets glass")
     min_throughput: FloatProperty(
         name="Min Throughput", default=1.0 / 512.0, min=0.0, max=1.0, precision=5,
         description="Reflected and refracted rays whose weight is below this stop: they "

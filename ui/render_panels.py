@@ -49,6 +49,9 @@ class LUMINA_PT_light_paths(LuminaRenderPanel, bpy.types.Panel):
         layout.prop(settings, "min_throughput")
         layout.prop(settings, "shadows")
         layout.prop(settings, "fresnel")
+        col = layout.column()
+        col.active = settings.shadows  # what shadow rays do at glass: only with shadows on
+        col.prop(settings, "glass_shadows")
 
 
 class LUMINA_PT_performance(LuminaRenderPanel, bpy.types.Panel):

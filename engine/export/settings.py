@@ -28,5 +28,6 @@ SETTINGS_FIELDS = {"max_depth": int, "shadows": bool, "threads": int, "seed": in
                    "antialiasing": str, "samples": int, "light_samples": int,
                    "adaptive_threshold": float,
                    "fresnel": str, "min_throughput": float, "output": str,
+                   "glass_shadows": str,
                    "depth_encoding": str, "depth_auto": bool, "depth_near": float,
                    "depth_far": float, "depth_invert": bool}
