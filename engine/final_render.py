@@ -134,8 +134,9 @@ def result_pixels(film, pixels, encoder, passes):
 
 
 # Ray kinds of Accelerator.stats and the stage that traced them, in pipeline order.
-RAY_STAGES = (("shadow", "shadows"), ("reflection", "reflection"),
-              ("refraction", "refraction"), ("sphere proxy", "analytic spheres"))
+RAY_STAGES = (("shadow", "shadows"), ("shadow through glass", "shadows through glass"),
+              ("reflection", "reflection"), ("refraction", "refraction"),
+              ("sphere proxy", "analytic spheres"))
 
 
 def stages_that_ran(rays, refined_pixels, depth_map=False):
