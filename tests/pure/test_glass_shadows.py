@@ -190,7 +190,7 @@ def test_slab_at_an_angle_uses_the_chosen_fresnel_and_the_unbent_path(fresnel):
     enters at 35 degrees (n 1 -> 1.5) and leaves at 35 degrees (1.5 -> 1), so T = (1 -
     R_in)(1 - R_out) c^(d / (D cos 35)), the length it travels inside being d / cos 35 (not
     the refracted ray's d / cos theta_t). Schlick takes the cosine on the air side (cos_t
-    when leaving); the exact equations differ from it by 2.7 % of T here."""
+    when leaving); the exact equations give 2.4 % less T here."""
     theta, d = math.radians(35.0), 0.3
     tinted = dict(CLEAR, absorption_color=TINT, absorption_distance=TINT_DISTANCE)
     scene = under_glass([tinted], [(slab(1.0, d), 1)], lights=[sun_at(35.0)], fresnel=fresnel)
