@@ -82,7 +82,7 @@ def shadow_transmittance(accel, glass, origins, directions, dist, t_max):
     transmittance = np.ones((3, k), np.float32)
     walk = ShadowWalk(np.arange(k), origins, directions, np.asarray(dist, np.float64),
                       np.asarray(t_max, np.float64), np.full(k, -1, np.int32))
-    for _ in range(MAX_INTERFACES):
+    for crossed in range(MAX_INTERFACES + 1):
         hits = accel.intersect(walk.origins, walk.directions, walk.t_max,
                                kind=SHADOW_THROUGH_GLASS)
         material = hit_material(glass.scene, hits)
@@ -94,10 +94,12 @@ def shadow_transmittance(accel, glass, origins, directions, dist, t_max):
         rows = np.flatnonzero(~reached & ~opaque)
         if len(rows) == 0:
             return transmittance
+        if crossed == MAX_INTERFACES:  # one interface more than the bound: blocked
+            transmittance[:, walk.ray[rows]] = 0.0
+            return transmittance
         walk = cross_interfaces(accel, glass, transmittance, walk, hits, rows, material[rows])
         if len(walk.ray) == 0:
             return transmittance
-    transmittance[:, walk.ray] = 0.0  # more interfaces than MAX_INTERFACES: blocked
     return transmittance
 
 

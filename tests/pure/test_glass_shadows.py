@@ -244,6 +244,16 @@ def test_a_ray_through_two_glass_objects_multiplies_both():
     assert renderer.accel.stats.rays[WALKED] == 5 * renderer.accel.stats.rays["shadow"]
 
 
+def test_sixteen_interfaces_pass_and_the_seventeenth_blocks():
+    """Eight stacked clear slabs are 16 interfaces, the walk's bound (MAX_INTERFACES):
+    (1 - R)^16 comes through; a ninth slab makes 18 and the ray counts as blocked."""
+    stack = [(slab(1.0 + 0.5 * i, 0.1), 1) for i in range(9)]
+    eight, _ = lit_fraction(under_glass([CLEAR], stack[:8]))
+    np.testing.assert_allclose(eight, (1.0 - R0) ** 16, rtol=1e-5)
+    nine, _ = lit_fraction(under_glass([CLEAR], stack))
+    assert (nine == 0.0).all()
+
+
 # --- 6. inside glass: the shadow ray's origin, the light -------------------------------------
 
 def test_floor_inside_a_glass_tank_is_lit_through_its_lid():
