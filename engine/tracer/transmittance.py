@@ -7,7 +7,13 @@ With 'OPAQUE' (the default, the assignment's rule) any surface blocks a shadow r
         a dielectric of exp(-sigma s)
 
 R is the Fresnel reflectance at the ray's angle to the geometric normal, cos_i = |d . ng|,
-Schlick or exact as Settings.fresnel says (0 transmitted under total internal reflection);
+Schlick or exact as Settings.fresnel says, evaluated from the air side at both faces: a
+real ray crossing a face from inside, at the refracted angle, is transmitted exactly as
+much as the ray from outside at the angle it refracts from (Stokes' reciprocity,
+T(theta_i) = T(theta_t)), and the unbent ray's angle is the outside one. So a slab passes
+(1 - R(theta))^2 at any angle, exactly as real glass does, and no unbent ray meets total
+internal reflection (which, on the straight path, would turn panes lit past 41.8 degrees
+and the rim of a glass ball's shadow black);
 sigma the material's absorption coefficient and s the segment's length (Beer-Lambert). Any
 non-dielectric surface blocks (T = 0). Alpha is not modelled in Lumina; when it is, 1 - alpha
 multiplies T at each surface too.
@@ -144,10 +150,10 @@ def cross_interfaces(accel, glass, transmittance, walk, hits, rows, material):
         sigma = glass.absorption[:, segment[inside]]
         transmittance[:, columns[inside]] *= beer_transmittance(sigma, si.t[inside])
     ior = glass.ior[material]
-    one = np.float32(1.0)
-    eta_i, eta_t = np.where(entering, one, ior), np.where(entering, ior, one)
     cos_i = np.abs(dot(d, si.ng))  # si.ng is the geometric normal, turned towards the ray
-    transmittance[:, columns] *= fresnel_transmittance(cos_i, eta_i, eta_t, glass.fresnel)
+    # From the air side at both faces (the module docstring: Stokes' reciprocity).
+    transmittance[:, columns] *= fresnel_transmittance(cos_i, np.ones_like(ior), ior,
+                                                       glass.fresnel)
     passed = transmittance[:, columns].max(axis=0)
     going = (passed > 0.0) & (passed >= glass.min_throughput)
     transmittance[:, columns[~going]] = 0.0

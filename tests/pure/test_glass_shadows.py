@@ -187,10 +187,10 @@ def test_a_box_that_casts_no_shadow_is_passed_by_the_walk_too():
 @pytest.mark.parametrize("fresnel", ["SCHLICK", "EXACT"])
 def test_slab_at_an_angle_uses_the_chosen_fresnel_and_the_unbent_path(fresnel):
     """Sun 35 degrees from the normal through a tinted slab of thickness d: the unbent ray
-    enters at 35 degrees (n 1 -> 1.5) and leaves at 35 degrees (1.5 -> 1), so T = (1 -
-    R_in)(1 - R_out) c^(d / (D cos 35)), the length it travels inside being d / cos 35 (not
-    the refracted ray's d / cos theta_t). Schlick takes the cosine on the air side (cos_t
-    when leaving); the exact equations give 2.4 % less T here."""
+    meets both faces at 35 degrees, each taken from the air side (Stokes' reciprocity), so
+    T = (1 - R(35))^2 c^(d / (D cos 35)), the length it travels inside being d / cos 35 (not
+    the refracted ray's d / cos theta_t). The exact equations give 0.6 % less T than
+    Schlick here."""
     theta, d = math.radians(35.0), 0.3
     tinted = dict(CLEAR, absorption_color=TINT, absorption_distance=TINT_DISTANCE)
     scene = under_glass([tinted], [(slab(1.0, d), 1)], lights=[sun_at(35.0)], fresnel=fresnel)
@@ -198,32 +198,35 @@ def test_slab_at_an_angle_uses_the_chosen_fresnel_and_the_unbent_path(fresnel):
     c = math.cos(theta)
     expected = {}
     for name, equation in (("SCHLICK", schlick_reflectance), ("EXACT", exact_reflectance)):
-        r_in = equation(c, snell_cos(c, 1.0, 1.5), 1.0, 1.5)
-        r_out = equation(c, snell_cos(c, 1.5, 1.0), 1.5, 1.0)
-        expected[name] = ((1 - r_in) * (1 - r_out)
+        reflectance = equation(c, snell_cos(c, 1.0, 1.5), 1.0, 1.5)
+        expected[name] = ((1 - reflectance) ** 2
                           * np.asarray(TINT) ** (d / (TINT_DISTANCE * c)))
     print(f"\n35 degrees, {fresnel}: T {fraction[0]}, Schlick {expected['SCHLICK']}, "
           f"exact {expected['EXACT']}")
     np.testing.assert_allclose(fraction, np.broadcast_to(expected[fresnel], fraction.shape),
                                rtol=1e-5)
     other = expected["EXACT" if fresnel == "SCHLICK" else "SCHLICK"]
-    assert np.abs(fraction / other - 1.0).min() > 0.02  # the two equations are told apart
+    assert np.abs(fraction / other - 1.0).min() > 0.003  # told apart: 0.6 % here
 
 
 @pytest.mark.parametrize("fresnel", ["SCHLICK", "EXACT"])
-def test_unbent_ray_past_the_critical_angle_gives_no_light(fresnel):
-    """Total internal reflection: the unbent shadow ray meets the slab's far face from
-    inside at the sun's own angle; past asin(1 / 1.5) = 41.81 degrees it cannot leave, so
-    no light comes through (a real pane would pass it, refracted: docs/lights.md); at 41
-    degrees it still does."""
-    below, _ = lit_fraction(under_glass([CLEAR], [(slab(1.0, 0.3), 1)], lights=[sun_at(41.0)],
-                                        fresnel=fresnel), math.cos(math.radians(41.0)))
-    past, renderer = lit_fraction(under_glass([CLEAR], [(slab(1.0, 0.3), 1)],
-                                              lights=[sun_at(42.5)], fresnel=fresnel))
-    print(f"\n{fresnel}: T at 41 degrees {below.mean():.4f}, at 42.5 degrees {past.max()}")
-    assert (below > 0.5).all()
-    assert (past == 0.0).all()
-    assert renderer.accel.stats.rays[WALKED] == 2 * renderer.accel.stats.rays["shadow"]
+def test_past_the_critical_angle_a_slab_passes_what_real_glass_does(fresnel):
+    """The unbent shadow ray meets the slab's far face from inside at the sun's own angle,
+    past asin(1 / 1.5) = 41.81 degrees for a 60-degree sun; a real ray, refracted, meets it
+    at the refracted angle and leaves. Each face's Fresnel term is taken from the air side
+    (Stokes' reciprocity), so the slab passes (1 - R(60 degrees))^2, as real glass does,
+    and no ray is totally reflected."""
+    equation = exact_reflectance if fresnel == "EXACT" else schlick_reflectance
+    for angle in (41.0, 42.5, 60.0, 80.0):
+        cosine = math.cos(math.radians(angle))
+        fraction, renderer = lit_fraction(under_glass(
+            [CLEAR], [(slab(1.0, 0.3), 1)], lights=[sun_at(angle)], fresnel=fresnel), cosine)
+        r = equation(cosine, snell_cos(cosine, 1.0, 1.5), 1.0, 1.5)
+        print(f"\n{fresnel}: T at {angle} degrees {fraction.mean():.6f}, (1 - R)^2 "
+              f"{(1 - r) ** 2:.6f}")
+        np.testing.assert_allclose(fraction, (1 - r) ** 2, rtol=1e-5)
+        # Three queries a ray: the slab's two faces, then the way to the light.
+        assert renderer.accel.stats.rays[WALKED] == 3 * renderer.accel.stats.rays["shadow"]
 
 
 # --- 5. two glass objects multiply --------------------------------------------------------------
@@ -305,11 +308,10 @@ def pixel_radii(size, view):
 @pytest.mark.parametrize("fresnel", ["SCHLICK", "EXACT"])
 def test_glass_sphere_shadow_profile(fresnel):
     """Under the sphere, at distance rho from its axis, the unbent vertical ray crosses the
-    sphere along a chord of length 2 cos(theta), sin(theta) = rho, entering and leaving at
-    theta: T = (1 - R_in)(1 - R_out) c^(2 cos theta). Past rho = 1 / 1.5 the ray cannot
-    leave (total internal reflection): a black ring out to the sphere's rim; outside, full
-    sun. Pixels within 0.03 of either circle are left out (a pixel there is part one, part
-    the other)."""
+    sphere along a chord of length 2 cos(theta), sin(theta) = rho, meeting both faces at
+    theta: T = (1 - R(theta))^2 c^(2 cos theta), each face from the air side, out to the
+    rim (no total internal reflection: no black ring); outside, full sun. Pixels within
+    0.03 of the rim are left out (a pixel there is part one, part the other)."""
     colour = np.array([0.7, 0.85, 0.95])
     fraction, renderer = lit_fraction(sphere_shadow_scene(fresnel, tuple(colour)))
     rho = pixel_radii((48, 48), (2.4, 2.4))
@@ -319,26 +321,23 @@ def test_glass_sphere_shadow_profile(fresnel):
         if r >= 1.0:
             continue
         c = math.sqrt(1.0 - r * r)
-        if r >= 1.0 / 1.5:
-            expected[k] = 0.0
-            continue
-        r_in = equation(c, snell_cos(c, 1.0, 1.5), 1.0, 1.5)
-        r_out = equation(c, snell_cos(c, 1.5, 1.0), 1.5, 1.0)
-        expected[k] = (1 - r_in) * (1 - r_out) * colour ** (2.0 * c)
-    clear = (np.abs(rho - 1.0) > 0.03) & (np.abs(rho - 1.0 / 1.5) > 0.03)
-    centre, ring = clear & (rho < 1.0 / 1.5), clear & (rho > 1.0 / 1.5) & (rho < 1.0)
+        reflectance = equation(c, snell_cos(c, 1.0, 1.5), 1.0, 1.5)
+        expected[k] = (1 - reflectance) ** 2 * colour ** (2.0 * c)
+    clear = np.abs(rho - 1.0) > 0.03
+    inside, rim = clear & (rho < 1.0), clear & (rho > 1.0 / 1.5) & (rho < 1.0)
     print(f"\nsphere shadow, {fresnel}: centre T {fraction[np.argmin(rho)]}, "
-          f"{int(centre.sum())} pixels inside, {int(ring.sum())} in the TIR ring; "
-          f"max error {np.abs(fraction - expected)[clear].max():.2e}")
-    assert centre.sum() > 400 and ring.sum() > 300
-    np.testing.assert_allclose(fraction[clear], expected[clear], rtol=1e-5, atol=1e-6)
-    assert (fraction[ring] == 0.0).all()
+          f"{int(inside.sum())} pixels inside; max error "
+          f"{np.abs(fraction - expected)[clear].max():.2e}")
+    assert inside.sum() > 900 and rim.sum() > 300
+    # Near the rim the Fresnel term is steep in the float32 hit point: 2e-5 there.
+    np.testing.assert_allclose(fraction[clear], expected[clear], rtol=1e-5, atol=3e-5)
+    assert (fraction[rim] > 0.0).all()  # lit out to the rim, as a real glass ball's is
 
 
 def test_mesh_glass_sphere_shadow_matches_the_reference():
     """A faceted glass icosphere (320 triangles) over the floor: Lumina's filtered shadow
     against the float64 reference's, pixel by pixel (the facets' normals decide the
-    Fresnel factors and the TIR ring, in both)."""
+    Fresnel factors in both)."""
     glass = dict(CLEAR, absorption_color=(0.7, 0.85, 0.95), absorption_distance=1.0)
     sphere = icosphere((0.0, 0.0, 2.0), 1.0, 2)
     scene = under_glass([glass], [(sphere[:2], 1)], camera=floor_camera((48, 48), (2.4, 2.4)),
@@ -352,7 +351,7 @@ def test_mesh_glass_sphere_shadow_matches_the_reference():
           f"{steps.max():.3f}/255; centre T {fraction[np.argmin(rho)]}")
     assert np.mean(steps <= 1.0) >= 0.995 and steps.max() <= 4.0
     assert (fraction[rho < 0.4, 2] > 0.7).all()  # lit through the middle (blue: 0.95)
-    assert (fraction[(rho > 0.78) & (rho < 0.9)] == 0.0).all()  # the TIR ring
+    assert (fraction[(rho > 0.78) & (rho < 0.9)] > 0.0).all()  # no black ring
 
 
 # --- 8. the material scenes against the float64 reference --------------------------------------

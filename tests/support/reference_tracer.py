@@ -14,9 +14,9 @@ share nothing but the specification:
   irradiance E of a surface facing the light (I / d^2 for points, I / d^2 * spot factor for
   spots, the sun's irradiance for suns); any surface on a shadow ray blocks it, glass too
   (Settings.glass_shadows 'OPAQUE'). With 'FILTERED' the shadow ray goes on through
-  dielectrics unbent, multiplied at each interface by 1 - R at cos = |d.N| / |N| (entering
-  when d.N < 0 for the winding normal N, eta as for refraction, 0 under total internal
-  reflection) and by exp(-sigma s) over each segment inside a dielectric (the one a leaving
+  dielectrics unbent, multiplied at each interface by 1 - R at cos = |d.N| / |N| from the
+  air side (Stokes' reciprocity; entering when d.N < 0 for the winding normal N) and by
+  exp(-sigma s) over each segment inside a dielectric (the one a leaving
   hit ends, or the one an entering hit began); any other surface blocks it;
 - recursion (Whitted), one ray at a time, depth-first:
   * a mirror (mirror colour km > 0, not a dielectric) adds km * L(r), r = d - 2 (d.n) n;
@@ -379,11 +379,10 @@ def shadow_transmittance(scene, soup, origin, direction, distance, epsilon):
         cos_n = dot(direction, winding)
         entering = cos_n < 0.0
         inside = medium if entering else m
-        n_i, n_t = (1.0, float(mats.ior[m])) if entering else (float(mats.ior[m]), 1.0)
+        # Each face from the air side (Stokes' reciprocity): no TIR for the unbent ray.
+        n_i, n_t = 1.0, float(mats.ior[m])
         cos_i = abs(cos_n)
         k = 1.0 - (n_i / n_t) ** 2 * (1.0 - cos_i * cos_i)
-        if k < 0.0:  # total internal reflection of the unbent ray
-            return (0.0, 0.0, 0.0)
         fresnel = exact_reflectance if exact else schlick_reflectance
         through = 1.0 - fresnel(cos_i, math.sqrt(k), n_i, n_t)
         passed = [p * b * through for p, b in zip(passed, beer(mats, inside, t))]
