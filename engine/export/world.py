@@ -92,15 +92,8 @@ def environment_of(term, strength, world, report):
 
 def linked_node(socket):
     """The node that feeds `socket`, through reroutes and muted nodes; None if unlinked."""
-    seen = 0
-    while socket is not None and socket.is_linked and seen < 256:
-        link = socket.links[0]
-        node = link.from_node
-        if node.bl_idname not in PASS_THROUGH and not getattr(node, "mute", False):
-            return node
-        socket = pass_through_input(node, link.from_socket)
-        seen += 1
-    return None
+    output = linked_output(socket)
+    return None if output is None else output.node
 
 
 def linked_output(socket):

@@ -19,23 +19,14 @@ from tests.support.cycles import (
     render_linear,
     set_cycles,
 )
-
-
-def environment_texels(width, height):
-    """A smooth image in which every texel differs: colour varies with u and v."""
-    u = (np.arange(width) + 0.5) / width
-    v = (np.arange(height) + 0.5) / height
-    uu, vv = np.meshgrid(u, v)
-    return np.stack([0.5 + 0.4 * np.cos(2 * np.pi * uu),
-                     0.5 + 0.4 * np.sin(4 * np.pi * uu) * np.sin(np.pi * vv),
-                     0.1 + 0.8 * vv ** 2], axis=-1)
+from tests.support.scenes_pure import smooth_environment_texels
 
 
 def environment_scene(engine, projection="EQUIRECTANGULAR", rotation=None, size=(96, 64)):
     scene = fresh_scene(engine, *size)
     set_cycles(scene, samples=1)
     shape = (128, 256) if projection == "EQUIRECTANGULAR" else (128, 128)
-    image = scenes.float_image("Environment", environment_texels(shape[1], shape[0]))
+    image = scenes.float_image("Environment", smooth_environment_texels(shape[1], shape[0]))
     texture = scenes.set_environment_world(scene, image, projection=projection,
                                            rotation=rotation)
     scenes.add_camera((0.0, 0.0, 0.0), (1.0, 0.3, 0.2), lens=12.0)
@@ -136,7 +127,7 @@ def test_a_diffuse_ball_lit_by_the_environment_alone(tmp_path):
     def build(engine):
         scene = fresh_scene(engine, 64, 64)
         set_cycles(scene, samples=256)
-        image = scenes.float_image("Environment", environment_texels(256, 128))
+        image = scenes.float_image("Environment", smooth_environment_texels(256, 128))
         scenes.set_environment_world(scene, image, rotation=(0.2, 0.0, 0.8))
         scene.view_layers[0].use_pass_normal = True
         scenes.smooth_sphere("Ball", (0.0, 0.0, 0.0), 1.0,

@@ -21,17 +21,12 @@ from engine.tracer.environment import (
     sphere_grid,
 )
 from engine.tracer.scene import Lights, Materials, SceneData
-from tests.support.scenes_pure import icosphere, perspective_camera, quad
-
-
-def smooth_texels(width, height):
-    """A smooth image whose every texel differs: colour varies with u and v."""
-    u = (np.arange(width) + 0.5) / width
-    v = (np.arange(height) + 0.5) / height
-    uu, vv = np.meshgrid(u, v)
-    return np.stack([0.5 + 0.4 * np.cos(2 * np.pi * uu),
-                     0.5 + 0.4 * np.sin(4 * np.pi * uu) * np.sin(np.pi * vv),
-                     0.1 + 0.8 * vv ** 2], axis=-1).astype(np.float32)
+from tests.support.scenes_pure import (
+    icosphere,
+    perspective_camera,
+    quad,
+    smooth_environment_texels,
+)
 
 
 def unit(*v):
@@ -59,7 +54,7 @@ def test_mirror_ball_mapping_is_cycles():
 
 
 def test_linear_lookup_hits_texel_centres_and_wraps_around():
-    image = smooth_texels(8, 4)
+    image = smooth_environment_texels(8, 4)
     centres_u = (np.arange(8) + 0.5) / 8
     texels = lookup(image, centres_u, np.full(8, 1.5 / 4), "Linear")
     np.testing.assert_allclose(texels.T, image[1], atol=1e-7)
@@ -89,7 +84,7 @@ def test_srgb_bytes_are_linearised_after_the_lookup():
 
 
 def test_a_mapping_rotation_turns_the_image():
-    image = smooth_texels(64, 32)
+    image = smooth_environment_texels(64, 32)
     quarter = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 degrees, z
     turned = Environment(image, vector_steps=(VectorStep(quarter, np.zeros(3)),))
     plain = Environment(image)
@@ -118,7 +113,7 @@ def sky_with_sun(width=256, height=128):
 @pytest.mark.parametrize("name", ["constant", "smooth", "sky and ground", "sky with sun"])
 def test_sh9_irradiance_against_the_exact_cosine_convolution(name):
     image = {"constant": np.full((64, 128, 3), 0.7, np.float32),
-             "smooth": smooth_texels(256, 128), "sky and ground": sky_and_ground(),
+             "smooth": smooth_environment_texels(256, 128), "sky and ground": sky_and_ground(),
              "sky with sun": sky_with_sun()}[name]
     env = Environment(image)
     directions, weights = sphere_grid(256, 512)
@@ -181,7 +176,7 @@ def test_a_constant_environment_renders_as_the_uniform_world():
 
 
 def test_background_mirror_and_depth_limit_see_the_environment():
-    env = Environment(smooth_texels(128, 64))
+    env = Environment(smooth_environment_texels(128, 64))
     scene = environment_scene(env, max_depth=1)
     film = render_scene(scene).film
     rgb = film.rgba()[:, :3].reshape(60, 80, 3)
@@ -198,7 +193,7 @@ def test_background_mirror_and_depth_limit_see_the_environment():
 
 
 def test_world_camera_visibility_off_shows_black_but_still_lights():
-    env = Environment(smooth_texels(64, 32))
+    env = Environment(smooth_environment_texels(64, 32))
     scene = environment_scene(env)
     scene.world_camera = False
     rgba = render_scene(scene).film.rgba().reshape(60, 80, 4)
@@ -243,7 +238,7 @@ def test_the_sun_is_found_where_it_is_with_its_energy():
 
 
 def test_no_sun_in_a_smooth_environment_or_through_an_offset_mapping():
-    assert Environment(smooth_texels(128, 64)).sun() is None
+    assert Environment(smooth_environment_texels(128, 64)).sun() is None
     offset = VectorStep(np.eye(3), np.array([0.0, 0.0, 0.5]))
     assert Environment(sky_with_sun(), vector_steps=(offset,)).sun() is None
 
@@ -273,7 +268,7 @@ def test_texel_quadrature_of_a_large_image_equals_the_lookup_grid():
     rotation = VectorStep(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]),
                           np.zeros(3))
     for projection, shape in (("EQUIRECTANGULAR", (256, 512)), (MIRROR_BALL, (512, 512))):
-        env = Environment(smooth_texels(shape[1], shape[0]), projection=projection,
+        env = Environment(smooth_environment_texels(shape[1], shape[0]), projection=projection,
                           vector_steps=(rotation,))
         assert shape[1] >= TEXEL_QUADRATURE_COLUMNS and env.texels() is not None
         directions, weights = sphere_grid(*grid_size((1024, 2048)))

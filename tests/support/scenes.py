@@ -191,19 +191,24 @@ def mesh_object(name, vertices, faces, material=None, location=(0, 0, 0)):
     return obj
 
 
+def lumina_scene(width, height, world):
+    """An empty scene rendered by Lumina at width x height (100 %) under a world colour."""
+    scene = reset_scene()
+    scene.render.engine = "LUMINA"
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    set_world_color(scene, world)
+    return scene
+
+
 def build_showcase(width=1280, height=720):
     """Ground, subdivided Suzanne, a box, a shared triangle (one mesh, two objects), a
     collection instance, a mirror ball, a green absorbing glass ball, a glass prism showing
     total internal reflection, two coloured point lights and a sun, a world colour, a
     camera."""
-    scene = reset_scene()
-    scene.render.engine = "LUMINA"
-    scene.render.resolution_x, scene.render.resolution_y = width, height
-    scene.render.resolution_percentage = 100
-    set_world_color(scene, (0.05, 0.07, 0.10))
-
+    scene = lumina_scene(width, height, (0.05, 0.07, 0.10))
     mesh_object("Ground", [(-12, -12, 0), (12, -12, 0), (12, 12, 0), (-12, 12, 0)],
-                         [(0, 1, 2, 3)], diffuse_material("Ground", (0.6, 0.6, 0.6), 0.9))
+                [(0, 1, 2, 3)], diffuse_material("Ground", (0.6, 0.6, 0.6), 0.9))
 
     bpy.ops.mesh.primitive_monkey_add(size=2.0, location=(0.0, 0.0, 1.2))
     suzanne = bpy.context.active_object
@@ -276,11 +281,7 @@ def add_showcase_lights_and_camera():
 def build_dense_suzanne(width=1920, height=1080, levels=5):
     """Suzanne subdivided to about 1M triangles (levels=5: 968 * 4^5 = 991k) on a ground,
     one point light and a sun."""
-    scene = reset_scene()
-    scene.render.engine = "LUMINA"
-    scene.render.resolution_x, scene.render.resolution_y = width, height
-    scene.render.resolution_percentage = 100
-    set_world_color(scene, (0.05, 0.05, 0.05))
+    scene = lumina_scene(width, height, (0.05, 0.05, 0.05))
     mesh_object("Ground", [(-10, -10, 0), (10, -10, 0), (10, 10, 0), (-10, 10, 0)],
                 [(0, 1, 2, 3)], diffuse_material("Ground", (0.8, 0.8, 0.8), 0.9))
     bpy.ops.mesh.primitive_monkey_add(size=2.5, location=(0.0, 0.0, 1.3))
@@ -301,11 +302,7 @@ def build_corridor(width=640, height=360, length=1000.0):
     (the doorway's face) to exactly `length` (the end wall, a few pixels at the vanishing
     point), the depth range of the depth-map error table (docs/depth.md). The camera looks
     down +Y from (0, 0, 1.5); its clip end lies beyond the end wall."""
-    scene = reset_scene()
-    scene.render.engine = "LUMINA"
-    scene.render.resolution_x, scene.render.resolution_y = width, height
-    scene.render.resolution_percentage = 100
-    set_world_color(scene, (0.02, 0.02, 0.03))
+    scene = lumina_scene(width, height, (0.02, 0.02, 0.03))
     eye_z, half_w, top = 1.5, 2.0, 3.0
     # The doorway: a wall at y = 1 with a 0.84 x 0.48 opening round the view axis; the frame
     # (1.03 x 0.58 at depth 1 for a 35 mm lens at 16:9) sees the wall on every side.

@@ -544,3 +544,14 @@ MATERIAL_SCENES = {
     "glass_slab": glass_slab,
     "prism_and_mirror": prism_and_mirror,
 }
+
+
+def smooth_environment_texels(width, height):
+    """A smooth environment image in which every texel differs: colour varies with u and
+    v (rows from the bottom), for the environment tests."""
+    u = (np.arange(width) + 0.5) / width
+    v = (np.arange(height) + 0.5) / height
+    uu, vv = np.meshgrid(u, v)
+    return np.stack([0.5 + 0.4 * np.cos(2 * np.pi * uu),
+                     0.5 + 0.4 * np.sin(4 * np.pi * uu) * np.sin(np.pi * vv),
+                     0.1 + 0.8 * vv ** 2], axis=-1).astype(np.float32)
