@@ -107,15 +107,17 @@ def glass_parameters(node):
 
 def volume_absorption(node_tree):
     """A Volume Absorption node on the Volume output, as Cycles reads it: absorption
-    coefficient sigma = density x (1 - colour) per unit length (svm_node_closure_volume), so
-    the light left after one unit is exp(-sigma): absorption_color at distance 1."""
+    coefficient sigma = density x (1 - colour) per unit length (svm_node_closure_volume).
+    The coefficient itself is handed on ("absorption"): the colour left after one unit,
+    exp(-sigma), underflows for dense media (the glTF importer writes Density 1000 for thin
+    glass); absorption_color / distance are what the panel shows."""
     node = output_shader(node_tree, "Volume")
     if node is None or node.bl_idname != "ShaderNodeVolumeAbsorption":
         return {}
     colour = rgb(socket_value(node, "Color", (0.8, 0.8, 0.8, 1.0)))
     density = float(socket_value(node, "Density", 1.0))
-    sigma = [max(density * (1.0 - c), 0.0) for c in colour]
-    return {"absorption_color": tuple(math.exp(-x) for x in sigma),
+    sigma = tuple(max(density * (1.0 - c), 0.0) for c in colour)
+    return {"absorption": sigma, "absorption_color": tuple(math.exp(-x) for x in sigma),
             "absorption_distance": 1.0}
 
 

@@ -90,7 +90,10 @@ class Materials:
         transmission (bool), ior, absorption_color and absorption_distance."""
         def column(key, default):
             return np.array([r.get(key, default) for r in rows], dtype=np.float32)
-        sigma = [absorption_coefficient(r.get("absorption_color", (1.0, 1.0, 1.0)),
+        # A row's own coefficient ("absorption", per unit) wins: a dense medium's colour at
+        # unit distance underflows (Volume Absorption of density 1e5: exp(-5e4) = 0).
+        sigma = [r["absorption"] if "absorption" in r else
+                 absorption_coefficient(r.get("absorption_color", (1.0, 1.0, 1.0)),
                                         r.get("absorption_distance", 1.0)) for r in rows]
         return cls(
             diffuse=column("diffuse", (0.8, 0.8, 0.8)).reshape(-1, 3),
@@ -101,7 +104,9 @@ class Materials:
             mirror=column("mirror", (0.0, 0.0, 0.0)).reshape(-1, 3),
             transmission=column("transmission", False),
             ior=column("ior", 1.5),
-            absorption=np.array(sigma, np.float32).reshape(-1, 3),
+            # Finite, so exp(-sigma s) at s = 0 is 1, not NaN (an infinite Density).
+            absorption=np.nan_to_num(np.array(sigma, np.float64), nan=0.0, posinf=1e30)
+            .astype(np.float32).reshape(-1, 3),
             names=list(names or [r.get("name", f"material{i}") for i, r in enumerate(rows)]),
         )
 
