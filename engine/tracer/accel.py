@@ -36,7 +36,9 @@ T_INFINITY = np.float32(1e30)
 # counted as their own kind; they see what shadow rays see (objects that cast no shadow
 # are passed), so they trace the shadow rays' visibility view.
 SHADOW_THROUGH_GLASS = "shadow through glass"
-VIEW_OF_KIND = {SHADOW_THROUGH_GLASS: "shadow"}
+# Pinhole rays that give thin-lens camera samples their depth (integrate.pinhole_depth) see
+# what camera rays see.
+VIEW_OF_KIND = {SHADOW_THROUGH_GLASS: "shadow", "pinhole depth": "camera"}
 
 
 @dataclass

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .accel import Accelerator
-from .camera import region_pixel_centres
+from .camera import circle_of_confusion_pixels, region_pixel_centres
 from .film import Film, check_film_fits
 from .integrate import trace_camera_samples
-from .sampling import edge_pixels, jittered_positions
+from .sampling import dilate, edge_pixels, jittered_positions, lens_positions
 from .shading import ShadingPlan
 
 
@@ -48,10 +48,19 @@ def thread_count(requested):
 
 @dataclass
 class Refinement:
-    """Adaptive refinement of some pixels of a band: film indices of the pixels."""
+    """Adaptive refinement of some pixels of a band: film indices of the pixels, and whether
+    their strata sample the lens (depth of field) or are pinhole rays."""
 
     band: Band
     pixels: np.ndarray
+    lens: bool = False
+    # Whether the strata's pinhole depths join the pixel's (an edge pixel, which the pinhole
+    # render refines too); else the pixel keeps its first-pass depth.
+    strata_depth: bool = True
+
+
+# Pixels whose circle of confusion is wider than this (in pixels) sample the lens.
+DEFOCUS_PIXELS = 0.5
 
 
 class BandRenderer:
@@ -61,6 +70,13 @@ class BandRenderer:
     pixel; ADAPTIVE a first pass of centre rays over the whole frame, then n x n strata in
     the pixels next to an edge of that pass (engine/tracer/sampling.py), which replace the
     first-pass sample.
+
+    Depth of field (a camera with an aperture, docs/camera.md): the first pass's centre rays
+    are pinhole rays (the lens centre), so a pixel that is not refined is the pinhole
+    render's; pixels whose circle of confusion exceeds DEFOCUS_PIXELS, grown by half the
+    largest one, take n x n strata with a stratified lens sample each (ADAPTIVE and NONE:
+    a Blender user who turns depth of field on expects blur whatever the anti-aliasing);
+    UNIFORM samples the lens in every stratum.
     """
 
     def __init__(self, scene, record_rays=False, accel=None):
@@ -78,6 +94,10 @@ class BandRenderer:
         self.n = max(1, int(settings.samples))
         if self.mode != "NONE" and self.n == 1:
             self.mode = "NONE"
+        # One sample per pixel cannot show a blur: then the render is the pinhole one.
+        self.lens = (scene.camera.depth_of_field and settings.output != "DEPTH"
+                     and self.n > 1)
+        self.refines = self.mode == "ADAPTIVE" or (self.lens and self.mode == "NONE")
         if self.mode == "ADAPTIVE":
             self.film.allocate_first_pass()
         # A band is about chunk_rays camera rays: under UNIFORM each pixel takes n x n.
@@ -89,13 +109,17 @@ class BandRenderer:
         self.work_items = len(self.bands)
         self.done = []  # the finished bands, in order of completion
         self.refined_pixels = 0
+        # Pixels whose strata sample the lens: all of them under UNIFORM, else the
+        # refinement's count.
+        self.lens_pixels = self.film.pixel_count if self.lens and self.mode == "UNIFORM" else 0
+        self.lens_mask = None  # which pixels those are, once refinement has chosen them
         self.cancelled = False
 
     def render_band(self, band):
         """First pass of a band: centre rays, or every stratum under UNIFORM."""
         pixels = self.film.band(band.y0, band.y1)
         if self.mode == "UNIFORM":
-            self._trace_strata(self.film.indices(pixels))
+            self._trace_strata(self.film.indices(pixels), lens=self.lens)
             return band
         px, py = region_pixel_centres(band.x0, band.y0, band.x1, band.y1)
         samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
@@ -107,16 +131,24 @@ class BandRenderer:
     def refine(self, item):
         """Replace the first-pass samples of item.pixels with n x n jittered strata."""
         self.film.reset(item.pixels)
-        self._trace_strata(item.pixels)
+        self._trace_strata(item.pixels, lens=item.lens, strata_depth=item.strata_depth)
         return item.band
 
-    def _trace_strata(self, pixels):
-        """n x n jittered samples in each of `pixels` (film indices), stratum by stratum."""
+    def _trace_strata(self, pixels, lens=False, strata_depth=True):
+        """n x n jittered samples in each of `pixels` (film indices), stratum by stratum;
+        with lens, each stratum's ray leaves its own stratified point of the aperture (and
+        its depth is the pinhole ray's when strata_depth, else none)."""
         n, film = self.n, self.film
         x, y = film.pixel_corners(pixels)
-        px, py, _ = jittered_positions(x, y, film.frame_pixel_ids(pixels), n,
-                                       self.scene.settings.seed)
-        samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
+        ids = film.frame_pixel_ids(pixels)
+        seed = self.scene.settings.seed
+        px, py, _ = jittered_positions(x, y, ids, n, seed)
+        if lens:
+            samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan,
+                                           lens=lens_positions(ids, n, seed),
+                                           lens_depth=strata_depth)
+        else:
+            samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
         m = len(pixels)
         for s in range(n * n):
             film.add_stratum(pixels, samples.take(slice(s * m, (s + 1) * m)))
@@ -125,21 +157,53 @@ class BandRenderer:
         """Work items of the adaptive pass: the edge pixels of each band, in groups whose
         n x n strata make about chunk_rays rays."""
         film, settings = self.film, self.scene.settings
-        edges = edge_pixels(film.width, film.height, film.rgb_sum, film.object_id,
-                            film.depth, film.normal, settings.adaptive_threshold,
-                            material=film.material, count=film.count)
-        self.refined_pixels = int(edges.sum())
+        if self.mode == "ADAPTIVE":
+            edges = edge_pixels(film.width, film.height, film.rgb_sum, film.object_id,
+                                film.depth, film.normal, settings.adaptive_threshold,
+                                material=film.material, count=film.count)
+        else:
+            edges = np.zeros(film.pixel_count, bool)
+        defocus = self.defocused_pixels() if self.lens else np.zeros(film.pixel_count, bool)
+        self.refined_pixels = int(np.count_nonzero(edges | defocus))
+        self.lens_pixels = int(np.count_nonzero(defocus))
+        self.lens_mask = defocus
         group = max(1, int(settings.chunk_rays) // (self.n * self.n))
         items = []
         for band in self.bands:
             rows = film.band(band.y0, band.y1)
-            flagged = np.flatnonzero(edges[rows]) + rows.start
-            items += [Refinement(band, flagged[i:i + group])
-                      for i in range(0, len(flagged), group)]
+            edge, blur = edges[rows], defocus[rows]
+            # In-focus edges keep pinhole strata: their pixels stay the pinhole render's.
+            # Blurred pixels sample the lens; their depth is what the pinhole render's is:
+            # the strata's at an edge, the centre ray's elsewhere.
+            for mask, lens, depth in ((edge & ~blur, False, True), (blur & edge, True, True),
+                                      (blur & ~edge, True, False)):
+                flagged = np.flatnonzero(mask) + rows.start
+                items += [Refinement(band, flagged[i:i + group], lens, depth)
+                          for i in range(0, len(flagged), group)]
         # Largest first, so the threads finish together (a band's last, small group would
         # otherwise run alone at the end).
         items.sort(key=lambda item: -len(item.pixels))
         return items
+
+    def defocused_pixels(self):
+        """Film pixels whose first-pass (pinhole) depth blurs into a circle of confusion
+        wider than DEFOCUS_PIXELS, grown by half the widest circle (rounded up), so the
+        in-focus pixels a blurred foreground spreads over are refined too. A miss is the
+        background at infinity; a uniform world blurs into itself, so only an environment
+        image's background counts there."""
+        film, camera = self.film, self.scene.camera
+        coc = circle_of_confusion_pixels(camera, film.depth)
+        if self.scene.environment is None:
+            coc[~np.isfinite(film.depth)] = 0.0
+        widest = float(max(film.width, film.height))
+        # An orthographic lens blurs the background without bound: the whole frame.
+        coc = np.nan_to_num(coc, nan=0.0, posinf=2.0 * widest)
+        blurred = coc > DEFOCUS_PIXELS
+        if not blurred.any():
+            return blurred
+        grow = int(np.ceil(0.5 * coc[blurred].max()))
+        grow = min(grow, int(widest))
+        return dilate(blurred.reshape(film.height, film.width), grow).reshape(-1)
 
     def run(self, on_band=None, should_stop=None):
         """Trace every band, then (ADAPTIVE) refine the edges; call on_band(band) on the
@@ -149,7 +213,7 @@ class BandRenderer:
         threads = thread_count(self.scene.settings.threads)
         with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lumina") as pool:
             self._run_pass(pool, threads, self.render_band, self.bands, on_band, should_stop)
-            if self.mode == "ADAPTIVE" and not self.cancelled:
+            if self.refines and not self.cancelled:
                 items = self.refinements()
                 self.work_items += len(items)
                 self._run_pass(pool, threads, self.refine, items, on_band, should_stop)

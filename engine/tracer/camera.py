@@ -136,6 +136,117 @@ def generate_camera_rays(camera, px, py):
     return origins, directions, t_max, cos_axis
 
 
+def concentric_disk(u, v):
+    """Uniform points on the unit disk from [0, 1)^2, by Shirley and Chiu's concentric map
+    ("A low distortion map between disk and square", JGT 1997; Cycles'
+    sample_uniform_disk, kernel/sample/mapping.h): squares map to rings, so stratified
+    (u, v) stay stratified on the lens."""
+    a, b = 2.0 * u - 1.0, 2.0 * v - 1.0
+    outer = np.abs(a) > np.abs(b)
+    r = np.where(outer, a, b)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi = np.where(outer, (math.pi / 4.0) * (b / a), math.pi / 2.0 - (math.pi / 4.0) * (a / b))
+    phi = np.where(r == 0.0, 0.0, phi)  # the centre (a = b = 0)
+    return r * np.cos(phi), r * np.sin(phi)
+
+
+def regular_polygon(blades, rotation, u, v):
+    """Uniform points in a regular polygon of `blades` corners on the unit circle, corners at
+    rotation + (2k + 1) pi / blades (Cycles' regular_polygon_sample,
+    kernel/sample/mapping.h): u picks one of the triangles between the centre and an edge
+    and, rescaled, places the point in it with v."""
+    corner = np.floor(u * blades)
+    u = u * blades - corner
+    u = np.sqrt(u)
+    v = v * u
+    u = 1.0 - u
+    angle = math.pi / blades
+    x, y = (u + v) * math.cos(angle), (u - v) * math.sin(angle)
+    turn = rotation + corner * 2.0 * angle
+    c, s = np.cos(turn), np.sin(turn)
+    return c * x - s * y, s * x + c * y
+
+
+def aperture_points(camera, u, v):
+    """Camera-space (x, y) points on the aperture for lens samples (u, v) in [0, 1)^2, as
+    Cycles' camera_sample_aperture (kernel/camera/camera.h): a disk, or a polygon of
+    3 or more blades turned by the rotation; x divided by the anamorphic ratio; scaled by
+    the aperture radius."""
+    blades = int(camera.aperture_blades)
+    if blades >= 3:
+        x, y = regular_polygon(blades, camera.aperture_rotation, u, v)
+    else:
+        x, y = concentric_disk(u, v)
+    size = camera.aperture_size
+    return x * (size / camera.aperture_ratio), y * size
+
+
+def lens_camera_rays(camera, px, py, lens_u, lens_v):
+    """Thin-lens camera rays through film points (px, py) and lens samples (lens_u,
+    lens_v) in [0, 1)^2: (origins, directions, t_max, cos_axis) as generate_camera_rays.
+
+    Cycles' camera_sample_perspective / camera_sample_orthographic (kernel/camera/camera.h;
+    Cook, Porter and Carpenter 1984): the pinhole ray through the film point meets the plane
+    in focus (focus_distance along the axis) at P_focus; the lens ray leaves the aperture
+    point L and passes P_focus, so points on that plane stay sharp and a point at depth z
+    spreads into the aperture's shape scaled by |1/z - 1/f| (circle_of_confusion_pixels).
+    The near clip moves the origin along the lens ray by clip_start / cos of the pinhole
+    ray, and t_max is the pinhole ray's, as Cycles clips them. cos_axis is the pinhole
+    ray's.
+    """
+    sx, sy = film_to_camera(camera, px, py)
+    lx, ly = aperture_points(camera, np.asarray(lens_u, np.float64),
+                             np.asarray(lens_v, np.float64))
+    m = camera.cam_to_world
+    rot, eye = m[:3, :3], m[:3, 3]
+    f = camera.focus_distance
+    if camera.orthographic:
+        # The ray from the film point shifted by L meets the unshifted one at depth f.
+        dx, dy, dz = -lx, -ly, np.full(lx.shape, -f)
+        start_x, start_y = sx + lx, sy + ly
+        cos_axis = np.ones(lx.shape)
+    else:
+        dx, dy, dz = sx * f - lx, sy * f - ly, np.full(lx.shape, -f)
+        start_x, start_y = lx, ly
+        cos_axis = 1.0 / np.sqrt(sx * sx + sy * sy + 1.0)
+    inv_len = 1.0 / np.sqrt(dx * dx + dy * dy + dz * dz)
+    directions = (rot[:, :1] * dx + rot[:, 1:2] * dy + rot[:, 2:3] * dz) * inv_len
+    # Ortho: the near clip plane is reached after clip_start / |D.z| along the lens ray.
+    near = camera.clip_start / (-dz * inv_len if camera.orthographic else cos_axis)
+    origins = (eye[:, None] + rot[:, :1] * start_x + rot[:, 1:2] * start_y
+               + directions * near)
+    length = camera.clip_end - camera.clip_start
+    t_max = np.full(lx.shape, length) if camera.orthographic else length / cos_axis
+    return origins, directions, t_max, cos_axis
+
+
+def pixel_size(camera):
+    """The smaller side of a pixel on the view plane (at distance 1, or in world units for
+    an orthographic camera)."""
+    (x0, y0), (x1, y1) = camera.plane_min, camera.plane_max
+    return min(abs(x1 - x0) / camera.width, abs(y1 - y0) / camera.height)
+
+
+def circle_of_confusion_pixels(camera, depth):
+    """Diameter in pixels of the thin lens's blur of a point at `depth` along the viewing
+    axis (inf: the background): 2 A |1/z - 1/f| on the view plane at distance 1 for a
+    perspective camera (the lens ray from L through P_focus is off the pinhole ray by
+    L (1/z - 1/f) there), 2 A |1 - z/f| in world units for an orthographic one; A is the
+    aperture radius along its longer axis (the anamorphic ratio stretches x by 1 / ratio).
+    Zero without depth of field."""
+    depth = np.asarray(depth, np.float64)
+    if not camera.depth_of_field:
+        return np.zeros(depth.shape)
+    radius = camera.aperture_size * max(1.0, 1.0 / camera.aperture_ratio)
+    f = camera.focus_distance
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if camera.orthographic:
+            spread = np.abs(1.0 - depth / f)
+        else:
+            spread = np.abs(1.0 / depth - 1.0 / f)
+    return 2.0 * radius * spread / pixel_size(camera)
+
+
 def region_pixel_centres(x0, y0, x1, y1):
     """Pixel-centre film coordinates of a region (x0, y0, x1, y1), row-major with row 0 at
     the bottom."""

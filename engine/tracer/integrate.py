@@ -11,7 +11,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .camera import generate_camera_rays
+from .camera import generate_camera_rays, lens_camera_rays
 from .interaction import offset_ray_origin, surface_interaction
 from .optics import beer_transmittance, fresnel_dielectric, fresnel_schlick, reflect, refract
 from .shading import ShadingPlan, direct_lighting
@@ -68,15 +68,28 @@ class RayBatch:
                         self.medium[rows], None)
 
 
-def trace_camera_samples(scene, accel, px, py, plan=None):
-    """Radiance along camera rays through film points (px, py), in pixels from the bottom."""
+def trace_camera_samples(scene, accel, px, py, plan=None, lens=None, lens_depth=True):
+    """Radiance along camera rays through film points (px, py), in pixels from the bottom.
+
+    lens: None for pinhole rays, or (u, v) lens samples in [0, 1)^2 for thin-lens rays
+    (camera.lens_camera_rays). Their depth is the pinhole ray's through the same film point
+    (pinhole_depth) when lens_depth, else inf (the pixel keeps the depth it has), so the
+    Depth pass and the depth map are the pinhole render's."""
     plan = plan or ShadingPlan(scene)
-    origins, directions, t_max, cos_axis = generate_camera_rays(scene.camera, px, py)
+    if lens is None:
+        origins, directions, t_max, cos_axis = generate_camera_rays(scene.camera, px, py)
+    else:
+        origins, directions, t_max, cos_axis = lens_camera_rays(scene.camera, px, py, *lens)
     n = len(px)
     hits = accel.intersect(origins, directions, t_max, kind="camera")
     hit = hits.hit
-    depth = np.full(n, np.inf, np.float32)
-    depth[hit] = camera_depth(scene.camera, hits.t[hit], cos_axis[hit])
+    if lens is None:
+        depth = np.full(n, np.inf, np.float32)
+        depth[hit] = camera_depth(scene.camera, hits.t[hit], cos_axis[hit])
+    elif lens_depth:
+        depth = pinhole_depth(scene, accel, px, py)
+    else:
+        depth = np.full(n, np.inf, np.float32)
     transparent = scene.settings.film_transparent
     alpha = hit.astype(np.float32) if transparent else np.ones(n, np.float32)
     rgb = np.zeros((3, n), np.float32)
@@ -99,6 +112,22 @@ def trace_camera_samples(scene, accel, px, py, plan=None):
     return CameraSamples(rgb=sanitize(rgb), alpha=alpha, depth=depth, prim=hits.prim,
                          sphere=hits.sphere, object_id=object_ids(scene, hits),
                          normal=normal, material=material)
+
+
+# Pinhole rays traced only for the depth of thin-lens samples: their own kind in the stats
+# (the stats line's "depth of field" stage), seeing what camera rays see.
+PINHOLE_DEPTH = "pinhole depth"
+
+
+def pinhole_depth(scene, accel, px, py):
+    """(N,) float32 depth along the camera axis of the pinhole rays through film points
+    (inf where nothing is hit): the Depth of a thin-lens sample, as the pinhole render
+    writes it (docs/camera.md)."""
+    origins, directions, t_max, cos_axis = generate_camera_rays(scene.camera, px, py)
+    hits = accel.intersect(origins, directions, t_max, kind=PINHOLE_DEPTH)
+    depth = np.full(len(px), np.inf, np.float32)
+    depth[hits.hit] = camera_depth(scene.camera, hits.t[hits.hit], cos_axis[hits.hit])
+    return depth
 
 
 def object_ids(scene, hits):

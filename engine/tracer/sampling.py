@@ -23,17 +23,24 @@ def mix64(x):
     return x
 
 
-def hash_uniform(seed, pixel, stratum, dimension):
-    """Uniform floats in [0, 1) from a 64-bit mix of the four integers (mix64 of their
-    weighted sum)."""
+def hash64(seed, pixel, stratum, dimension):
+    """A 64-bit mix of the four integers (mix64 of their weighted sum), uint64."""
     with np.errstate(over="ignore"):
         x = (np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15)
              + np.asarray(pixel, np.uint64) * np.uint64(0xBF58476D1CE4E5B9)
              + np.asarray(stratum, np.uint64) * np.uint64(0x94D049BB133111EB)
              + np.uint64(dimension) * np.uint64(0xD6E8FEB86659FD93)) & _MASK
-    x = mix64(x)
-    # The top 24 bits as a float32-exact fraction: strictly below 1.
+    return mix64(x)
+
+
+def top_fraction(x):
+    """The top 24 bits of uint64 hashes as a float32-exact fraction: strictly below 1."""
     return (x >> np.uint64(40)).astype(np.float64) * (1.0 / (1 << 24))
+
+
+def hash_uniform(seed, pixel, stratum, dimension):
+    """Uniform floats in [0, 1) from a 64-bit mix of the four integers (hash64)."""
+    return top_fraction(hash64(seed, pixel, stratum, dimension))
 
 
 def frame_seed(seed, frame):
@@ -59,6 +66,48 @@ def jittered_positions(px0, py0, pixel_ids, n, seed):
     px = np.tile(px0, n * n) + (i + jx) / n
     py = np.tile(py0, n * n) + (j + jy) / n
     return px, py, strata
+
+
+# Hash dimensions of the lens sample (issue 18's reservation): 0 and 1 are the pixel jitter.
+LENS_DIMENSIONS = (2, 3)
+
+
+def lens_positions(pixel_ids, n, seed):
+    """Lens samples (u, v) in [0, 1)^2 for the n x n strata of each pixel, in
+    jittered_positions' order (stratum-major): the lens square is cut into n x n strata as
+    well, and each pixel deals its lens strata to its pixel strata in an order of its own,
+    so every pixel covers the whole lens once per n x n samples while its pixel position
+    and its lens position stay uncorrelated (Cook 1986; pbrt's decorrelated 2-D strata).
+    The order is a per-pixel sort of the low 40 bits of the dimension-2 hashes; the jitter
+    inside a lens stratum is the top 24 bits of dimensions 2 and 3."""
+    count = len(pixel_ids)
+    strata = np.repeat(np.arange(n * n), count)
+    ids = np.tile(np.asarray(pixel_ids, np.int64), n * n)
+    x = hash64(seed, ids, strata, LENS_DIMENSIONS[0])
+    jv = hash_uniform(seed, ids, strata, LENS_DIMENSIONS[1])
+    keys = (x & np.uint64((1 << 40) - 1)).reshape(n * n, count)
+    lens_stratum = np.argsort(keys, axis=0, kind="stable").reshape(-1)
+    u = (lens_stratum % n + top_fraction(x)) / n
+    v = (lens_stratum // n + jv) / n
+    return u, v
+
+
+def dilate(mask, radius):
+    """A (rows, columns) boolean mask grown by `radius` pixels in x and y (a square
+    structuring element), by running sums along each axis: O(pixels) whatever the radius."""
+    radius = int(radius)
+    if radius <= 0 or not mask.any():
+        return mask
+    grown = mask
+    for axis in (0, 1):
+        size = grown.shape[axis]
+        sums = np.cumsum(grown, axis=axis, dtype=np.int32)
+        sums = np.concatenate([np.zeros_like(np.take(sums, [0], axis=axis)), sums], axis=axis)
+        index = np.arange(size)
+        upper = np.take(sums, np.minimum(index + radius, size - 1) + 1, axis=axis)
+        lower = np.take(sums, np.maximum(index - radius, 0), axis=axis)
+        grown = upper > lower
+    return grown
 
 
 # Neighbour pairs compared: right, up, and both diagonals (8-connected), so a pixel that an

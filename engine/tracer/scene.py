@@ -39,6 +39,16 @@ class Camera:
     clip_end: float = 1000.0
     # Render region in pixels (x0, y0, x1, y1), y from the bottom; the whole frame by default.
     region: tuple = None
+    # Thin-lens depth of field (docs/camera.md), as Cycles' KernelCamera holds it: the
+    # aperture's radius in scene units (0: a pinhole, no depth of field), the distance of
+    # the plane in focus along the viewing axis, the blades of a polygonal aperture (0: a
+    # disk; fewer than 3 is a disk too), their rotation in radians, and the anamorphic
+    # ratio (the aperture's x is divided by it).
+    aperture_size: float = 0.0
+    focus_distance: float = 10.0
+    aperture_blades: int = 0
+    aperture_rotation: float = 0.0
+    aperture_ratio: float = 1.0
 
     def __post_init__(self):
         self.cam_to_world = np.array(self.cam_to_world, dtype=np.float64)
@@ -46,11 +56,23 @@ class Camera:
         self.cam_to_world[:3, :3] /= np.linalg.norm(self.cam_to_world[:3, :3], axis=0)
         if self.region is None:
             self.region = (0, 0, self.width, self.height)
+        lens = (self.aperture_size, self.focus_distance, self.aperture_rotation,
+                self.aperture_ratio)
+        if not np.isfinite(lens).all() or self.aperture_size < 0.0 or (
+                self.depth_of_field and (self.focus_distance <= 0.0
+                                         or self.aperture_ratio <= 0.0)):
+            raise ValueError("a camera's aperture must be >= 0 and finite, with a focus "
+                             "distance and an aperture ratio above 0")
 
     @property
     def region_size(self):
         x0, y0, x1, y1 = self.region
         return x1 - x0, y1 - y0
+
+    @property
+    def depth_of_field(self):
+        """True when camera rays start across a lens rather than at a point."""
+        return self.aperture_size > 0.0
 
 
 @dataclass
