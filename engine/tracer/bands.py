@@ -163,20 +163,18 @@ class BandRenderer:
                                 material=film.material, count=film.count)
         else:
             edges = np.zeros(film.pixel_count, bool)
-        defocus = self.defocused_pixels() if self.lens else np.zeros(film.pixel_count, bool)
-        self.refined_pixels = int(np.count_nonzero(edges | defocus))
-        self.lens_pixels = int(np.count_nonzero(defocus))
-        self.lens_mask = defocus
+        if self.lens:
+            defocus = self.defocused_pixels()
+            self.lens_pixels = int(np.count_nonzero(defocus))
+            self.lens_mask = defocus
+            self.refined_pixels = int(np.count_nonzero(edges | defocus))
+        else:
+            self.refined_pixels = int(edges.sum())
         group = max(1, int(settings.chunk_rays) // (self.n * self.n))
         items = []
         for band in self.bands:
             rows = film.band(band.y0, band.y1)
-            edge, blur = edges[rows], defocus[rows]
-            # In-focus edges keep pinhole strata: their pixels stay the pinhole render's.
-            # Blurred pixels sample the lens; their depth is what the pinhole render's is:
-            # the strata's at an edge, the centre ray's elsewhere.
-            for mask, lens, depth in ((edge & ~blur, False, True), (blur & edge, True, True),
-                                      (blur & ~edge, True, False)):
+            for mask, lens, depth in self._refinement_groups(edges[rows], rows):
                 flagged = np.flatnonzero(mask) + rows.start
                 items += [Refinement(band, flagged[i:i + group], lens, depth)
                           for i in range(0, len(flagged), group)]
@@ -184,6 +182,17 @@ class BandRenderer:
         # otherwise run alone at the end).
         items.sort(key=lambda item: -len(item.pixels))
         return items
+
+    def _refinement_groups(self, edge, rows):
+        """(pixels of a band, lens, strata_depth) of each kind of refinement. In-focus edges
+        keep pinhole strata: their pixels stay the pinhole render's. Blurred pixels sample
+        the lens; their depth is what the pinhole render's is: the strata's at an edge, the
+        centre ray's elsewhere."""
+        if not self.lens:
+            return ((edge, False, True),)
+        blur = self.lens_mask[rows]
+        return ((edge & ~blur, False, True), (blur & edge, True, True),
+                (blur & ~edge, True, False))
 
     def defocused_pixels(self):
         """Film pixels whose first-pass (pinhole) depth blurs into a circle of confusion
