@@ -108,13 +108,15 @@ def render_stats(renderer, report, encoder=None):
              "cancelled": renderer.cancelled,
              "antialiasing": renderer.mode,
              "refined_pixels": renderer.refined_pixels,
+             "lens_pixels": renderer.lens_pixels,
              "output": renderer.scene.settings.output}
     if encoder is not None:
         stats["depth_range"] = encoder.range
         stats["depth_transfer"] = encoder.transfer
     stats["stages"] = ", ".join(stages_that_ran(renderer.accel.stats.rays,
                                                 renderer.refined_pixels,
-                                                depth_map=encoder is not None))
+                                                depth_map=encoder is not None,
+                                                lens_pixels=renderer.lens_pixels))
     return stats
 
 
@@ -139,11 +141,14 @@ RAY_STAGES = (("shadow", "shadows"), ("shadow through glass", "shadows through g
               ("sphere proxy", "analytic spheres"))
 
 
-def stages_that_ran(rays, refined_pixels, depth_map=False):
+def stages_that_ran(rays, refined_pixels, depth_map=False, lens_pixels=0):
     """The stages a render ran, read from its ray statistics (a stage that traced no ray
-    did not run): what the stats line lists."""
+    did not run): what the stats line lists. lens_pixels: pixels whose camera rays sampled
+    the lens (depth of field)."""
     stages = ["camera"] + (["depth map"] if depth_map else ["shading"])
     stages += [stage for kind, stage in RAY_STAGES if rays.get(kind, 0) > 0]
     if refined_pixels:
         stages.append("adaptive refinement")
+    if lens_pixels:
+        stages.append("depth of field")
     return stages

@@ -30,7 +30,8 @@ class LuminaSceneSettings(bpy.types.PropertyGroup):
         description="Seed of the sample pattern; the same seed gives the same image")
     antialiasing: EnumProperty(
         name="Anti-Aliasing", default="ADAPTIVE",
-        items=[("NONE", "None", "One ray through each pixel centre"),
+        items=[("NONE", "None", "One ray through each pixel centre (with the camera's depth "
+                                "of field, Samples x Samples lens rays where it blurs)"),
                ("UNIFORM", "Uniform", "Samples x Samples jittered rays in every pixel"),
                ("ADAPTIVE", "Adaptive", "A first pass of one ray per pixel, then Samples x "
                                         "Samples jittered rays only in pixels at edges")],
@@ -38,7 +39,8 @@ class LuminaSceneSettings(bpy.types.PropertyGroup):
     samples: IntProperty(
         name="Samples", default=4, min=1, soft_max=16, max=64,
         description="Strata per side of a pixel: Samples x Samples jittered rays where "
-                    "anti-aliasing is spent")
+                    "anti-aliasing is spent, and lens rays where the camera's depth of "
+                    "field blurs")
     light_samples: IntProperty(
         name="Light Samples", default=4, min=1, soft_max=8, max=32,
         description="Strata per side of a light with a size (area lights, point and spot "

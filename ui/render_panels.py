@@ -20,12 +20,19 @@ class LUMINA_PT_sampling(LuminaRenderPanel, bpy.types.Panel):
         settings = context.scene.lumina
         layout.prop(settings, "antialiasing")
         col = layout.column()
-        col.active = settings.antialiasing != "NONE"
+        # Samples also sets the lens samples of a camera with depth of field, whatever the
+        # anti-aliasing (docs/camera.md).
+        col.active = settings.antialiasing != "NONE" or camera_has_depth_of_field(context)
         col.prop(settings, "samples")
         sub = col.column()
         sub.active = settings.antialiasing == "ADAPTIVE"
         sub.prop(settings, "adaptive_threshold")
         layout.prop(settings, "seed")
+
+
+def camera_has_depth_of_field(context):
+    camera = context.scene.camera
+    return camera is not None and camera.type == "CAMERA" and camera.data.dof.use_dof
 
 
 class LUMINA_PT_sampling_lights(LuminaRenderPanel, bpy.types.Panel):

@@ -24,7 +24,7 @@ def export_scene(depsgraph, report=None, skip=None):
     report = report or ExportReport()
     start = time.perf_counter()
     scene = depsgraph.scene
-    camera = export_camera(scene, depsgraph)
+    camera = export_camera(scene, depsgraph, report)
     geometry = MeshCollector(report)
     light_rows = gather_instances(depsgraph, geometry, report, skip=skip)
     data = scene_data(scene, camera, geometry.arrays(), geometry.spheres(),
@@ -80,7 +80,18 @@ def scene_data(scene, camera, arrays, spheres, object_names, material_rows, ligh
         spheres=spheres, object_visibility=visibility)
     warn_if_nothing_to_see(data, report)
     warn_if_no_environment_sun(data, report)
+    warn_if_depth_of_field_unsampled(data, report)
     return data
+
+
+def warn_if_depth_of_field_unsampled(data, report):
+    """Depth of field needs several samples in a pixel; one renders the pinhole image."""
+    settings = data.settings
+    if (data.camera.depth_of_field and settings.output != "DEPTH"
+            and int(settings.samples) <= 1):
+        report.warn("the camera's depth of field needs more than one sample per pixel, but "
+                    "Sampling > Samples is 1: the image is the pinhole camera's; raise "
+                    "Samples to blur what is out of focus")
 
 
 def warn_if_no_environment_sun(data, report):
