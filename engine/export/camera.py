@@ -189,7 +189,8 @@ def export_view_camera(depsgraph, space, region_data, width, height):
 
 def camera_view(depsgraph, obj, region_data, width, height):
     """A camera object seen through a viewport's camera view: its own projection over the
-    whole region, scaled by the view's zoom and moved by its offset (tracer/camera.py)."""
+    whole region, scaled by the view's zoom and moved by its offset (tracer/camera.py), and
+    its depth of field, as Cycles' viewport shows it in camera view."""
     cam_ob = obj.evaluated_get(depsgraph)
     cam = cam_ob.data
     orthographic = cam.type == "ORTHO"
@@ -199,7 +200,10 @@ def camera_view(depsgraph, obj, region_data, width, height):
         shift=(cam.shift_x, cam.shift_y),
         zoom=camera_zoom_factor(region_data.view_camera_zoom),
         offset=tuple(region_data.view_camera_offset))
-    return Camera(cam_to_world=np.array(cam_ob.matrix_world, np.float64), width=int(width),
+    matrix = np.array(cam_ob.matrix_world, np.float64)
+    # The viewport has no report to show; F12 says what is wrong with the lens.
+    lens = depth_of_field(cam, matrix, orthographic, depsgraph, ExportReport())
+    return Camera(cam_to_world=matrix, width=int(width),
                   height=int(height), plane_min=plane_min, plane_max=plane_max,
                   orthographic=orthographic, clip_start=cam.clip_start,
-                  clip_end=cam.clip_end)
+                  clip_end=cam.clip_end, **lens)

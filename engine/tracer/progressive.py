@@ -87,8 +87,12 @@ def scaled_camera(camera, scale):
 
 
 def pass_scene(scene, view_pass, chunk_rays=VIEWPORT_CHUNK_RAYS):
-    """The SceneData a pass traces: the view's camera scaled, the pass's anti-aliasing."""
-    view = with_camera(scene, scaled_camera(scene.camera, view_pass.scale))
+    """The SceneData a pass traces: the view's camera scaled, the pass's anti-aliasing. The
+    coarse pass is a pinhole camera: a first look should not wait for lens samples."""
+    camera = scaled_camera(scene.camera, view_pass.scale)
+    if view_pass.name == "coarse" and camera.depth_of_field:
+        camera = dataclasses.replace(camera, aperture_size=0.0)
+    view = with_camera(scene, camera)
     view.settings = dataclasses.replace(scene.settings, antialiasing=view_pass.antialiasing,
                                         chunk_rays=min(int(chunk_rays),
                                                        int(scene.settings.chunk_rays)))
@@ -127,7 +131,17 @@ def same_view(a, b):
             and np.array_equal(a.cam_to_world, b.cam_to_world)
             and tuple(map(float, (*a.plane_min, *a.plane_max)))
             == tuple(map(float, (*b.plane_min, *b.plane_max)))
-            and a.clip_start == b.clip_start and a.clip_end == b.clip_end)
+            and a.clip_start == b.clip_start and a.clip_end == b.clip_end
+            and lens_of(a) == lens_of(b))
+
+
+def lens_of(camera):
+    """What a camera's depth of field depends on (nothing without an aperture)."""
+    if not camera.depth_of_field:
+        return None
+    return tuple(map(float, (camera.aperture_size, camera.focus_distance,
+                             camera.aperture_blades, camera.aperture_rotation,
+                             camera.aperture_ratio)))
 
 
 def same_scene(a, b):

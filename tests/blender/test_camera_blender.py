@@ -189,3 +189,21 @@ def test_an_f12_with_depth_of_field_blurs_and_names_the_stage(tmp_path):
     assert "depth of field" not in stats()["stages"]
     changed = np.abs(image - pinhole).max(axis=-1) > 0
     assert 0 < changed.sum() <= result["lens_pixels"]
+
+
+def test_the_viewport_camera_view_has_the_camera_s_depth_of_field(export):
+    cam = bpy.context.scene.camera.data
+    cam.dof.use_dof = True
+    cam.dof.aperture_fstop = 1.4
+    cam.dof.focus_distance = 4.0
+    space, region_3d, region = next(
+        (area.spaces[0], area.spaces[0].region_3d,
+         next(r for r in area.regions if r.type == "WINDOW"))
+        for screen in bpy.data.screens for area in screen.areas if area.type == "VIEW_3D")
+    region_3d.view_perspective = "CAMERA"
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    view = ensure_lumina().engine.export.export_view_camera(depsgraph, space, region_3d,
+                                                            region.width, region.height)
+    f12, _ = export()
+    assert view.aperture_size == f12.camera.aperture_size > 0.0
+    assert view.focus_distance == f12.camera.focus_distance == pytest.approx(4.0)

@@ -398,3 +398,19 @@ def test_lights_and_shading_see_lens_rays_like_camera_rays():
         settings=Settings(antialiasing="UNIFORM"))
     a, b = render_scene(pinhole).film.rgba(), render_scene(lens).film.rgba()
     assert np.allclose(a, b, rtol=0.03)
+
+
+# --- the viewport --------------------------------------------------------------------------
+
+def test_the_viewport_shows_depth_of_field_after_a_pinhole_coarse_pass():
+    from engine.tracer.progressive import pass_plan, pass_scene, same_view
+
+    scene = focus_scene(0.08, "ADAPTIVE")
+    coarse, final = pass_plan(scene.settings)
+    assert not pass_scene(scene, coarse).camera.depth_of_field
+    assert pass_scene(scene, final).camera.aperture_size == 0.08
+    # A new F-stop or focus is a new view (the progressive renderer restarts).
+    assert not same_view(scene.camera, replace(scene.camera, aperture_size=0.04))
+    assert not same_view(scene.camera, replace(scene.camera, focus_distance=2.0))
+    assert same_view(focus_scene(0.0).camera,
+                     replace(focus_scene(0.0).camera, focus_distance=2.0))
