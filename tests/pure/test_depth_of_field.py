@@ -414,3 +414,23 @@ def test_the_viewport_shows_depth_of_field_after_a_pinhole_coarse_pass():
     assert not same_view(scene.camera, replace(scene.camera, focus_distance=2.0))
     assert same_view(focus_scene(0.0).camera,
                      replace(focus_scene(0.0).camera, focus_distance=2.0))
+
+
+# --- export of bad lens values (the export module without Blender) -------------------------
+
+@pytest.mark.parametrize("bad", [dict(aperture_fstop=math.nan), dict(focus_distance=math.inf),
+                                 dict(aperture_ratio=math.nan), dict(aperture_rotation=-math.inf)])
+def test_a_non_finite_lens_value_is_reported_and_renders_without_depth_of_field(bad):
+    from types import SimpleNamespace
+
+    from engine.export.camera import depth_of_field
+    from engine.export.report import ExportReport
+
+    dof = dict(use_dof=True, aperture_fstop=2.8, focus_distance=5.0, focus_object=None,
+               focus_subtarget="", aperture_blades=0, aperture_rotation=0.0,
+               aperture_ratio=1.0)
+    dof.update(bad)
+    cam = SimpleNamespace(lens=50.0, dof=SimpleNamespace(**dof))
+    report = ExportReport()
+    assert depth_of_field(cam, np.eye(4), False, None, report) == {}
+    assert len(report.warnings) == 1 and "not a finite number" in report.warnings[0]
