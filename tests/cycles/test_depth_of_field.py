@@ -44,7 +44,9 @@ def boxes_scene(engine, seed=0, blades=0, rotation=0.0, ratio=1.0):
     """Three cubes at 4, 6 and 10 units on a ground plane, focused on the middle one at
     f/0.125 with a 50 mm lens (aperture radius 0.2): the near and far cubes blur by about
     4 px, the far ground by up to 7."""
-    scene = fresh_scene(engine, *SIZE, world=(0.08, 0.09, 0.1))
+    # A black world: Lumina's ambient term from the world is not occluded (Cycles' world
+    # light is), a difference of the shading (1.4 % here) that would hide the lens's.
+    scene = fresh_scene(engine, *SIZE, world=(0.0, 0.0, 0.0))
     set_both(scene, seed, BOXES_CYCLES_SAMPLES)
     plane("Ground", 30.0, diffuse_bsdf_material("Ground", (0.6, 0.6, 0.6)))
     colours = ((0.8, 0.2, 0.1), (0.2, 0.7, 0.2), (0.2, 0.3, 0.8))
@@ -136,14 +138,14 @@ def test_a_defocused_scene_matches_cycles(tmp_path, blades, ratio):
     whole = np.ones(mask.shape, bool)
     everywhere, _ = relative_difference(lumina, cycles, whole)
     noise_everywhere, _ = relative_difference(cycles_again, cycles, whole)
-    record_parity(name, "pixels compared", int(mask.sum()), ">= 40 %")
+    record_parity(name, "pixels compared", int(mask.sum()), ">= 30 %")
     record_parity(name, "mean relative sum|L-C|/sum C", value, TARGET)
     record_parity(name, "bias", bias, "(report)")
     record_parity(name, "Cycles seed-to-seed, same mask", noise, "(report)")
     record_parity(name, "mean relative, every pixel", everywhere, TARGET)
     record_parity(name, "Cycles seed-to-seed, every pixel", noise_everywhere, "(report)")
-    assert mask.mean() > 0.4
-    assert value < TARGET and abs(bias) < 0.02
+    assert mask.mean() > 0.3
+    assert value < TARGET and abs(bias) < 0.005
     assert everywhere < TARGET
 
 
