@@ -82,6 +82,27 @@ def test_the_focus_object_is_its_distance_along_the_viewing_axis(export):
     assert math.isclose(data.camera.focus_distance, 6.0, rel_tol=1e-6)
 
 
+def test_a_focus_bone_is_the_bone_s_head_along_the_viewing_axis(export):
+    camera = bpy.context.scene.camera
+    armature = bpy.data.armatures.new("Rig")
+    rig = bpy.data.objects.new("Rig", armature)
+    bpy.context.scene.collection.objects.link(rig)
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="EDIT")
+    for name, y in (("Root", 0.0), ("Far", 4.0)):
+        bone = armature.edit_bones.new(name)
+        bone.head, bone.tail = (0.0, y, 0.0), (0.0, y, 1.0)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    rig.location = (1.0, -2.0, 0.5)  # the camera is at y = -10, looking along +y
+    camera.data.dof.use_dof = True
+    camera.data.dof.focus_object = rig
+    data, _ = export()
+    assert math.isclose(data.camera.focus_distance, 8.0, rel_tol=1e-6)
+    camera.data.dof.focus_subtarget = "Far"
+    data, _ = export()
+    assert math.isclose(data.camera.focus_distance, 12.0, rel_tol=1e-6)
+
+
 def test_a_focus_distance_of_zero_warns(export):
     cam = bpy.context.scene.camera.data
     cam.dof.use_dof = True
