@@ -101,15 +101,16 @@ class RayStats:
 class Accelerator:
     """One Embree BVH over all triangles of a SceneData (robust mode: watertight edges)."""
 
-    def __init__(self, scene, record_rays=False, stats=None):
-        """stats: the RayStats to count into (a visibility view shares its parent's)."""
+    def __init__(self, scene, record_rays=False, stats=None, shared_stats=None):
+        """stats: the RayStats to count into (a visibility view shares its parent's);
+        shared_stats: a RayStats a whole BVH counts into (motion blur's time slices)."""
         if EmbreeScene is None:
             raise RuntimeError(
                 "the embreex package (Embree) could not be imported; install the Lumina "
                 "extension zip for your platform (make extension), which bundles it for "
                 f"Blender 4.2 and newer (import failed: {_EMBREE_IMPORT_ERROR})")
         view = stats is not None
-        self.stats = stats if view else RayStats()
+        self.stats = stats if view else shared_stats or RayStats()
         self.recorded = [] if record_rays else None
         self._scene = None
         self.triangles = None

@@ -19,6 +19,7 @@ from .accel import Accelerator
 from .camera import region_pixel_centres
 from .film import Film, check_film_fits
 from .integrate import trace_camera_samples
+from .motion import TimeSlices, dilate, samples_differ, stratified_times
 from .sampling import edge_pixels, jittered_positions
 from .shading import ShadingPlan
 
@@ -68,16 +69,27 @@ class BandRenderer:
         renders many views of one BVH); None builds one."""
         self.scene = scene
         check_film_fits(*scene.camera.region_size)  # before the BVH is built
-        start = time.perf_counter()
-        self.accel = accel if accel is not None else Accelerator(scene, record_rays=record_rays)
-        self.build_seconds = time.perf_counter() - start
-        self.plan = ShadingPlan(scene)
-        self.film = Film(scene.camera.region, scene.settings.passes)
         settings = scene.settings
         self.mode = settings.antialiasing if settings.output != "DEPTH" else "NONE"
         self.n = max(1, int(settings.samples))
         if self.mode != "NONE" and self.n == 1:
             self.mode = "NONE"
+        start = time.perf_counter()
+        # Motion blur: K time slices, each with its BVH (tracer/motion.py); a still scene
+        # (no Motion, or nothing in it moves) builds the one BVH it always did.
+        moving = scene.motion is not None and scene.motion.moves() and accel is None
+        self.slices = (TimeSlices(scene, self.n * self.n if self.mode != "NONE" else 1,
+                                  record_rays) if moving else None)
+        if self.slices is not None:
+            accel = self.slices.accels[self.slices.middle]
+        self.accel = accel if accel is not None else Accelerator(scene, record_rays=record_rays)
+        self.build_seconds = time.perf_counter() - start
+        self.plan = ShadingPlan(scene)
+        self.film = Film(scene.camera.region, scene.settings.passes)
+        # Adaptive motion blur: pixels whose first pass differs between the shutter's
+        # start, middle and end slices (refined like edges, dilated by a pixel).
+        self.moving = (np.zeros(self.film.pixel_count, bool)
+                       if self.slices is not None and self.mode == "ADAPTIVE" else None)
         if self.mode == "ADAPTIVE":
             self.film.allocate_first_pass()
         # A band is about chunk_rays camera rays: under UNIFORM each pixel takes n x n.
@@ -98,11 +110,31 @@ class BandRenderer:
             self._trace_strata(self.film.indices(pixels))
             return band
         px, py = region_pixel_centres(band.x0, band.y0, band.x1, band.y1)
-        samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
+        if self.slices is None:
+            samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
+        else:
+            samples = self._trace_moving_centres(pixels, px, py)
         self.film.add_stratum(pixels, samples)
         if self.mode == "ADAPTIVE":
             self.film.keep_first_pass(pixels, samples)
         return band
+
+    def _trace_moving_centres(self, pixels, px, py):
+        """Centre rays of a moving scene. NONE: one sample at a hashed time in each pixel
+        (motion blur as dithering). ADAPTIVE: the first pass at the shutter's middle, and
+        the same rays at its start and end, which mark the pixels motion changes."""
+        slices, film = self.slices, self.film
+        if self.mode != "ADAPTIVE":
+            times = stratified_times(self.scene.settings.seed, film.frame_pixel_ids(pixels), 1)
+            return slices.trace(px, py, times, self.plan)
+        middle = slices.trace_at(slices.middle, px, py, self.plan)
+        first = slices.trace_at(0, px, py, self.plan)
+        last = slices.trace_at(slices.count - 1, px, py, self.plan)
+        threshold = self.scene.settings.adaptive_threshold
+        self.moving[pixels] = (samples_differ(middle, first, threshold)
+                               | samples_differ(middle, last, threshold)
+                               | samples_differ(first, last, threshold))
+        return middle
 
     def refine(self, item):
         """Replace the first-pass samples of item.pixels with n x n jittered strata."""
@@ -116,7 +148,12 @@ class BandRenderer:
         x, y = film.pixel_corners(pixels)
         px, py, _ = jittered_positions(x, y, film.frame_pixel_ids(pixels), n,
                                        self.scene.settings.seed)
-        samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
+        if self.slices is None:
+            samples = trace_camera_samples(self.scene, self.accel, px, py, self.plan)
+        else:
+            times = stratified_times(self.scene.settings.seed, film.frame_pixel_ids(pixels),
+                                     n * n)
+            samples = self.slices.trace(px, py, times, self.plan)
         m = len(pixels)
         for s in range(n * n):
             film.add_stratum(pixels, samples.take(slice(s * m, (s + 1) * m)))
@@ -128,6 +165,8 @@ class BandRenderer:
         edges = edge_pixels(film.width, film.height, film.rgb_sum, film.object_id,
                             film.depth, film.normal, settings.adaptive_threshold,
                             material=film.material, count=film.count)
+        if self.moving is not None:
+            edges |= dilate(self.moving, film.width, film.height)
         self.refined_pixels = int(edges.sum())
         group = max(1, int(settings.chunk_rays) // (self.n * self.n))
         items = []

@@ -343,6 +343,9 @@ class Settings:
     # Passes beyond Combined, Depth and Lumina Samples that the film accumulates, by name
     # ("NORMAL"); a pass nobody asked for costs nothing.
     passes: frozenset = frozenset()
+    # Time slices of motion blur (tracer/motion.py) when the scene has a Motion; 0: one per
+    # anti-aliasing sample of a refined pixel (n x n), at least 9; odd, at most 33.
+    motion_slices: int = 0
 
 
 @dataclass
@@ -370,6 +373,9 @@ class SceneData:
     environment: object = None
     # The world's Ray Visibility > Camera: False shows black behind the scene (as Cycles).
     world_camera: bool = True
+    # What moves during the shutter (tracer/motion.py Motion), or None: a still frame (no
+    # motion blur asked for, or nothing moves), traced as it always was.
+    motion: object = None
 
     def __post_init__(self):
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float32).reshape(-1, 3)

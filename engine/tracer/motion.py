@@ -1,0 +1,338 @@
+"""Motion blur by time slices (Cook, Porter and Carpenter, "Distributed Ray Tracing",
+SIGGRAPH 1984): each camera sample gets a time in the shutter, and is traced in the scene as
+it stands at that time.
+
+A scene that asks for motion blur carries a Motion: the object-to-world matrices of its
+moving mesh instances, its spheres and its camera at the shutter's opening (t = 0) and
+closing (t = 1). The tracer builds K time slices, slice j the whole scene with everything
+that moves placed at t_j = (j + 1/2) / K, each with its own BVH; a sample of time t is traced
+in slice floor(t K). K is odd, so the middle slice is the shutter's middle (the adaptive
+first pass traces there).
+
+Transforms are interpolated as Cycles interpolates its motion steps (util/transform.cpp,
+transform_motion_decompose and transform_interpolate): translation and the polar
+decomposition's stretch linearly, the rotation by quaternion slerp, so a spinning object
+keeps its size mid-shutter (a plain lerp of two matrices 90 degrees apart shrinks it by
+cos 45). For pure translation this is exactly the linear interpolation of the matrices.
+
+Sample times are stratified as the pixel's anti-aliasing strata are: the n x n samples of a
+pixel take one of n x n equal strata of the shutter each, in an order shuffled per pixel (so
+a stratum's position in the pixel and its time are uncorrelated), jittered inside it; all
+from the counter-based hash's dimension 4 (sampling.py), so images do not depend on threads
+or bands. Deformation (vertices that move relative to their object) is not modelled: the
+exporter warns and the mesh keeps its shape at the frame.
+"""
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .accel import Accelerator, RayStats
+from .geometry import flat_corner_normals, merge_instances, valid_triangles
+from .integrate import CameraSamples, trace_camera_samples
+from .sampling import hash_uniform
+from .scene import Spheres
+
+# The hash dimension of the shutter time (issue 18's reserved dimensions: 0 and 1 the pixel
+# jitter, 2 and 3 the lens, 4 the shutter).
+TIME_DIMENSION = 4
+
+# Slices when Settings.motion_slices is 0 (automatic): one per anti-aliasing sample of a
+# refined pixel (n x n), made odd, at least MIN_AUTO_SLICES and at most MAX_SLICES.
+MIN_AUTO_SLICES = 9
+MAX_SLICES = 33
+# Each slice is a whole copy of the scene with its own BVH (about 250 bytes a triangle with
+# the hit table, measured in docs/motion-blur.md); slices x triangles stays under this.
+SLICE_TRIANGLE_BUDGET = 8_000_000
+# A sphere costs its proxy's 20 triangles in a slice.
+SPHERE_PROXY_TRIANGLES = 20
+
+
+def mesh_part(positions, faces, material_index=None):
+    """Object-space arrays of a mesh as merge_instances takes them (read_mesh_triangles'
+    dict), for meshes built by hand: flat shaded, float64 positions."""
+    positions = np.asarray(positions, np.float64).reshape(-1, 3)
+    faces = np.asarray(faces, np.int32).reshape(-1, 3)
+    if material_index is None:
+        material_index = np.zeros(len(faces), np.int32)
+    return {"positions": positions, "faces": faces,
+            "material_index": np.asarray(material_index, np.int32),
+            "valid": valid_triangles(positions, faces), "normals": None}
+
+
+@dataclass
+class MovingMesh:
+    """A mesh instance whose matrix changes during the shutter: its object-space arrays
+    (read_mesh_triangles), its matrices at the shutter's opening and closing, the global
+    material row per slot and its object id (SceneData.face_object)."""
+
+    local: dict
+    start: np.ndarray  # (4, 4) object to world at t = 0
+    end: np.ndarray  # (4, 4) at t = 1
+    slots: np.ndarray
+    object_id: int
+
+    def __post_init__(self):
+        self.start = np.asarray(self.start, np.float64)
+        self.end = np.asarray(self.end, np.float64)
+        self.slots = np.asarray(self.slots, np.int32).reshape(-1)
+
+
+@dataclass
+class Motion:
+    """What moves during the shutter, t from 0 (opening) to 1 (closing). The SceneData's own
+    arrays are the still frame; a slice replaces the faces of `meshes`' objects by the
+    instances placed at t, the spheres' and the camera's matrices by interpolated ones.
+    sphere_start / sphere_end: (S, 4, 4) for every sphere, or None (spheres stand still);
+    camera_start / camera_end: cam_to_world, or None (the camera stands still)."""
+
+    meshes: list = field(default_factory=list)
+    sphere_start: np.ndarray = None
+    sphere_end: np.ndarray = None
+    camera_start: np.ndarray = None
+    camera_end: np.ndarray = None
+
+    def moves(self):
+        """Whether anything changes between the shutter's opening and closing."""
+        if any(not np.array_equal(m.start, m.end) for m in self.meshes):
+            return True
+        if self.sphere_start is not None and not np.array_equal(self.sphere_start,
+                                                                self.sphere_end):
+            return True
+        return self.camera_start is not None and not np.array_equal(self.camera_start,
+                                                                    self.camera_end)
+
+
+# --- interpolation of transforms ---------------------------------------------------------
+
+def polar_decomposition(matrix):
+    """(rotation, stretch) of a 3x3 matrix A = R S, R a proper rotation and S symmetric (its
+    sign carries a mirror), from the SVD A = U diag(s) V^T: R = U D V^T, S = V D diag(s) V^T
+    with D = diag(1, 1, det(U V^T)) (Shoemake and Duff, "Matrix animation and polar
+    decomposition", 1992; what Cycles' transform_motion_decompose computes iteratively)."""
+    u, s, vt = np.linalg.svd(matrix)
+    d = np.ones(3)
+    d[2] = np.sign(np.linalg.det(u @ vt)) or 1.0
+    rotation = (u * d) @ vt
+    stretch = (vt.T * (d * s)) @ vt
+    return rotation, stretch
+
+
+def quaternion_of(rotation):
+    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method: the largest of
+    the four squared components is taken as the pivot, so no division by a small number)."""
+    m = rotation
+    trace = np.trace(m)
+    candidates = [trace, m[0, 0], m[1, 1], m[2, 2]]
+    k = int(np.argmax(candidates))
+    if k == 0:
+        w = np.sqrt(1.0 + trace) / 2.0
+        q = (w, (m[2, 1] - m[1, 2]) / (4 * w), (m[0, 2] - m[2, 0]) / (4 * w),
+             (m[1, 0] - m[0, 1]) / (4 * w))
+    else:
+        i, j, h = k - 1, k % 3, (k + 1) % 3
+        r = np.sqrt(max(1.0 + m[i, i] - m[j, j] - m[h, h], 0.0)) / 2.0
+        v = np.zeros(3)
+        v[i] = r
+        v[j] = (m[j, i] + m[i, j]) / (4 * r)
+        v[h] = (m[h, i] + m[i, h]) / (4 * r)
+        q = ((m[h, j] - m[j, h]) / (4 * r), *v)
+    q = np.asarray(q, np.float64)
+    return q / np.linalg.norm(q)
+
+
+def rotation_of(q):
+    """The rotation matrix of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def slerp(q0, q1, t):
+    """Spherical linear interpolation along the shorter arc (Shoemake, SIGGRAPH 1985)."""
+    cos_angle = float(np.dot(q0, q1))
+    if cos_angle < 0.0:
+        q1, cos_angle = -q1, -cos_angle
+    if cos_angle > 0.9995:  # nearly equal: lerp, renormalised (sin(angle) ~ 0)
+        q = (1.0 - t) * q0 + t * q1
+        return q / np.linalg.norm(q)
+    angle = np.arccos(cos_angle)
+    return (np.sin((1.0 - t) * angle) * q0 + np.sin(t * angle) * q1) / np.sin(angle)
+
+
+def interpolate_transform(start, end, t):
+    """The 4x4 affine transform a fraction t of the way from start to end: translation and
+    stretch linear, rotation slerped. Equal matrices are returned as they are (bit for bit:
+    a still object in a slice is where it is in the still frame)."""
+    if np.array_equal(start, end):
+        return np.array(start, np.float64)
+    r0, s0 = polar_decomposition(start[:3, :3])
+    r1, s1 = polar_decomposition(end[:3, :3])
+    rotation = rotation_of(slerp(quaternion_of(r0), quaternion_of(r1), t))
+    out = np.eye(4)
+    out[:3, :3] = rotation @ ((1.0 - t) * s0 + t * s1)
+    out[:3, 3] = (1.0 - t) * start[:3, 3] + t * end[:3, 3]
+    return out
+
+
+# --- slices ------------------------------------------------------------------------------
+
+def slice_count(scene, samples_per_pixel):
+    """K, the number of time slices: Settings.motion_slices, or (0) one per sample of a
+    refined pixel; odd (the middle slice is the shutter's middle), at least 3, at most
+    MAX_SLICES, and within SLICE_TRIANGLE_BUDGET. Returns (K, capped): capped says the
+    memory budget lowered it."""
+    requested = int(scene.settings.motion_slices)
+    if requested <= 0:
+        requested = max(MIN_AUTO_SLICES, int(samples_per_pixel))
+    triangles = len(scene.faces) + SPHERE_PROXY_TRIANGLES * len(scene.spheres)
+    limit = min(MAX_SLICES, max(3, SLICE_TRIANGLE_BUDGET // max(1, triangles)))
+    k = min(max(3, requested), limit)
+    if k % 2 == 0:
+        k = k + 1 if k + 1 <= limit else k - 1
+    return k, limit < min(max(3, requested), MAX_SLICES)
+
+
+def scene_at(scene, t):
+    """The SceneData as it stands at shutter time t (Motion's meshes placed by their
+    interpolated matrices, spheres and camera interpolated), without motion."""
+    motion = scene.motion
+    arrays = _meshes_at(scene, motion.meshes, t) if motion.meshes else None
+    spheres = scene.spheres
+    if motion.sphere_start is not None and len(spheres):
+        matrices = np.array([interpolate_transform(a, b, t) for a, b in
+                             zip(motion.sphere_start, motion.sphere_end)]).reshape(-1, 4, 4)
+        spheres = Spheres(matrices, spheres.material, spheres.object_id, list(spheres.names))
+    camera = scene.camera
+    if motion.camera_start is not None:
+        camera = replace(camera, cam_to_world=interpolate_transform(
+            np.asarray(motion.camera_start, np.float64),
+            np.asarray(motion.camera_end, np.float64), t))
+    changes = dict(spheres=spheres, camera=camera, motion=None)
+    if arrays is not None:
+        changes.update(zip(("vertices", "faces", "face_material", "corner_normals",
+                            "face_object"), arrays))
+    return replace(scene, **changes)
+
+
+def _meshes_at(scene, meshes, t):
+    """The scene's triangles with the moving meshes' faces replaced by their instances at t
+    (the still frame's vertices stay in the array, unused)."""
+    moving_ids = np.array([m.object_id for m in meshes], np.int32)
+    keep = ~np.isin(scene.face_object, moving_ids)
+    parts = [(m.local, interpolate_transform(m.start, m.end, t), m.slots, m.object_id)
+             for m in meshes]
+    vertices, faces, materials, normals, objects, _ = merge_instances(parts)
+    still_faces = scene.faces[keep]
+    offset = len(scene.vertices)
+    all_vertices = np.concatenate([scene.vertices, vertices])
+    all_faces = np.concatenate([still_faces, faces + offset]).astype(np.int32)
+    corner_normals = None
+    if scene.corner_normals is not None or normals is not None:
+        still_normals = (scene.corner_normals[keep] if scene.corner_normals is not None
+                         else flat_corner_normals(scene.vertices, still_faces))
+        moving_normals = normals if normals is not None else flat_corner_normals(vertices,
+                                                                                 faces)
+        corner_normals = np.concatenate([still_normals, moving_normals])
+    return (all_vertices, all_faces,
+            np.concatenate([scene.face_material[keep], materials]).astype(np.int32),
+            corner_normals,
+            np.concatenate([scene.face_object[keep], objects]).astype(np.int32))
+
+
+class TimeSlices:
+    """K SceneData slices of a moving scene and their BVHs, all counting rays into one
+    RayStats (what the render's statistics read)."""
+
+    def __init__(self, scene, samples_per_pixel, record_rays=False):
+        self.count, self.capped = slice_count(scene, samples_per_pixel)
+        self.times = (np.arange(self.count) + 0.5) / self.count
+        self.stats = RayStats()
+        self.scenes = [scene_at(scene, t) for t in self.times]
+        self.accels = [Accelerator(s, record_rays=record_rays, shared_stats=self.stats)
+                       for s in self.scenes]
+
+    @property
+    def middle(self):
+        return self.count // 2
+
+    def slice_of(self, times):
+        """The slice each shutter time in [0, 1) falls in."""
+        return np.minimum((np.asarray(times) * self.count).astype(np.int64), self.count - 1)
+
+    def trace(self, px, py, times, plan):
+        """CameraSamples through film points (px, py), each traced in the slice of its
+        time: one batch per slice, scattered back into the samples' order."""
+        which = self.slice_of(times)
+        out = None
+        for j in np.unique(which):
+            rows = np.flatnonzero(which == j)
+            samples = trace_camera_samples(self.scenes[j], self.accels[j], px[rows],
+                                           py[rows], plan)
+            if out is None:
+                out = empty_samples(len(px))
+            put_samples(out, rows, samples)
+        return out if out is not None else empty_samples(0)
+
+    def trace_at(self, j, px, py, plan):
+        """CameraSamples of every film point traced in slice j."""
+        return trace_camera_samples(self.scenes[j], self.accels[j], px, py, plan)
+
+
+def empty_samples(n):
+    return CameraSamples(rgb=np.zeros((3, n), np.float32), alpha=np.zeros(n, np.float32),
+                         depth=np.full(n, np.inf, np.float32), prim=np.full(n, -1, np.int32),
+                         sphere=np.full(n, -1, np.int32), object_id=np.full(n, -1, np.int32),
+                         normal=np.zeros((3, n), np.float32),
+                         material=np.full(n, -1, np.int32))
+
+
+def put_samples(out, rows, samples):
+    """out[rows] = samples, field by field. prim and sphere index each slice's own arrays;
+    only their sign (hit or not) means the same across slices."""
+    for name in ("rgb", "normal"):
+        getattr(out, name)[:, rows] = getattr(samples, name)
+    for name in ("alpha", "depth", "prim", "sphere", "object_id", "material"):
+        getattr(out, name)[rows] = getattr(samples, name)
+
+
+# --- sample times ------------------------------------------------------------------------
+
+def stratified_times(seed, pixel_ids, strata):
+    """Shutter times in [0, 1) of the samples of jittered_positions (stratum-major: the s-th
+    block of len(pixel_ids) samples is stratum s of every pixel): each pixel's `strata`
+    samples take one time stratum each, in a per-pixel shuffled order, jittered inside it.
+
+    One hash per sample (dimension 4) gives both: its rank among the pixel's hashes is the
+    time stratum (a uniformly random permutation), and its fraction after scaling by the
+    stratum count the jitter (the hash's 24 bits leave 24 - log2(strata) for it)."""
+    count = len(pixel_ids)
+    ids = np.tile(pixel_ids, strata)
+    stratum = np.repeat(np.arange(strata), count)
+    key = hash_uniform(seed, ids, stratum, TIME_DIMENSION).reshape(strata, count)
+    if strata == 1:
+        return key.reshape(-1)
+    rank = np.argsort(np.argsort(key, axis=0, kind="stable"), axis=0, kind="stable")
+    jitter = np.modf(key * strata)[0]
+    return ((rank + jitter) / strata).reshape(-1)
+
+
+def dilate(mask, width, height):
+    """Pixels (rows bottom to top) with a set 8-connected neighbour, or set themselves."""
+    grid = mask.reshape(height, width)
+    padded = np.pad(grid, 1)
+    out = np.zeros_like(grid)
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            out |= padded[dy:dy + height, dx:dx + width]
+    return out.reshape(-1)
+
+
+def samples_differ(a, b, threshold):
+    """Where two samples of the same film points saw a different object, or colours
+    differing by more than threshold in a channel (clipped to [0, 1], as edge_pixels)."""
+    differs = a.object_id != b.object_id
+    ca, cb = np.clip(a.rgb, 0.0, 1.0), np.clip(b.rgb, 0.0, 1.0)
+    differs |= (np.abs(ca - cb) > threshold).any(axis=0)
+    return differs

@@ -1,0 +1,362 @@
+"""Motion blur in the pure tracer (issue 18 item 3): time slices (engine/tracer/motion.py).
+
+The profile scenes are seen by an orthographic camera looking down -Z whose pixels are one
+scene unit wide, the frame's lower-left corner at the origin (film = world x, y): emissive
+white on a black world, no lights, so a sample is exactly 1 or 0 and a pixel's value is the
+fraction of its area and of the shutter that the moving object covers.
+"""
+
+import hashlib
+import math
+from dataclasses import replace
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from engine.tracer.bands import render_scene
+from engine.tracer.camera import view_plane
+from engine.tracer.geometry import merge_instances
+from engine.tracer.motion import (
+    MAX_SLICES,
+    Motion,
+    MovingMesh,
+    interpolate_transform,
+    mesh_part,
+    polar_decomposition,
+    scene_at,
+    slice_count,
+    stratified_times,
+)
+from engine.tracer.scene import Camera, Lights, Materials, SceneData, Settings, Spheres
+from tests.support.scenes_pure import MATERIAL_SCENES, SCENES, look_at
+
+WIDTH, HEIGHT = 64, 32
+EMISSIVE_WHITE = dict(diffuse=(0.0, 0.0, 0.0), emission=(1.0, 1.0, 1.0), ambient=0.0)
+
+
+def top_down_camera(width=WIDTH, height=HEIGHT, x=0.0):
+    """Orthographic, one scene unit per pixel, film (px, py) = world (px + x, py)."""
+    plane_min, plane_max = view_plane(width, height, 36.0, 24.0, "AUTO",
+                                      ortho_scale=float(max(width, height)))
+    centre = (width / 2.0 + x, height / 2.0)
+    return Camera(cam_to_world=look_at((*centre, 10.0), (*centre, 0.0), up=(0.0, 1.0, 0.0)),
+                  width=width, height=height, plane_min=plane_min, plane_max=plane_max,
+                  orthographic=True, clip_start=0.1, clip_end=20.0)
+
+
+def translation(x, y=0.0, z=0.0):
+    m = np.eye(4)
+    m[:3, 3] = (x, y, z)
+    return m
+
+
+def unit_square():
+    """A square [-1/2, 1/2]^2 at z = 0, two triangles."""
+    corners = [(-0.5, -0.5, 0.0), (0.5, -0.5, 0.0), (0.5, 0.5, 0.0), (-0.5, 0.5, 0.0)]
+    return mesh_part(corners, [(0, 1, 2), (0, 2, 3)])
+
+
+BOX_FILM = (64, 64)  # the box scenes' film; the box covers rows 4 to 60
+BOX_ROWS = slice(4, 60)
+
+
+def moving_square_scene(size=16.0, start=(16.0, 32.0), end=(32.0, 32.0), camera=None,
+                        height=56.0, **settings):
+    """A size x height emissive rectangle whose centre moves from start to end during the
+    shutter (the still frame: halfway); object 0."""
+    scale = np.diag([size, height, 1.0, 1.0])
+    local = unit_square()
+    begin, finish = translation(*start) @ scale, translation(*end) @ scale
+    middle = translation((start[0] + end[0]) / 2, (start[1] + end[1]) / 2) @ scale
+    vertices, faces, materials, _, objects, _ = merge_instances(
+        [(local, middle, np.array([0], np.int32), 0)])
+    settings = {"antialiasing": "UNIFORM", "samples": 4, "threads": 1, **settings}
+    return SceneData(vertices=vertices, faces=faces, face_material=materials,
+                     materials=Materials.from_list([dict(EMISSIVE_WHITE)]),
+                     lights=Lights.empty(), camera=camera or top_down_camera(*BOX_FILM),
+                     world_color=(0.0, 0.0, 0.0), face_object=objects,
+                     settings=Settings(**settings),
+                     motion=Motion(meshes=[MovingMesh(local, begin, finish, [0], 0)]))
+
+
+def image(renderer):
+    film = renderer.film
+    return film.rgba()[:, 0].reshape(film.height, film.width).astype(np.float64)
+
+
+def box_smear(left, size, distance, width=WIDTH):
+    """Each pixel column's exact share of (pixel width x shutter) covered by an interval
+    [left + distance t, left + distance t + size], t uniform in [0, 1]: the integral over
+    the pixel of the covered time, in closed form of the primitive of clip(x / d, 0, 1)."""
+    def ramp_integral(x):  # integral from -inf to x of clip(s / distance, 0, 1) ds
+        x = np.asarray(x, np.float64)
+        inside = np.clip(x, 0.0, distance)
+        return inside * inside / (2.0 * distance) + np.maximum(x - distance, 0.0)
+
+    lo = np.arange(width, dtype=np.float64)
+    # covered(x) = ramp(x - left) - ramp(x - left - size)
+    def covered_integral(x):
+        return ramp_integral(x - left) - ramp_integral(x - left - size)
+    return covered_integral(lo + 1.0) - covered_integral(lo)
+
+
+def profile(renderer, rows):
+    return image(renderer)[rows].mean(axis=0)
+
+
+# --- 1. the smear of a box moving one width: the analytic profile ------------------------
+
+@pytest.mark.parametrize("mode", ["UNIFORM", "ADAPTIVE"])
+def test_box_moving_one_width_gives_the_analytic_smear(mode):
+    """A 16-pixel-wide box moving 16 pixels: each column's mean over the 56 fully covered
+    rows (4 x 4 samples a pixel, 17 slices) is within 0.02 of the tent the shutter integral
+    gives."""
+    renderer = render_scene(moving_square_scene(antialiasing=mode))
+    measured = profile(renderer, BOX_ROWS)
+    expected = box_smear(8.0, 16.0, 16.0)
+    error = np.abs(measured - expected)
+    print(f"\n{mode}: box smear, max error {error.max():.4f}, mean {error.mean():.4f}, "
+          f"{renderer.slices.count} slices")
+    assert error.max() <= 0.02
+    assert measured.max() > 0.9 and measured[:7].max() == 0.0 and measured[41:].max() == 0.0
+
+
+def disc_smear(centre, radius, distance, width=WIDTH, height=HEIGHT, k=32):
+    """Coverage of each pixel by a disc moving `distance` along x during the shutter, by a
+    k x k grid of points per pixel and the exact covered time at each point."""
+    offsets = (np.arange(k) + 0.5) / k
+    x = (np.arange(width)[:, None] + offsets[None]).reshape(-1)
+    y = (np.arange(height)[:, None] + offsets[None]).reshape(-1)
+    dy = y - centre[1]
+    half = np.sqrt(np.maximum(radius * radius - dy * dy, 0.0))
+    u = x[None, :] - centre[0]
+    time = (np.clip((u + half[:, None]) / distance, 0, 1)
+            - np.clip((u - half[:, None]) / distance, 0, 1))
+    return time.reshape(height, k, width, k).mean(axis=(1, 3))
+
+
+def sphere_scene(start, end, radius, **settings):
+    def matrix(c):
+        return translation(*c) @ np.diag([radius, radius, radius, 1.0])
+    begin, finish = matrix(start), matrix(end)
+    middle = matrix(((start[0] + end[0]) / 2, (start[1] + end[1]) / 2, start[2]))
+    settings = {"antialiasing": "ADAPTIVE", "samples": 4, "threads": 1, **settings}
+    return SceneData(vertices=np.zeros((0, 3)), faces=np.zeros((0, 3), np.int32),
+                     face_material=np.zeros(0, np.int32),
+                     materials=Materials.from_list([dict(EMISSIVE_WHITE)]),
+                     lights=Lights.empty(), camera=top_down_camera(),
+                     world_color=(0.0, 0.0, 0.0), settings=Settings(**settings),
+                     spheres=Spheres(middle[None], np.zeros(1, np.int32)),
+                     motion=Motion(sphere_start=begin[None], sphere_end=finish[None]))
+
+
+def test_sphere_moving_one_diameter_gives_the_analytic_smear():
+    """A sphere of radius 7 moving 14 pixels: the smear profile along the motion (each
+    column's sum over rows, relative to its peak) is within 0.02 of the analytic one; every
+    pixel within 0.1 (8 x 8 samples, 33 slices; at 4 x 4 the profile's noise reaches 0.03
+    over a column of 14 rows)."""
+    renderer = render_scene(sphere_scene((20.0, 16.0, 0.0), (34.0, 16.0, 0.0), 7.0,
+                                         samples=8))
+    measured, expected = image(renderer), disc_smear((20.0, 16.0), 7.0, 14.0)
+    columns, analytic = measured.sum(axis=0), expected.sum(axis=0)
+    error = np.abs(columns - analytic) / analytic.max()
+    print(f"\nsphere smear: profile max error {error.max():.4f}, pixels max "
+          f"{np.abs(measured - expected).max():.3f}")
+    assert error.max() <= 0.02
+    assert np.abs(measured - expected).max() <= 0.1
+
+
+def test_camera_motion_blurs_a_still_box():
+    """The camera moving 16 units right while the box stands still: the box moves 16
+    pixels left on the film, the same tent mirrored."""
+    still = moving_square_scene(start=(32.0, 32.0), end=(32.0, 32.0))
+    still.motion = Motion(camera_start=top_down_camera(*BOX_FILM).cam_to_world,
+                          camera_end=top_down_camera(*BOX_FILM, x=16.0).cam_to_world)
+    renderer = render_scene(still)
+    measured = profile(renderer, BOX_ROWS)
+    # On the film the box spans [24 - 16 t, 40 - 16 t]: the same tent, traversed leftwards.
+    error = np.abs(measured - box_smear(8.0, 16.0, 16.0))
+    print(f"\ncamera motion: box smear max error {error.max():.4f}")
+    assert error.max() <= 0.02
+
+
+# --- 2. no motion, no change ----------------------------------------------------------------
+
+# sha256 (16 hex digits) of film.rgba() and film.depth of each hand-built scene rendered
+# with threads=1 and samples=3 by main before motion blur existed (commit 5b748e5).
+BEFORE_MOTION_BLUR = {
+    ('boxes_point_lights', 'NONE'): "aefc6e7c58c1ddfa",
+    ('boxes_point_lights', 'ADAPTIVE'): "a9382e9ca5144d9e",
+    ('boxes_point_lights', 'UNIFORM'): "9c18f2b330b0967e",
+    ('spots_and_sun', 'NONE'): "9501ea0161b12fc1",
+    ('spots_and_sun', 'ADAPTIVE'): "3e5beda4117bb58b",
+    ('spots_and_sun', 'UNIFORM'): "d4d68e380c0f1c1d",
+    ('smooth_spheres', 'NONE'): "0ad111020c69dd58",
+    ('smooth_spheres', 'ADAPTIVE'): "3943db8600d7bc87",
+    ('smooth_spheres', 'UNIFORM'): "b0177301a13b4d45",
+    ('orthographic_shifted', 'NONE'): "499214e9514bf4a8",
+    ('orthographic_shifted', 'ADAPTIVE'): "ae3897d3b2fb39ad",
+    ('orthographic_shifted', 'UNIFORM'): "c79c2ac2cb2f41c1",
+    ('transparent_floating', 'NONE'): "c01992f2e287e163",
+    ('transparent_floating', 'ADAPTIVE'): "deab02954c7fc738",
+    ('transparent_floating', 'UNIFORM'): "a5e9204271564485",
+    ('clipped_unshadowed', 'NONE'): "2e08dd1190dfa39c",
+    ('clipped_unshadowed', 'ADAPTIVE'): "29ab72829a776b6b",
+    ('clipped_unshadowed', 'UNIFORM'): "dcc8a8d67a52087b",
+    ('mirrors', 'NONE'): "1905895ad536e38b",
+    ('mirrors', 'ADAPTIVE'): "6061640dc1469dcd",
+    ('mirrors', 'UNIFORM'): "a5503856f74f93d9",
+    ('glass_sphere', 'NONE'): "32639085b21a9e34",
+    ('glass_sphere', 'ADAPTIVE'): "09a88bc9ac6a4467",
+    ('glass_sphere', 'UNIFORM'): "190b929ef5e1ac29",
+    ('glass_sphere_from_above', 'NONE'): "0e6fc9d0e367fb2c",
+    ('glass_sphere_from_above', 'ADAPTIVE'): "45ce203b7aca6c1d",
+    ('glass_sphere_from_above', 'UNIFORM'): "65192d7b283976f7",
+    ('glass_slab', 'NONE'): "7c246f9d47f1f8a7",
+    ('glass_slab', 'ADAPTIVE'): "f29604d74bd803f4",
+    ('glass_slab', 'UNIFORM'): "8bfe6e9340906644",
+    ('prism_and_mirror', 'NONE'): "abb3d5055d707a79",
+    ('prism_and_mirror', 'ADAPTIVE'): "6f4dd4e838c28e75",
+    ('prism_and_mirror', 'UNIFORM'): "c69e960f663bd02c",
+}
+
+
+def digest(renderer):
+    film = renderer.film
+    return hashlib.sha256(film.rgba().tobytes() + film.depth.tobytes()).hexdigest()[:16]
+
+
+def still_motion(scene):
+    """A Motion in which nothing moves: every sphere and the camera at the same matrices
+    at both ends of the shutter (motion blur on, a still scene)."""
+    spheres = scene.spheres.object_to_world if len(scene.spheres) else None
+    return Motion(sphere_start=spheres, sphere_end=None if spheres is None else spheres.copy(),
+                  camera_start=scene.camera.cam_to_world,
+                  camera_end=scene.camera.cam_to_world.copy())
+
+
+@pytest.mark.parametrize("name, mode", list(BEFORE_MOTION_BLUR))
+def test_stills_render_as_before_motion_blur(name, mode):
+    """Without a Motion, and with one in which nothing moves, every hand-built scene
+    renders the bits main rendered before motion blur; no time slice is built."""
+    build = {**SCENES, **MATERIAL_SCENES}[name]
+    for motion in (False, True):
+        scene = build()
+        scene.settings.antialiasing, scene.settings.samples = mode, 3
+        scene.settings.threads = 1
+        if motion:
+            scene.motion = still_motion(scene)
+        renderer = render_scene(scene)
+        assert renderer.slices is None
+        assert digest(renderer) == BEFORE_MOTION_BLUR[(name, mode)]
+
+
+def test_a_still_motion_with_meshes_renders_as_without():
+    """A moving-mesh entry whose matrices are equal at both ends is still."""
+    scene = moving_square_scene(start=(24.0, 32.0), end=(24.0, 32.0))
+    assert not scene.motion.moves()
+    with_motion = render_scene(scene)
+    without = render_scene(replace(scene, motion=None))
+    np.testing.assert_array_equal(with_motion.film.rgba(), without.film.rgba())
+
+
+# --- 3. determinism ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("mode", ["NONE", "UNIFORM", "ADAPTIVE"])
+def test_motion_blur_is_the_same_for_any_threads_and_bands(mode):
+    one = render_scene(moving_square_scene(antialiasing=mode, threads=1))
+    many = render_scene(moving_square_scene(antialiasing=mode, threads=2, chunk_rays=100))
+    np.testing.assert_array_equal(one.film.rgba(), many.film.rgba())
+    np.testing.assert_array_equal(one.film.count, many.film.count)
+
+
+def test_no_antialiasing_dithers_the_smear():
+    """NONE: one sample per pixel at a hashed time, so every pixel is 0 or 1; the row mean
+    is the tent up to the noise of 56 samples a column (mean error under 0.05), and the
+    smear's total is the box's area within 5 % (its noise: 2.4 % for 1792 samples)."""
+    renderer = render_scene(moving_square_scene(antialiasing="NONE"))
+    pixels = image(renderer)
+    assert set(np.unique(pixels)) <= {0.0, 1.0}
+    measured, expected = profile(renderer, BOX_ROWS), box_smear(8.0, 16.0, 16.0)
+    assert np.abs(measured - expected).mean() <= 0.05
+    assert abs(measured.sum() / expected.sum() - 1.0) <= 0.05
+
+
+def test_adaptive_refines_the_smear_and_only_where_something_changes():
+    renderer = render_scene(moving_square_scene(antialiasing="ADAPTIVE"))
+    counts = renderer.film.count.reshape(BOX_FILM[1], BOX_FILM[0])
+    covered = box_smear(8.0, 16.0, 16.0) > 0.0
+    # Every pixel the box passes over (rows it covers) took the n x n strata.
+    assert (counts[BOX_ROWS][:, covered] == 16).all()
+    # Far from the box and its smear, one centre sample.
+    assert (counts[:, 44:] == 1).all() and (counts[:, :6] == 1).all()
+
+
+# --- 4. the pieces ------------------------------------------------------------------------------
+
+def rotation_z(degrees):
+    a = math.radians(degrees)
+    m = np.eye(4)
+    m[:2, :2] = [[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]
+    return m
+
+
+def test_interpolated_rotation_keeps_its_size():
+    """Halfway between 0 and 90 degrees about Z (scale 2, moved 4) is 45 degrees, scale 2,
+    moved 2: slerped, not the shrunken mean of the two matrices."""
+    start = np.diag([2.0, 2.0, 2.0, 1.0])
+    end = translation(4.0) @ rotation_z(90.0) @ start
+    middle = interpolate_transform(start, end, 0.5)
+    np.testing.assert_allclose(middle, translation(2.0) @ rotation_z(45.0) @ start,
+                               atol=1e-12)
+    rotation, stretch = polar_decomposition(np.diag([-1.0, 2.0, 3.0]))
+    np.testing.assert_allclose(rotation @ stretch, np.diag([-1.0, 2.0, 3.0]), atol=1e-12)
+    assert np.linalg.det(rotation) > 0.0
+
+
+def test_interpolated_translation_is_the_linear_interpolation():
+    start, end = translation(1.0, 2.0, 3.0), translation(5.0, -2.0, 3.0)
+    for t in (0.0, 0.25, 0.5, 1.0):
+        np.testing.assert_allclose(interpolate_transform(start, end, t),
+                                   (1 - t) * start + t * end, atol=1e-12)
+    assert interpolate_transform(start, start.copy(), 0.3).tobytes() == start.tobytes()
+
+
+@pytest.mark.parametrize("strata", [1, 4, 9, 16])
+def test_each_pixel_takes_each_time_stratum_once(strata):
+    ids = np.arange(300) * 7919
+    times = stratified_times(5, ids, strata).reshape(strata, len(ids))
+    assert ((times >= 0.0) & (times < 1.0)).all()
+    which = np.sort(np.floor(times * strata).astype(int), axis=0)
+    assert (which == np.arange(strata)[:, None]).all()
+    # Stratum 0 (the pixel's lower-left jitter stratum) takes every time stratum about
+    # equally often: the order is shuffled per pixel.
+    if strata > 1:
+        first = np.bincount(np.floor(times[0] * strata).astype(int), minlength=strata)
+        assert first.min() > 0
+
+
+def test_slice_count_is_odd_and_within_the_memory_budget():
+    scene = moving_square_scene()
+    assert slice_count(scene, 16) == (17, False)
+    assert slice_count(scene, 1) == (9, False)
+    assert slice_count(scene, 64)[0] == MAX_SLICES
+    scene.settings.motion_slices = 4
+    assert slice_count(scene, 16) == (5, False)
+    scene.settings.motion_slices = 0
+    # 8M triangle-slices: a 1M-triangle scene gets 7 slices (8 is even), 4M ones 3.
+    for triangles, expected in ((1_000_000, 7), (4_000_000, 3)):
+        big = SimpleNamespace(faces=np.zeros((triangles, 3)), spheres=(),
+                              settings=scene.settings)
+        assert slice_count(big, 16) == (expected, True)
+
+
+def test_slices_place_the_moving_object_and_keep_the_still_ones():
+    scene = moving_square_scene()
+    start, end = scene_at(scene, 0.0), scene_at(scene, 1.0)
+    assert start.motion is None
+    used = np.unique(start.faces)
+    np.testing.assert_allclose(start.vertices[used][:, 0].min(), 8.0)
+    np.testing.assert_allclose(end.vertices[np.unique(end.faces)][:, 0].min(), 24.0)
+    np.testing.assert_array_equal(start.face_object, scene.face_object)
