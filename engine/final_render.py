@@ -26,7 +26,8 @@ def render_final(engine, depsgraph):
     report = ExportReport()
     engine.update_stats("", "Lumina | Exporting scene")
     try:
-        data = export_scene(depsgraph, report)
+        # frame_set evaluates the shutter's ends for motion blur (as Cycles' sync_motion).
+        data = export_scene(depsgraph, report, set_time=engine.frame_set)
     except (ValueError, RuntimeError) as error:
         engine.report({"ERROR"}, f"Lumina: {error}")
         return None
@@ -49,6 +50,10 @@ def render_final(engine, depsgraph):
     except (RuntimeError, MemoryError) as error:
         engine.report({"ERROR"}, f"Lumina: {error}")
         return None
+    if renderer.slices is not None and renderer.slices.capped:
+        engine.report({"WARNING"}, f"Lumina: motion blur: the scene is large, so the shutter "
+                                   f"is sampled at {renderer.slices.count} times (time "
+                                   "slices) to bound memory; fewer than asked for")
     return trace_into_result(engine, depsgraph, renderer, report, encoder)
 
 

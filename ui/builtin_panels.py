@@ -13,6 +13,9 @@ EXCLUDED_PANELS = {
     "DATA_PT_light",  # draws only the light type for non-EEVEE engines: Lumina has its own
     "DATA_PT_EEVEE_light", "DATA_PT_EEVEE_light_distance", "DATA_PT_EEVEE_shadow",
     "RENDER_PT_eevee_next_sampling", "RENDER_PT_simplify", "VIEWLAYER_PT_eevee_next_layer_passes",
+    # EEVEE's motion blur (its steps, depth scale) and shutter curve: Lumina draws its own
+    # Motion Blur panel, and its shutter is a box.
+    "RENDER_PT_eevee_motion_blur", "RENDER_PT_eevee_motion_blur_curve",
 }
 SOURCE_ENGINES = ("BLENDER_RENDER", "BLENDER_EEVEE", "BLENDER_EEVEE_NEXT")
 

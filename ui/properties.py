@@ -97,6 +97,11 @@ class LuminaSceneSettings(bpy.types.PropertyGroup):
                     "(its sun) as a directional light with sharp shadows, taken out of the "
                     "environment's ambient light; the background and reflections still show "
                     "the image as it is")
+    motion_slices: IntProperty(
+        name="Time Slices", default=0, min=0, max=33,
+        description="Times in the shutter at which the scene is placed for motion blur, each "
+                    "with its own copy of the scene's BVH (memory grows with them); 0: one per "
+                    "anti-aliasing sample of a refined pixel, at least 9. Odd, at most 33")
 
 
 def colour(name, default, description):

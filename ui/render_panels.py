@@ -106,5 +106,26 @@ class LUMINA_PT_depth(LuminaRenderPanel, bpy.types.Panel):
             box.operator("lumina.depth_exact_output", icon="COLOR")
 
 
+class LUMINA_PT_motion_blur(LuminaRenderPanel, bpy.types.Panel):
+    """Render Properties > Motion Blur: Blender's own switch, shutter position and length
+    (what Cycles reads), and Lumina's time slices (docs/motion-blur.md)."""
+
+    bl_label = "Motion Blur"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw_header(self, context):
+        self.layout.prop(context.scene.render, "use_motion_blur", text="")
+
+    def draw(self, context):
+        layout = split_layout(self.layout)
+        render = context.scene.render
+        layout.active = render.use_motion_blur
+        layout.prop(render, "motion_blur_position", text="Position")
+        layout.prop(render, "motion_blur_shutter")
+        layout.prop(context.scene.lumina, "motion_slices")
+
+
 CLASSES = (LUMINA_PT_sampling, LUMINA_PT_sampling_lights, LUMINA_PT_light_paths,
-           LUMINA_PT_depth, LUMINA_PT_performance, LUMINA_PT_passes)
+           LUMINA_PT_depth, LUMINA_PT_performance, LUMINA_PT_passes,
+           LUMINA_PT_motion_blur)
+

@@ -65,13 +65,16 @@ class MeshCollector:
         self.sphere_parts = []
         self.object_names = []
         self.object_visibility = []  # VISIBLE_* bits, one per object name
+        # What names each object's instance across evaluations (export/motion.py
+        # instance_key), one per object name; None where the caller gave none.
+        self.object_keys = []
 
     def visibility(self):
         """(O,) uint8 visibility bits per object, or None when every object is visible."""
         bits = np.array(self.object_visibility, np.uint8)
         return None if (bits == VISIBLE_ALL).all() else bits
 
-    def add_sphere(self, obj, matrix, visibility=VISIBLE_ALL):
+    def add_sphere(self, obj, matrix, visibility=VISIBLE_ALL, key=None):
         m = sphere_matrix(obj, matrix)
         if not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-300:
             self.report.warn(f"sphere '{obj.name}' has a zero scale or size and is not "
@@ -82,6 +85,7 @@ class MeshCollector:
         self.sphere_parts.append((m, material, len(self.object_names), obj.name))
         self.object_names.append(obj.name)
         self.object_visibility.append(visibility)
+        self.object_keys.append(key)
 
     def spheres(self):
         if not self.sphere_parts:
@@ -90,7 +94,7 @@ class MeshCollector:
         return Spheres(np.array(matrices), np.array(materials, np.int32),
                        np.array(ids, np.int32), list(names))
 
-    def add(self, obj, matrix, is_instance, visibility=VISIBLE_ALL):
+    def add(self, obj, matrix, is_instance, visibility=VISIBLE_ALL, key=None):
         mesh, temporary = self._mesh_of(obj)
         if mesh is None:
             return
@@ -107,6 +111,7 @@ class MeshCollector:
         self.parts.append((local, matrix, slots, len(self.object_names)))
         self.object_names.append(obj.name)
         self.object_visibility.append(visibility)
+        self.object_keys.append(key)
 
     def _mesh_of(self, obj):
         if obj.type == "MESH":

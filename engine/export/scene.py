@@ -13,14 +13,17 @@ from ..tracer.scene import Lights, Materials, SceneData
 from .camera import export_camera
 from .lights import export_light
 from .meshes import MeshCollector, is_analytic_sphere, ray_visibility
+from .motion import export_motion, instance_key
 from .report import ExportReport
 from .settings import export_settings
 from .world import export_world
 
 
-def export_scene(depsgraph, report=None, skip=None):
+def export_scene(depsgraph, report=None, skip=None, set_time=None):
     """Read the evaluated depsgraph into a SceneData (without the objects `skip(obj)`
-    names, when given)."""
+    names, when given). set_time(frame, subframe): how to evaluate the depsgraph at
+    another time (RenderEngine.frame_set); with it and Render Properties > Motion Blur on,
+    the SceneData carries the shutter's Motion (export/motion.py)."""
     report = report or ExportReport()
     start = time.perf_counter()
     scene = depsgraph.scene
@@ -30,6 +33,7 @@ def export_scene(depsgraph, report=None, skip=None):
     data = scene_data(scene, camera, geometry.arrays(), geometry.spheres(),
                       geometry.object_names, geometry.material_rows, light_rows, report,
                       visibility=geometry.visibility(), view_layer=depsgraph.view_layer)
+    data.motion = export_motion(depsgraph, geometry, report, set_time)
     report.seconds = time.perf_counter() - start
     return data
 
@@ -50,12 +54,13 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
             continue
         matrix = np.array(instance.matrix_world, dtype=np.float64)
         if is_analytic_sphere(obj):
-            geometry.add_sphere(obj, matrix, ray_visibility(instance))
+            geometry.add_sphere(obj, matrix, ray_visibility(instance), instance_key(instance))
         elif obj.type == "MESH":
             # Curves, surfaces, text and metaballs arrive twice: as their own object (curve
             # data) and as a MESH instance of their evaluated geometry, the one rendered
             # (Cycles too renders only Mesh data: blender/object.cpp, object_is_geometry).
-            geometry.add(obj, matrix, instance.is_instance, ray_visibility(instance))
+            geometry.add(obj, matrix, instance.is_instance, ray_visibility(instance),
+                         instance_key(instance))
         elif obj.type == "LIGHT":
             row = export_light(obj.data, matrix, report)
             if row is not None:
