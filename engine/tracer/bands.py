@@ -19,7 +19,7 @@ from .accel import Accelerator
 from .camera import region_pixel_centres
 from .film import Film, check_film_fits
 from .integrate import trace_camera_samples
-from .motion import TimeSlices, dilate, samples_differ, stratified_times
+from .motion import TimeSlices, dilate, samples_differ, stratified_times, swept_film_mask
 from .sampling import edge_pixels, jittered_positions
 from .shading import ShadingPlan
 
@@ -167,6 +167,7 @@ class BandRenderer:
                             material=film.material, count=film.count)
         if self.moving is not None:
             edges |= dilate(self.moving, film.width, film.height)
+            edges |= swept_film_mask(self.slices, self.scene, film)
         self.refined_pixels = int(edges.sum())
         group = max(1, int(settings.chunk_rays) // (self.n * self.n))
         items = []

@@ -336,3 +336,96 @@ def samples_differ(a, b, threshold):
     ca, cb = np.clip(a.rgb, 0.0, 1.0), np.clip(b.rgb, 0.0, 1.0)
     differs |= (np.abs(ca - cb) > threshold).any(axis=0)
     return differs
+
+
+# --- where motion is seen: the swept film bounds -------------------------------------------
+
+UNIT_CUBE = np.array([(x, y, z) for x in (-1.0, 1.0) for y in (-1.0, 1.0)
+                      for z in (-1.0, 1.0)])
+
+
+def box_corners(low, high):
+    """(8, 3) corners of the axis-aligned box [low, high]."""
+    return np.where(UNIT_CUBE > 0.0, np.asarray(high, np.float64), np.asarray(low, np.float64))
+
+
+def film_points(camera, points):
+    """Film coordinates (px, py) in pixels of world points as `camera` projects them (the
+    inverse of camera.py's generate_camera_rays), or None where a point lies on or behind
+    a perspective camera's plane (its projection is unbounded: the whole frame)."""
+    world_to_camera = np.linalg.inv(camera.cam_to_world)
+    p = points @ world_to_camera[:3, :3].T + world_to_camera[:3, 3]
+    if camera.orthographic:
+        sx, sy = p[:, 0], p[:, 1]
+    else:
+        depth = -p[:, 2]
+        if not (depth > 1e-9).all():
+            return None
+        sx, sy = p[:, 0] / depth, p[:, 1] / depth
+    (x0, y0), (x1, y1) = camera.plane_min, camera.plane_max
+    return (sx - x0) / (x1 - x0) * camera.width, (sy - y0) / (y1 - y0) * camera.height
+
+
+def still_object_boxes(scene, exclude):
+    """{object id: (8, 3) world corners} of the still frame's mesh objects not in
+    `exclude`: one sort of the face corners by object, then per-object reductions."""
+    faces = scene.faces
+    keep = ~np.isin(scene.face_object, list(exclude))
+    if not keep.any():
+        return {}
+    objects = scene.face_object[keep]
+    order = np.argsort(objects, kind="stable")
+    corners = scene.vertices[faces[keep][order]].reshape(-1, 3, 3)
+    ids, starts = np.unique(objects[order], return_index=True)
+    low = np.minimum.reduceat(corners.min(axis=1), starts)
+    high = np.maximum.reduceat(corners.max(axis=1), starts)
+    return {int(i): box_corners(lo, hi) for i, lo, hi in zip(ids, low, high)}
+
+
+def swept_film_mask(slices, scene, film):
+    """Film pixels (film's region, rows bottom to top) where a camera ray of some slice can
+    see something that moves on the film: each moving mesh's and sphere's bounding box,
+    projected in each slice by that slice's camera, widened by a pixel (everything, when
+    the camera moves). What the start / middle / end comparison misses when an object
+    crosses more than its own width between them."""
+    motion = scene.motion
+    camera_moves = motion.camera_start is not None and not np.array_equal(
+        motion.camera_start, motion.camera_end)
+    moving_meshes = [m for m in motion.meshes if not np.array_equal(m.start, m.end)]
+    sphere_moves = (np.zeros(len(scene.spheres), bool) if motion.sphere_start is None else
+                    ~np.all(motion.sphere_start == motion.sphere_end, axis=(1, 2)))
+    still = (still_object_boxes(scene, [m.object_id for m in motion.meshes])
+             if camera_moves else {})
+    mask = np.zeros((film.height, film.width), bool)
+    for time, slice_scene in zip(slices.times, slices.scenes):
+        boxes = list(still.values())
+        for m in moving_meshes:
+            positions = m.local["positions"]
+            corners = box_corners(positions.min(axis=0), positions.max(axis=0))
+            matrix = interpolate_transform(m.start, m.end, time)
+            boxes.append(corners @ matrix[:3, :3].T + matrix[:3, 3])
+        for s in np.flatnonzero(sphere_moves | camera_moves):
+            matrix = slice_scene.spheres.object_to_world[s]
+            boxes.append(UNIT_CUBE @ matrix[:3, :3].T + matrix[:3, 3])
+        for corners in boxes:
+            paint_box(mask, film.region, film_points(slice_scene.camera, corners))
+    return mask.reshape(-1)
+
+
+def paint_box(mask, region, points):
+    """Set the pixels of the film rectangle around the projected points, one pixel wider
+    on each side (the whole film when they could not be projected)."""
+    if points is None:
+        mask[:] = True
+        return
+    x0, y0 = region[:2]
+    px, py = points
+    if not (np.isfinite(px).all() and np.isfinite(py).all()):
+        mask[:] = True
+        return
+    h, w = mask.shape
+    left = int(np.clip(np.floor(px.min()) - 1 - x0, 0, w))
+    right = int(np.clip(np.ceil(px.max()) + 1 - x0, 0, w))
+    bottom = int(np.clip(np.floor(py.min()) - 1 - y0, 0, h))
+    top = int(np.clip(np.ceil(py.max()) + 1 - y0, 0, h))
+    mask[bottom:top, left:right] = True

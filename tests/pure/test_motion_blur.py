@@ -360,3 +360,47 @@ def test_slices_place_the_moving_object_and_keep_the_still_ones():
     np.testing.assert_allclose(start.vertices[used][:, 0].min(), 8.0)
     np.testing.assert_allclose(end.vertices[np.unique(end.faces)][:, 0].min(), 24.0)
     np.testing.assert_array_equal(start.face_object, scene.face_object)
+
+
+def test_adaptive_follows_an_object_faster_than_its_width():
+    """A 6-pixel box crossing 48 pixels: the start, middle and end first passes do not
+    overlap, yet ADAPTIVE refines the whole smear (its swept film bounds), as UNIFORM."""
+    fast = dict(size=6.0, start=(6.0, 32.0), end=(54.0, 32.0))
+    adaptive = render_scene(moving_square_scene(antialiasing="ADAPTIVE", **fast))
+    uniform = render_scene(moving_square_scene(antialiasing="UNIFORM", **fast))
+    smear = box_smear(3.0, 6.0, 48.0) > 0.0
+    np.testing.assert_array_equal(image(adaptive)[BOX_ROWS][:, smear],
+                                  image(uniform)[BOX_ROWS][:, smear])
+    assert np.abs(profile(adaptive, BOX_ROWS) - box_smear(3.0, 6.0, 48.0)).max() <= 0.03
+    assert adaptive.film.count.sum() < uniform.film.count.sum()
+
+
+def test_adaptive_follows_a_fast_sphere_and_a_moving_camera():
+    fast = render_scene(sphere_scene((8.0, 16.0, 0.0), (56.0, 16.0, 0.0), 3.0))
+    uniform = render_scene(sphere_scene((8.0, 16.0, 0.0), (56.0, 16.0, 0.0), 3.0,
+                                        antialiasing="UNIFORM"))
+    np.testing.assert_array_equal(image(fast), image(uniform))
+    still = moving_square_scene(start=(32.0, 32.0), end=(32.0, 32.0), size=4.0,
+                                antialiasing="ADAPTIVE")
+    still.motion = Motion(camera_start=top_down_camera(*BOX_FILM).cam_to_world,
+                          camera_end=top_down_camera(*BOX_FILM, x=40.0).cam_to_world)
+    camera = render_scene(still)
+    still.settings.antialiasing = "UNIFORM"
+    np.testing.assert_array_equal(image(camera), image(render_scene(still)))
+
+
+def test_film_points_invert_the_camera_rays():
+    from engine.tracer.camera import generate_camera_rays
+    from engine.tracer.motion import film_points
+    from tests.support.scenes_pure import orthographic_camera, perspective_camera
+
+    px, py = np.array([0.5, 10.25, 47.0]), np.array([3.0, 20.5, 35.5])
+    for camera in (perspective_camera((1.0, -6.0, 2.0), (0.0, 0.0, 0.5), shift=(0.1, 0.0)),
+                   orthographic_camera((0.0, -5.0, 5.0), (0.0, 0.0, 0.0), 6.0)):
+        origins, directions, _, _ = generate_camera_rays(camera, px, py)
+        points = (origins + 3.0 * directions).T
+        x, y = film_points(camera, points)
+        np.testing.assert_allclose(x, px, atol=1e-9)
+        np.testing.assert_allclose(y, py, atol=1e-9)
+    behind = np.array([[1.0, -20.0, 2.0]])
+    assert film_points(perspective_camera((1.0, -6.0, 2.0), (0.0, 0.0, 0.5)), behind) is None
