@@ -92,15 +92,27 @@ class Motion:
     camera_start: np.ndarray = None
     camera_end: np.ndarray = None
 
-    def moves(self):
-        """Whether anything changes between the shutter's opening and closing."""
-        if any(not np.array_equal(m.start, m.end) for m in self.meshes):
-            return True
-        if self.sphere_start is not None and not np.array_equal(self.sphere_start,
-                                                                self.sphere_end):
-            return True
+    def moving_meshes(self):
+        """The meshes whose matrices differ at the shutter's ends (the others stay as the
+        still frame has them)."""
+        return [m for m in self.meshes if not np.array_equal(m.start, m.end)]
+
+    def spheres_move(self):
+        return self.sphere_start is not None and not np.array_equal(self.sphere_start,
+                                                                    self.sphere_end)
+
+    def camera_moves(self):
         return self.camera_start is not None and not np.array_equal(self.camera_start,
                                                                     self.camera_end)
+
+    def geometry_moves(self):
+        """Whether any triangle or sphere moves (else only the camera does, and every time
+        slice shares one BVH)."""
+        return bool(self.moving_meshes()) or self.spheres_move()
+
+    def moves(self):
+        """Whether anything changes between the shutter's opening and closing."""
+        return self.geometry_moves() or self.camera_moves()
 
 
 # --- interpolation of transforms ---------------------------------------------------------
@@ -181,12 +193,14 @@ def interpolate_transform(start, end, t):
 def slice_count(scene, samples_per_pixel):
     """K, the number of time slices: Settings.motion_slices, or (0) one per sample of a
     refined pixel; odd (the middle slice is the shutter's middle), at least 3, at most
-    MAX_SLICES, and within SLICE_TRIANGLE_BUDGET. Returns (K, capped): capped says the
-    memory budget lowered it."""
+    MAX_SLICES, and within SLICE_TRIANGLE_BUDGET unless only the camera moves (the slices
+    then share one BVH). Returns (K, capped): capped says the memory budget lowered it."""
     requested = int(scene.settings.motion_slices)
     if requested <= 0:
         requested = max(MIN_AUTO_SLICES, int(samples_per_pixel))
-    triangles = len(scene.faces) + SPHERE_PROXY_TRIANGLES * len(scene.spheres)
+    motion = getattr(scene, "motion", None)
+    shared = motion is not None and not motion.geometry_moves()  # one BVH for all slices
+    triangles = 0 if shared else len(scene.faces) + SPHERE_PROXY_TRIANGLES * len(scene.spheres)
     limit = min(MAX_SLICES, max(3, SLICE_TRIANGLE_BUDGET // max(1, triangles)))
     k = min(max(3, requested), limit)
     if k % 2 == 0:
@@ -198,9 +212,10 @@ def scene_at(scene, t):
     """The SceneData as it stands at shutter time t (Motion's meshes placed by their
     interpolated matrices, spheres and camera interpolated), without motion."""
     motion = scene.motion
-    arrays = _meshes_at(scene, motion.meshes, t) if motion.meshes else None
+    moving = motion.moving_meshes()
+    arrays = _meshes_at(scene, moving, t) if moving else None
     spheres = scene.spheres
-    if motion.sphere_start is not None and len(spheres):
+    if motion.spheres_move():
         matrices = np.array([interpolate_transform(a, b, t) for a, b in
                              zip(motion.sphere_start, motion.sphere_end)]).reshape(-1, 4, 4)
         spheres = Spheres(matrices, spheres.material, spheres.object_id, list(spheres.names))
@@ -250,8 +265,15 @@ class TimeSlices:
         self.times = (np.arange(self.count) + 0.5) / self.count
         self.stats = RayStats()
         self.scenes = [scene_at(scene, t) for t in self.times]
-        self.accels = [Accelerator(s, record_rays=record_rays, shared_stats=self.stats)
-                       for s in self.scenes]
+        if scene.motion.geometry_moves():
+            self.accels = [Accelerator(s, record_rays=record_rays, shared_stats=self.stats)
+                           for s in self.scenes]
+        else:
+            # Only the camera moves: every slice holds the still frame's arrays (the same
+            # objects), so one BVH serves them all.
+            shared = Accelerator(self.scenes[self.middle], record_rays=record_rays,
+                                 shared_stats=self.stats)
+            self.accels = [shared] * self.count
 
     @property
     def middle(self):
@@ -389,12 +411,11 @@ def swept_film_mask(slices, scene, film):
     the camera moves). What the start / middle / end comparison misses when an object
     crosses more than its own width between them."""
     motion = scene.motion
-    camera_moves = motion.camera_start is not None and not np.array_equal(
-        motion.camera_start, motion.camera_end)
-    moving_meshes = [m for m in motion.meshes if not np.array_equal(m.start, m.end)]
+    camera_moves = motion.camera_moves()
+    moving_meshes = motion.moving_meshes()
     sphere_moves = (np.zeros(len(scene.spheres), bool) if motion.sphere_start is None else
                     ~np.all(motion.sphere_start == motion.sphere_end, axis=(1, 2)))
-    still = (still_object_boxes(scene, [m.object_id for m in motion.meshes])
+    still = (still_object_boxes(scene, [m.object_id for m in moving_meshes])
              if camera_moves else {})
     mask = np.zeros((film.height, film.width), bool)
     for time, slice_scene in zip(slices.times, slices.scenes):

@@ -350,6 +350,18 @@ def test_slice_count_is_odd_and_within_the_memory_budget():
         big = SimpleNamespace(faces=np.zeros((triangles, 3)), spheres=(),
                               settings=scene.settings)
         assert slice_count(big, 16) == (expected, True)
+        big.motion = Motion(camera_start=np.eye(4), camera_end=translation(1.0))
+        assert slice_count(big, 16) == (17, False)  # one BVH shared by every slice
+
+
+def test_camera_motion_alone_shares_one_bvh():
+    scene = moving_square_scene(start=(32.0, 32.0), end=(32.0, 32.0))
+    scene.motion.camera_start = top_down_camera(*BOX_FILM).cam_to_world
+    scene.motion.camera_end = top_down_camera(*BOX_FILM, x=4.0).cam_to_world
+    renderer = render_scene(scene)
+    slices = renderer.slices
+    assert slices is not None and len({id(a) for a in slices.accels}) == 1
+    assert all(np.shares_memory(s.vertices, scene.vertices) for s in slices.scenes)
 
 
 def test_slices_place_the_moving_object_and_keep_the_still_ones():
