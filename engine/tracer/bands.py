@@ -79,7 +79,8 @@ class BandRenderer:
         # (no Motion, or nothing in it moves) builds the one BVH it always did.
         moving = scene.motion is not None and scene.motion.moves() and accel is None
         self.slices = (TimeSlices(scene, self.n * self.n if self.mode != "NONE" else 1,
-                                  record_rays) if moving else None)
+                                  record_rays, thread_count(settings.threads))
+                       if moving else None)
         if self.slices is not None:
             accel = self.slices.accels[self.slices.middle]
         self.accel = accel if accel is not None else Accelerator(scene, record_rays=record_rays)
