@@ -29,7 +29,9 @@ def export_scene(depsgraph, report=None, skip=None, set_time=None):
     scene = depsgraph.scene
     camera = export_camera(scene, depsgraph)
     geometry = MeshCollector(report)
-    light_rows = gather_instances(depsgraph, geometry, report, skip=skip)
+    # Instance keys only when the shutter's ends will be matched to them (no cost off).
+    keys = set_time is not None and scene.render.use_motion_blur
+    light_rows = gather_instances(depsgraph, geometry, report, skip=skip, keys=keys)
     data = scene_data(scene, camera, geometry.arrays(), geometry.spheres(),
                       geometry.object_names, geometry.material_rows, light_rows, report,
                       visibility=geometry.visibility(), view_layer=depsgraph.view_layer)
@@ -38,10 +40,11 @@ def export_scene(depsgraph, report=None, skip=None, set_time=None):
     return data
 
 
-def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=None):
+def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=None,
+                     keys=False):
     """Hand every visible mesh-like instance and sphere to `geometry` (a MeshCollector);
     return the light rows. The viewport shows what its own visibility shows, as Cycles does,
-    so it passes honour_hide_render=False."""
+    so it passes honour_hide_render=False. keys: give each its instance_key (motion blur)."""
     light_rows = []
     for instance in depsgraph.object_instances:
         obj = instance.object
@@ -53,14 +56,14 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
         if hidden or not instance.show_self or (skip is not None and skip(obj)):
             continue
         matrix = np.array(instance.matrix_world, dtype=np.float64)
+        key = instance_key(instance) if keys else None
         if is_analytic_sphere(obj):
-            geometry.add_sphere(obj, matrix, ray_visibility(instance), instance_key(instance))
+            geometry.add_sphere(obj, matrix, ray_visibility(instance), key)
         elif obj.type == "MESH":
             # Curves, surfaces, text and metaballs arrive twice: as their own object (curve
             # data) and as a MESH instance of their evaluated geometry, the one rendered
             # (Cycles too renders only Mesh data: blender/object.cpp, object_is_geometry).
-            geometry.add(obj, matrix, instance.is_instance, ray_visibility(instance),
-                         instance_key(instance))
+            geometry.add(obj, matrix, instance.is_instance, ray_visibility(instance), key)
         elif obj.type == "LIGHT":
             row = export_light(obj.data, matrix, report)
             if row is not None:

@@ -178,8 +178,9 @@ def interpolate_transform(start, end, t):
     """The 4x4 affine transform a fraction t of the way from start to end: translation and
     stretch linear, rotation slerped. Equal matrices are returned as they are (bit for bit:
     a still object in a slice is where it is in the still frame)."""
-    if np.array_equal(start, end):
-        return np.array(start, np.float64)
+    if np.array_equal(start, end) or not (np.isfinite(start).all()
+                                          and np.isfinite(end).all()):
+        return np.array(start, np.float64)  # a non-finite end: no motion to follow
     r0, s0 = polar_decomposition(start[:3, :3])
     r1, s1 = polar_decomposition(end[:3, :3])
     rotation = rotation_of(slerp(quaternion_of(r0), quaternion_of(r1), t))
@@ -219,6 +220,12 @@ def scene_at(scene, t):
     if motion.spheres_move():
         matrices = np.array([interpolate_transform(a, b, t) for a, b in
                              zip(motion.sphere_start, motion.sphere_end)]).reshape(-1, 4, 4)
+        # A scale that passes through zero (a mirror flip within the shutter) or a
+        # non-finite end: that sphere stays as the still frame has it.
+        with np.errstate(invalid="ignore", over="ignore"):
+            bad = ~(np.isfinite(matrices).all(axis=(1, 2))
+                    & (np.abs(np.linalg.det(np.nan_to_num(matrices[:, :3, :3]))) > 1e-300))
+        matrices[bad] = spheres.object_to_world[bad]
         spheres = Spheres(matrices, spheres.material, spheres.object_id, list(spheres.names))
     camera = scene.camera
     if motion.camera_start is not None:

@@ -416,3 +416,18 @@ def test_film_points_invert_the_camera_rays():
         np.testing.assert_allclose(y, py, atol=1e-9)
     behind = np.array([[1.0, -20.0, 2.0]])
     assert film_points(perspective_camera((1.0, -6.0, 2.0), (0.0, 0.0, 0.5)), behind) is None
+
+
+def test_bad_sphere_motion_never_crashes_or_makes_nan():
+    """A sphere whose x scale flips from +7 to -7 (singular at mid-shutter), and one whose
+    end matrix is not finite: the slices where they would be singular keep the still
+    frame's sphere; the image is finite."""
+    scene = sphere_scene((20.0, 16.0, 0.0), (34.0, 16.0, 0.0), 7.0, antialiasing="UNIFORM")
+    flipped = scene.motion.sphere_end.copy()
+    flipped[0, 0, 0] *= -1.0
+    scene.motion.sphere_end = flipped
+    pixels = image(render_scene(scene))
+    assert np.isfinite(pixels).all() and pixels.max() == 1.0
+    scene.motion.sphere_end = np.full((1, 4, 4), np.nan)
+    pixels = image(render_scene(scene))
+    assert np.isfinite(pixels).all() and pixels.max() == 1.0
