@@ -104,8 +104,8 @@ def trace_into_result(engine, depsgraph, renderer, report, encoder=None):
 
 def render_stats(renderer, report, encoder=None):
     """What a finished (or cancelled) render measured: export, BVH build and tracing time,
-    rays per kind, the anti-aliasing mode and refined pixels, the stages that ran, and the
-    depth map's range."""
+    rays per kind, the anti-aliasing mode and refined pixels, the stages that ran, the time
+    slices of motion blur (1: none), and the depth map's range."""
     stats = {"export_seconds": report.seconds,
              "build_seconds": renderer.build_seconds,
              "render_seconds": renderer.render_seconds,
@@ -117,9 +117,13 @@ def render_stats(renderer, report, encoder=None):
     if encoder is not None:
         stats["depth_range"] = encoder.range
         stats["depth_transfer"] = encoder.transfer
-    stats["stages"] = ", ".join(stages_that_ran(renderer.accel.stats.rays,
-                                                renderer.refined_pixels,
-                                                depth_map=encoder is not None))
+    stages = stages_that_ran(renderer.accel.stats.rays, renderer.refined_pixels,
+                             depth_map=encoder is not None)
+    slices = getattr(renderer, "slices", None)
+    stats["time_slices"] = 1 if slices is None else slices.count
+    if slices is not None:
+        stages.append(f"motion blur ({slices.count} time slices)")
+    stats["stages"] = ", ".join(stages)
     return stats
 
 

@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 import pytest
 
-from tests.support.cycles import fresh_scene, render_linear, scenes
+from tests.support.cycles import fresh_scene, render_linear, scenes, stats
 
 WIDTH, HEIGHT = 64, 32
 
@@ -161,8 +161,11 @@ def test_a_render_through_blender_shows_the_smear(lumina, tmp_path):
     own width (16 pixels wide, peaking at the middle), each column's mean within 0.05."""
     scene = emissive_square_scene()
     sharp = render_linear(scene, tmp_path / "off.exr", "LUMINA")[12:20, :, 0].mean(axis=0)
+    assert stats()["time_slices"] == 1 and "motion blur" not in stats()["stages"]
     scene.render.use_motion_blur = True
     smear = render_linear(scene, tmp_path / "on.exr", "LUMINA")[12:20, :, 0].mean(axis=0)
+    assert stats()["time_slices"] == 17
+    assert stats()["stages"].endswith("motion blur (17 time slices)")
     assert np.count_nonzero(sharp > 0.5) == 8 and np.count_nonzero(sharp) == 8
     x = np.arange(WIDTH) + 0.5 - WIDTH / 2  # pixel centres in world x
     tent = np.clip(1.0 - np.abs(x) / 8.0, 0.0, 1.0)
