@@ -296,23 +296,26 @@ class TimeSlices:
         """The slice each shutter time in [0, 1) falls in."""
         return np.minimum((np.asarray(times) * self.count).astype(np.int64), self.count - 1)
 
-    def trace(self, px, py, times, plan):
+    def trace(self, px, py, times, plan, **per_sample):
         """CameraSamples through film points (px, py), each traced in the slice of its
-        time: one batch per slice, scattered back into the samples' order."""
+        time: one batch per slice, scattered back into the samples' order. per_sample:
+        further arguments of trace_camera_samples with one entry per sample (last axis),
+        handed on row by row with px and py."""
         which = self.slice_of(times)
         out = None
         for j in np.unique(which):
             rows = np.flatnonzero(which == j)
+            extra = {name: np.asarray(value)[..., rows] for name, value in per_sample.items()}
             samples = trace_camera_samples(self.scenes[j], self.accels[j], px[rows],
-                                           py[rows], plan)
+                                           py[rows], plan, **extra)
             if out is None:
                 out = empty_samples(len(px))
             put_samples(out, rows, samples)
         return out if out is not None else empty_samples(0)
 
-    def trace_at(self, j, px, py, plan):
+    def trace_at(self, j, px, py, plan, **kwargs):
         """CameraSamples of every film point traced in slice j."""
-        return trace_camera_samples(self.scenes[j], self.accels[j], px, py, plan)
+        return trace_camera_samples(self.scenes[j], self.accels[j], px, py, plan, **kwargs)
 
 
 def empty_samples(n):
