@@ -3,9 +3,10 @@
 The showcase (tests/support/scenes.py) exported from real Blender and rendered on two
 threads, best of N, with Lumina's defaults (ADAPTIVE, 4 x 4): as a still; with Render
 Properties > Motion Blur on and nothing animated (it must be the still, bit for bit); with
-Suzanne moving; with the camera moving. For each: export, BVH build (all time slices) and
-render seconds, the time slices, refined pixels, the memory the renderer holds (resident
-set growth while it lives) and a digest of the image.
+Suzanne moving; with the mirror ball (an analytic sphere) moving; with the camera moving.
+For each: export, BVH build (all time slices) and render seconds, the time slices, refined
+pixels, the memory the renderer holds (resident set growth while it lives) and a digest of
+the image.
 
 --still-only runs the first case alone, so the same file run from an older checkout
 measures the still before motion blur existed.
@@ -102,6 +103,10 @@ def main():
     scene.frame_set(10)
     render_case(addon, "Suzanne moving 0.5 / shutter", args.runs, motion=True)
     bpy.data.objects["Suzanne"].animation_data_clear()
+    keyframe_x(bpy.data.objects["Mirror Ball"], 10, 1.0)
+    scene.frame_set(10)
+    render_case(addon, "Mirror Ball moving 0.5", args.runs, motion=True)
+    bpy.data.objects["Mirror Ball"].animation_data_clear()
     keyframe_x(scene.camera, 10, 0.4)
     scene.frame_set(10)
     render_case(addon, "camera moving 0.2 / shutter", args.runs, motion=True)

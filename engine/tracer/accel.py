@@ -9,6 +9,7 @@ Facts about embreex that shape this module:
 - `run()` releases the GIL, so two threads tracing two chunks use two cores.
 """
 
+import copy
 import threading
 import time
 from dataclasses import dataclass
@@ -127,6 +128,15 @@ class Accelerator:
         # Camera and shadow rays that must skip some objects trace their own BVH.
         self.views = {} if view else visibility_views(scene, self.stats)
         self.build_seconds = time.perf_counter() - start
+
+    def with_spheres(self, scene):
+        """An Accelerator of `scene`, whose triangles are this one's (its arrays must be the
+        same) and whose spheres are its own: motion blur's time slices when only spheres
+        move share one triangle BVH."""
+        other = copy.copy(self)
+        other.spheres = SphereSet(scene.spheres, self.recorded) if len(scene.spheres) else None
+        other.views = visibility_views(scene, self.stats) if self.views else {}
+        return other
 
     def intersect(self, origins, directions, t_max, kind="camera"):
         """Nearest hit of a triangle or a sphere along each ray ((3, N) origins and unit

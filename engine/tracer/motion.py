@@ -195,14 +195,19 @@ def interpolate_transform(start, end, t):
 def slice_count(scene, samples_per_pixel):
     """K, the number of time slices: Settings.motion_slices, or (0) one per sample of a
     refined pixel; odd (the middle slice is the shutter's middle), at least 3, at most
-    MAX_SLICES, and within SLICE_TRIANGLE_BUDGET unless only the camera moves (the slices
-    then share one BVH). Returns (K, capped): capped says the memory budget lowered it."""
+    MAX_SLICES, and within SLICE_TRIANGLE_BUDGET of what each slice holds of its own (the
+    triangles when a mesh moves, the spheres' proxies when a sphere moves). Returns (K,
+    capped): capped says the memory budget lowered it."""
     requested = int(scene.settings.motion_slices)
     if requested <= 0:
         requested = max(MIN_AUTO_SLICES, int(samples_per_pixel))
     motion = getattr(scene, "motion", None)
-    shared = motion is not None and not motion.geometry_moves()  # one BVH for all slices
-    triangles = 0 if shared else len(scene.faces) + SPHERE_PROXY_TRIANGLES * len(scene.spheres)
+    # Without moving meshes the slices share the triangle BVH; without moving spheres too,
+    # everything.
+    meshes = motion is None or bool(motion.moving_meshes())
+    spheres = motion is None or motion.spheres_move()
+    triangles = ((len(scene.faces) if meshes else 0)
+                 + (SPHERE_PROXY_TRIANGLES * len(scene.spheres) if spheres else 0))
     limit = min(MAX_SLICES, max(3, SLICE_TRIANGLE_BUDGET // max(1, triangles)))
     k = min(max(3, requested), limit)
     if k % 2 == 0:
@@ -275,17 +280,23 @@ class TimeSlices:
         self.times = (np.arange(self.count) + 0.5) / self.count
         self.stats = RayStats()
         self.scenes = [scene_at(scene, t) for t in self.times]
-        if scene.motion.geometry_moves():
+        motion = scene.motion
+        if motion.moving_meshes():
             def build(slice_scene):
                 return Accelerator(slice_scene, record_rays=record_rays,
                                    shared_stats=self.stats)
             with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
                 self.accels = list(pool.map(build, self.scenes))
+            return
+        # No triangle moves: every slice holds the still frame's triangle arrays (the same
+        # objects), so one triangle BVH serves them all; moving spheres get their proxies
+        # per slice, and a camera that alone moves shares everything.
+        shared = Accelerator(self.scenes[self.middle], record_rays=record_rays,
+                             shared_stats=self.stats)
+        if motion.spheres_move():
+            self.accels = [shared if j == self.middle else shared.with_spheres(s)
+                           for j, s in enumerate(self.scenes)]
         else:
-            # Only the camera moves: every slice holds the still frame's arrays (the same
-            # objects), so one BVH serves them all.
-            shared = Accelerator(self.scenes[self.middle], record_rays=record_rays,
-                                 shared_stats=self.stats)
             self.accels = [shared] * self.count
 
     @property

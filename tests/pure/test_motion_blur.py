@@ -354,6 +354,31 @@ def test_slice_count_is_odd_and_within_the_memory_budget():
         assert slice_count(big, 16) == (17, False)  # one BVH shared by every slice
 
 
+def test_sphere_motion_shares_the_triangle_bvh():
+    """Spheres moving over still triangles: each slice has its own sphere proxies, one
+    triangle BVH and table serve them all, and the image is the one separate BVHs give."""
+    scene = sphere_scene((20.0, 16.0, 0.0), (34.0, 16.0, 0.0), 7.0, antialiasing="UNIFORM")
+    floor = mesh_part([(0, 0, -2), (64, 0, -2), (64, 32, -2), (0, 32, -2)],
+                      [(0, 1, 2), (0, 2, 3)])
+    vertices, faces, materials, _, objects, _ = merge_instances(
+        [(floor, np.eye(4), np.array([1], np.int32), 0)])
+    scene = replace(scene, vertices=vertices, faces=faces, face_material=materials,
+                    face_object=objects,
+                    materials=Materials.from_list([dict(EMISSIVE_WHITE),
+                                                   dict(EMISSIVE_WHITE, emission=(0.5,) * 3)]))
+    shared = render_scene(scene)
+    accels = shared.slices.accels
+    assert len({id(a._scene) for a in accels}) == 1 and len({id(a.spheres) for a in accels}) \
+        == len(accels)
+    pixels = image(shared)
+    assert pixels.min() == 0.5 and pixels.max() == 1.0
+    floor_motion = replace(scene.motion, meshes=[MovingMesh(floor, np.eye(4), translation(
+        1e-9), [1], 0)])  # a moving mesh: every slice builds its own BVH
+    separate = render_scene(replace(scene, motion=floor_motion))
+    assert len({id(a._scene) for a in separate.slices.accels}) == len(accels)
+    np.testing.assert_allclose(image(separate), pixels, atol=1e-6)
+
+
 def test_camera_motion_alone_shares_one_bvh():
     scene = moving_square_scene(start=(32.0, 32.0), end=(32.0, 32.0))
     scene.motion.camera_start = top_down_camera(*BOX_FILM).cam_to_world
