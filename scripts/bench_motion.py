@@ -4,7 +4,8 @@ The showcase (tests/support/scenes.py) exported from real Blender and rendered o
 threads, best of N, with Lumina's defaults (ADAPTIVE, 4 x 4): as a still; with Render
 Properties > Motion Blur on and nothing animated (it must be the still, bit for bit); with
 Suzanne moving; with the mirror ball (an analytic sphere) moving; with the camera moving.
-For each: export, BVH build (all time slices) and render seconds, the time slices, refined
+For each: export, BVH build (all time slices) and render seconds (and the render's CPU
+seconds, steadier than wall time on a shared machine), the time slices, refined
 pixels, the memory the renderer holds (resident set growth while it lives) and a digest of
 the image.
 
@@ -47,18 +48,20 @@ def render_case(addon, name, runs, motion):
         before = resident_mib()
         renderer = addon.engine.tracer.bands.BandRenderer(data)
         held = resident_mib() - before
+        cpu = time.process_time()
         renderer.run()
+        cpu = time.process_time() - cpu
         seconds = (renderer.build_seconds, renderer.render_seconds)
         if best is None or sum(seconds) < sum(best[0]):
-            best = (seconds, renderer, held)
+            best = (seconds, renderer, held, cpu)
         del renderer
-    (build, render), renderer, held = best
+    (build, render), renderer, held, cpu = best
     film = renderer.film
     digest = hashlib.sha256(film.rgba().tobytes()).hexdigest()[:12]
     slices = getattr(renderer, "slices", None)
     count = 1 if slices is None else slices.count
     print(f"{name:28s} export {export:6.3f} s  build {build:6.3f} s  render {render:6.3f} s  "
-          f"slices {count:2d}  refined {renderer.refined_pixels:7d}  "
+          f"(cpu {cpu:6.3f} s)  slices {count:2d}  refined {renderer.refined_pixels:7d}  "
           f"held {held:7.1f} MiB  triangles {len(data.faces)}  image {digest}")
     return digest
 
