@@ -8,7 +8,7 @@ read before, and what moves is placed again per time slice by the tracer (motion
 
 Not modelled, each said once per render: deformation (vertices that move relative to their
 object: armatures, shape keys, deforming modifiers) keeps the frame's shape; lights stay
-where they are at the frame; the shutter curve is a box (Blender's default).
+where they are at the frame; a shaped shutter curve is read as a box (Blender's default).
 """
 
 import math
@@ -98,6 +98,7 @@ def export_motion(depsgraph, geometry, report, set_time):
     frame, subframe = scene.frame_current, float(scene.frame_subframe)
     opening, closing = shutter_interval(frame + subframe, shutter,
                                         getattr(render, "motion_blur_position", "CENTER"))
+    warn_if_shutter_curve(render, report)
     deforming = may_deform(depsgraph)
     ends = []
     try:
@@ -133,6 +134,18 @@ def motion_of(geometry, start, end, camera0, camera1):
     motion = Motion(meshes=meshes, sphere_start=sphere_start, sphere_end=sphere_end,
                     camera_start=camera0, camera_end=camera1)
     return motion if motion.moves() else None
+
+
+def warn_if_shutter_curve(render, report):
+    """The shutter's curve (how open it is over time) is a box in Lumina: say so when the
+    scene's curve is not flat."""
+    curve = getattr(render, "motion_blur_shutter_curve", None)
+    if curve is None or not len(curve.curves):
+        return
+    levels = {round(float(point.location[1]), 6) for point in curve.curves[0].points}
+    if len(levels) > 1:
+        report.warn("motion blur: the shutter curve is not modelled; Lumina's shutter is "
+                    "fully open for its whole length (a flat curve)")
 
 
 def warn_not_modelled(report, deforming, shape0, shape1, lights0, lights1):

@@ -123,6 +123,16 @@ def test_deformation_and_moving_lights_are_warned_about(lumina):
     assert data.motion is not None  # the object motion is still blurred
 
 
+def test_a_shaped_shutter_curve_is_warned_about(lumina):
+    scene, _, _ = moving_cube_scene()
+    assert not [w for w in export(lumina, scene)[1].warnings if "shutter curve" in w]
+    curve = scene.render.motion_blur_shutter_curve
+    curve.curves[0].points[0].location = (0.0, 0.0)
+    curve.update()
+    warnings = [w for w in export(lumina, scene)[1].warnings if "shutter curve" in w]
+    assert len(warnings) == 1 and "not modelled" in warnings[0]
+
+
 def test_the_panel_draws_blenders_shutter_and_the_time_slices(lumina):
     from tests.support.blender import drawn_properties
 
