@@ -25,10 +25,11 @@ exporter warns and the mesh keeps its shape at the frame.
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
+from types import SimpleNamespace
 
 import numpy as np
 
-from .accel import Accelerator, RayStats
+from .accel import Accelerator, Hits, RayStats, TriangleTable
 from .geometry import flat_corner_normals, merge_instances, valid_triangles
 from .integrate import CameraSamples, trace_camera_samples
 from .sampling import hash_uniform
@@ -208,11 +209,22 @@ def slice_count(scene, samples_per_pixel):
     spheres = motion is None or motion.spheres_move()
     triangles = ((len(scene.faces) if meshes else 0)
                  + (SPHERE_PROXY_TRIANGLES * len(scene.spheres) if spheres else 0))
+    if meshes and motion is not None and can_split(scene):
+        # Split slices hold the hit table and arrays of every triangle but a BVH of the
+        # moving ones only: measured 91 bytes a triangle per slice against 169.
+        triangles = triangles // 2
     limit = min(MAX_SLICES, max(3, SLICE_TRIANGLE_BUDGET // max(1, triangles)))
+    k, unbounded = odd_count(requested, limit), odd_count(requested, MAX_SLICES)
+    return k, k < unbounded
+
+
+def odd_count(requested, limit):
+    """requested slices within [3, limit] (limit >= 3), rounded up to odd, or down where
+    up would pass the limit."""
     k = min(max(3, requested), limit)
     if k % 2 == 0:
         k = k + 1 if k + 1 <= limit else k - 1
-    return k, limit < min(max(3, requested), MAX_SLICES)
+    return k
 
 
 def scene_at(scene, t):
@@ -282,6 +294,11 @@ class TimeSlices:
         self.scenes = [scene_at(scene, t) for t in self.times]
         motion = scene.motion
         if motion.moving_meshes():
+            split = split_slices(scene, self.scenes, self.stats) if not record_rays else None
+            if split is not None:
+                self.accels = split
+                return
+
             def build(slice_scene):
                 return Accelerator(slice_scene, record_rays=record_rays,
                                    shared_stats=self.stats)
@@ -327,6 +344,90 @@ class TimeSlices:
     def trace_at(self, j, px, py, plan, **kwargs):
         """CameraSamples of every film point traced in slice j."""
         return trace_camera_samples(self.scenes[j], self.accels[j], px, py, plan, **kwargs)
+
+
+def still_face_mask(scene):
+    """The faces of the objects that do not move."""
+    return ~np.isin(scene.face_object, [m.object_id for m in scene.motion.moving_meshes()])
+
+
+def can_split(scene):
+    """Whether the time slices can share one BVH of the still triangles (split_slices):
+    still triangles are at least half the scene, and no object is hidden from some rays."""
+    if getattr(scene, "object_visibility", None) is not None:
+        return False
+    still = int(np.count_nonzero(still_face_mask(scene)))
+    return still > 0 and still >= len(scene.faces) - still
+
+
+class SpheresOnlyStats:
+    """Counts only sphere proxy queries into a RayStats: the moving half of a split slice,
+    whose rays the still half has counted already."""
+
+    def __init__(self, stats):
+        self._stats = stats
+
+    def add(self, kind, count, seconds):
+        if kind == "sphere proxy":
+            self._stats.add(kind, count, seconds)
+
+
+def split_slices(scene, slices, stats):
+    """SplitSliceAccelerators for the slices when the still triangles are most of the
+    scene: one BVH of them shared by every slice, and per slice a BVH of the moving meshes
+    (and the spheres, when they move) only; None where that does not apply (a scene with
+    objects hidden from some rays keeps whole slices, whose visibility views need them)."""
+    if not can_split(scene):
+        return None
+    keep = still_face_mask(scene)
+    still_faces = scene.faces[keep]
+    spheres_move = scene.motion.spheres_move()
+    still = Accelerator(SimpleNamespace(
+        vertices=scene.vertices, faces=still_faces, corner_normals=None,
+        spheres=Spheres.empty() if spheres_move else scene.spheres), stats=stats)
+    accels = []
+    offset, base = len(still_faces), len(scene.vertices)
+    for slice_scene in slices:
+        moving = Accelerator(SimpleNamespace(
+            vertices=slice_scene.vertices[base:], faces=slice_scene.faces[offset:] - base,
+            corner_normals=None,
+            spheres=slice_scene.spheres if spheres_move else Spheres.empty()),
+            stats=SpheresOnlyStats(stats))
+        table = TriangleTable(slice_scene.vertices, slice_scene.faces,
+                              slice_scene.corner_normals)
+        accels.append(SplitSliceAccelerator(still, moving, offset, table, stats))
+    return accels
+
+
+class SplitSliceAccelerator:
+    """A time slice's ray queries through two BVHs: the still triangles' (shared by every
+    slice) and the moving meshes' at the slice's time; hits index the slice's arrays (its
+    still faces first, then the moving ones, as scene_at lays them out), so shading never
+    knows. The nearer hit wins: the moving BVH is asked only up to the still hit."""
+
+    def __init__(self, still, moving, offset, triangles, stats):
+        self.still, self.moving, self.offset = still, moving, offset
+        self.triangles = triangles  # the slice's whole hit table
+        self.spheres = still.spheres if still.spheres is not None else moving.spheres
+        self.stats = stats
+        self.recorded = None
+        self.views = {}
+
+    def intersect(self, origins, directions, t_max, kind="camera"):
+        first = self.still.intersect(origins, directions, t_max, kind)
+        second = self.moving.intersect(origins, directions, first.t, kind)
+        near = second.hit
+        prim = np.where(near, np.where(second.prim >= 0, second.prim + self.offset, -1),
+                        first.prim).astype(np.int32)
+        return Hits(t=np.where(near, second.t, first.t), prim=prim,
+                    u=np.where(near, second.u, first.u).astype(np.float32),
+                    v=np.where(near, second.v, first.v).astype(np.float32),
+                    sphere=np.where(near, second.sphere, first.sphere).astype(np.int32))
+
+    def occluded(self, origins, directions, t_max, kind="shadow", live=None):
+        blocked = self.still.occluded(origins, directions, t_max, kind, live)
+        rest = np.where(blocked, -1.0, np.asarray(t_max, np.float64))
+        return blocked | self.moving.occluded(origins, directions, rest, kind, live)
 
 
 def empty_samples(n):

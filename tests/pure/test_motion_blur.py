@@ -379,6 +379,19 @@ def test_sphere_motion_shares_the_triangle_bvh():
     np.testing.assert_allclose(image(separate), pixels, atol=1e-6)
 
 
+def test_split_slices_count_half_against_the_memory_budget():
+    """1M still triangles under a small moving mesh: split slices (one still BVH) are
+    budgeted at half a triangle each, so 15 slices (16 is even) instead of 7."""
+    settings = Settings()
+    moving = MovingMesh(unit_square(), np.eye(4), translation(1.0), [0], 0)
+    big = SimpleNamespace(faces=np.zeros((1_000_000, 3)), spheres=(), settings=settings,
+                          face_object=np.ones(1_000_000, np.int32),
+                          motion=Motion(meshes=[moving]), object_visibility=None)
+    assert slice_count(big, 16) == (15, True)
+    big.object_visibility = np.full(2, 3, np.uint8)  # whole slices: their views need them
+    assert slice_count(big, 16) == (7, True)
+
+
 def test_camera_motion_alone_shares_one_bvh():
     scene = moving_square_scene(start=(32.0, 32.0), end=(32.0, 32.0))
     scene.motion.camera_start = top_down_camera(*BOX_FILM).cam_to_world
@@ -456,3 +469,44 @@ def test_bad_sphere_motion_never_crashes_or_makes_nan():
     scene.motion.sphere_end = np.full((1, 4, 4), np.nan)
     pixels = image(render_scene(scene))
     assert np.isfinite(pixels).all() and pixels.max() == 1.0
+
+
+def floor_and_moving_box(antialiasing="UNIFORM"):
+    """A still diffuse floor (object 1, 8 triangles) under a diffuse box-top square moving
+    16 units (object 0), lit by a point light: the box's shadow moves over the floor."""
+    from engine.tracer.scene import LIGHT_POINT
+
+    scene = moving_square_scene(antialiasing=antialiasing, samples=3)
+    square = unit_square()
+    floor_parts = [(square, translation(16.0 * i + 8.0, 32.0, -3.0)
+                    @ np.diag([16.0, 64.0, 1.0, 1.0]), np.array([1], np.int32), 1)
+                   for i in range(4)]
+    box = scene.motion.meshes[0]
+    middle = interpolate_transform(box.start, box.end, 0.5)
+    vertices, faces, materials, _, objects, _ = merge_instances(
+        floor_parts + [(box.local, middle, np.array([0], np.int32), 0)])
+    return replace(scene, vertices=vertices, faces=faces, face_material=materials,
+                   face_object=objects,
+                   materials=Materials.from_list([dict(diffuse=(0.8, 0.2, 0.2)),
+                                                  dict(diffuse=(0.7, 0.7, 0.7))]),
+                   lights=Lights.from_list([dict(kind=LIGHT_POINT, position=(20, 40, 12),
+                                                 intensity=(300.0, 300.0, 300.0))]))
+
+
+@pytest.mark.parametrize("mode", ["UNIFORM", "ADAPTIVE"])
+def test_split_slices_render_as_whole_slices(mode, monkeypatch):
+    """Still triangles in one shared BVH and the moving mesh per slice (split slices) give
+    the image and the ray counts that a whole BVH per slice gives."""
+    import engine.tracer.motion as motion
+
+    split = render_scene(floor_and_moving_box(mode))
+    assert isinstance(split.slices.accels[0], motion.SplitSliceAccelerator)
+    assert len({id(a.still) for a in split.slices.accels}) == 1
+    monkeypatch.setattr(motion, "split_slices", lambda *args: None)
+    whole = render_scene(floor_and_moving_box(mode))
+    assert isinstance(whole.slices.accels[0], motion.Accelerator)
+    np.testing.assert_array_equal(split.film.rgba(), whole.film.rgba())
+    np.testing.assert_array_equal(split.film.depth, whole.film.depth)
+    assert split.accel.stats.rays == whole.accel.stats.rays
+    shadowed = image(split)[BOX_ROWS]
+    assert shadowed.min() < 0.5 * shadowed.max()  # the moving shadow is there
