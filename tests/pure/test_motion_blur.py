@@ -510,3 +510,20 @@ def test_split_slices_render_as_whole_slices(mode, monkeypatch):
     assert split.accel.stats.rays == whole.accel.stats.rays
     shadowed = image(split)[BOX_ROWS]
     assert shadowed.min() < 0.5 * shadowed.max()  # the moving shadow is there
+
+
+def test_a_spinning_square_keeps_its_area():
+    """A 20 x 20 square turning 90 degrees about its centre during the shutter covers 400
+    pixel-shutters in total (rotation keeps area), within 1 % (measured 0.998); the mean of
+    the two matrices, (1 - t) A + t B, would scale its area by (1 - t)^2 + t^2, two thirds
+    over the shutter (measured 0.666). Its centre is covered throughout."""
+    scene = moving_square_scene(size=20.0, height=20.0, start=(32.0, 32.0), end=(32.0, 32.0))
+    mover = scene.motion.meshes[0]
+    turn = translation(32.0, 32.0) @ rotation_z(90.0) @ translation(-32.0, -32.0)
+    mover.end = turn @ mover.start
+    pixels = image(render_scene(scene))
+    assert abs(pixels.sum() / 400.0 - 1.0) <= 0.01
+    assert pixels[30:34, 30:34].min() == 1.0
+    # The corners sweep an annulus: pixels at radius 12 (beyond the half width 10, within
+    # the half diagonal 14.1) are covered part of the time.
+    assert 0.0 < pixels[32, 44] < 1.0
