@@ -36,6 +36,9 @@ def export_scene(depsgraph, report=None, skip=None, set_time=None):
                       geometry.object_names, geometry.material_rows, light_rows, report,
                       visibility=geometry.visibility(), view_layer=depsgraph.view_layer)
     data.motion = export_motion(depsgraph, geometry, report, set_time)
+    if data.motion is not None and data.settings.output == "DEPTH":
+        report.warn("motion blur does not apply to the depth map output (one centre ray a "
+                    "pixel would only dither it): the depth map shows the frame")
     report.seconds = time.perf_counter() - start
     return data
 

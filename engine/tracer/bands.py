@@ -76,8 +76,10 @@ class BandRenderer:
             self.mode = "NONE"
         start = time.perf_counter()
         # Motion blur: K time slices, each with its BVH (tracer/motion.py); a still scene
-        # (no Motion, or nothing in it moves) builds the one BVH it always did.
-        moving = scene.motion is not None and scene.motion.moves() and accel is None
+        # (no Motion, or nothing in it moves) builds the one BVH it always did, and so does
+        # the depth map (one centre ray a pixel: a blurred depth would be dithered).
+        moving = (scene.motion is not None and scene.motion.moves() and accel is None
+                  and settings.output != "DEPTH")
         self.slices = (TimeSlices(scene, self.n * self.n if self.mode != "NONE" else 1,
                                   record_rays, thread_count(settings.threads))
                        if moving else None)

@@ -92,6 +92,45 @@ def test_shutter_length_scales_the_motion(lumina):
     np.testing.assert_allclose((mover.start[0, 3], mover.end[0, 3]), (3.0, 5.0), atol=1e-5)
 
 
+def test_spheres_and_collection_instances_are_matched_across_the_shutter(lumina):
+    """An analytic sphere keyed to move, a still one, and two instances of one collection
+    whose first instancer moves: the moving sphere's matrices differ at the shutter's ends
+    (by its motion), the still one's do not; only the first instance's mesh moves."""
+    scene, cube, camera = moving_cube_scene()
+    cube.animation_data_clear()
+    camera.animation_data_clear()
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=0.5, location=(0.0, 2.0, 0.0))
+    ball = scenes.analytic(bpy.context.active_object)
+    linear_keys(ball, "location", 2, [(1, 0.0), (11, 10.0)])
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=0.5, location=(3.0, 2.0, 0.0))
+    scenes.analytic(bpy.context.active_object)
+    pillars = bpy.data.collections.new("Pillars")
+    bpy.ops.mesh.primitive_cylinder_add(radius=0.2, depth=1.0)
+    pillar = bpy.context.active_object
+    scene.collection.objects.unlink(pillar)
+    pillars.objects.link(pillar)
+    holders = []
+    for i, x in enumerate((-3.0, 3.0)):
+        holder = bpy.data.objects.new(f"Pillars.{i}", None)
+        holder.instance_type = "COLLECTION"
+        holder.instance_collection = pillars
+        holder.location = (x, 4.0, 0.0)
+        scene.collection.objects.link(holder)
+        holders.append(holder)
+    linear_keys(holders[0], "location", 1, [(1, 4.0), (11, 14.0)])
+    scene.frame_set(5)
+    data, _ = export(lumina, scene)
+    motion = data.motion
+    assert len(motion.meshes) == 1
+    moving = motion.meshes[0]
+    np.testing.assert_allclose((moving.start[1, 3], moving.end[1, 3]), (7.75, 8.25), atol=1e-5)
+    assert data.object_names[moving.object_id] == "Cylinder"
+    moved = ~np.all(motion.sphere_start == motion.sphere_end, axis=(1, 2))
+    assert moved.tolist() == [True, False]
+    np.testing.assert_allclose(motion.sphere_end[0, 2, 3] - motion.sphere_start[0, 2, 3], 0.5,
+                               atol=1e-5)
+
+
 def test_no_motion_when_off_or_still(lumina):
     scene, cube, camera = moving_cube_scene()
     scene.render.use_motion_blur = False
@@ -131,6 +170,13 @@ def test_a_shaped_shutter_curve_is_warned_about(lumina):
     curve.update()
     warnings = [w for w in export(lumina, scene)[1].warnings if "shutter curve" in w]
     assert len(warnings) == 1 and "not modelled" in warnings[0]
+
+
+def test_the_depth_map_output_shows_the_frame_and_says_so(lumina):
+    scene, _, _ = moving_cube_scene()
+    scene.lumina.output = "DEPTH"
+    warnings = [w for w in export(lumina, scene)[1].warnings if "depth map" in w]
+    assert len(warnings) == 1 and "shows the frame" in warnings[0]
 
 
 def test_the_panel_draws_blenders_shutter_and_the_time_slices(lumina):

@@ -527,3 +527,12 @@ def test_a_spinning_square_keeps_its_area():
     # The corners sweep an annulus: pixels at radius 12 (beyond the half width 10, within
     # the half diagonal 14.1) are covered part of the time.
     assert 0.0 < pixels[32, 44] < 1.0
+
+
+def test_the_depth_map_shows_the_frame():
+    """output 'DEPTH' with a Motion traces the still frame, as without motion blur."""
+    scene = moving_square_scene(output="DEPTH")
+    renderer = render_scene(scene)
+    assert renderer.slices is None
+    np.testing.assert_array_equal(renderer.film.depth,
+                                  render_scene(replace(scene, motion=None)).film.depth)
