@@ -536,3 +536,11 @@ def test_the_depth_map_shows_the_frame():
     assert renderer.slices is None
     np.testing.assert_array_equal(renderer.film.depth,
                                   render_scene(replace(scene, motion=None)).film.depth)
+
+
+def test_split_slices_are_the_same_for_any_threads_and_bands():
+    one = render_scene(floor_and_moving_box("ADAPTIVE"))
+    scene = floor_and_moving_box("ADAPTIVE")
+    scene.settings.threads, scene.settings.chunk_rays = 2, 100
+    many = render_scene(scene)
+    np.testing.assert_array_equal(one.film.rgba(), many.film.rgba())
