@@ -83,18 +83,37 @@ def keyframe_x(obj, start_frame, distance):
             point.interpolation = "LINEAR"
 
 
+def render_image(scene, path):
+    """F12 of the showcase with Suzanne moving 1 unit in x and the mirror ball 0.3 units
+    the other way during a 1-frame shutter, into a PNG."""
+    keyframe_x(bpy.data.objects["Suzanne"], 10, 1.0)
+    keyframe_x(bpy.data.objects["Mirror Ball"], 10, -0.3)
+    scene.frame_set(10)
+    scene.render.use_motion_blur = True
+    scene.render.motion_blur_shutter = 1.0
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.filepath = str(path)
+    scene.render.use_file_extension = False
+    bpy.ops.render.render(write_still=True)
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=360)
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--still-only", action="store_true")
+    parser.add_argument("--image", help="render Suzanne and the mirror ball moving through "
+                                        "F12 to this PNG (docs/motion-blur.png) and stop")
     args = parser.parse_args()
     addon = register_addon()
     print(machine_line())
     build_showcase(args.width, args.height)
     scene = bpy.context.scene
     scene.frame_set(10)
+    if args.image:
+        render_image(scene, args.image)
+        return
     still = render_case(addon, "still", args.runs, motion=False)
     if args.still_only:
         return
