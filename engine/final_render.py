@@ -26,7 +26,8 @@ def render_final(engine, depsgraph):
     report = ExportReport()
     engine.update_stats("", "Lumina | Exporting scene")
     try:
-        data = export_scene(depsgraph, report)
+        # frame_set evaluates the shutter's ends for motion blur (as Cycles' sync_motion).
+        data = export_scene(depsgraph, report, set_time=engine.frame_set)
     except (ValueError, RuntimeError) as error:
         engine.report({"ERROR"}, f"Lumina: {error}")
         return None
@@ -49,6 +50,10 @@ def render_final(engine, depsgraph):
     except (RuntimeError, MemoryError) as error:
         engine.report({"ERROR"}, f"Lumina: {error}")
         return None
+    if renderer.slices is not None and renderer.slices.capped:
+        engine.report({"WARNING"}, f"Lumina: motion blur: the scene is large, so the shutter "
+                                   f"is sampled at {renderer.slices.count} times (time "
+                                   "slices) to bound memory; fewer than asked for")
     return trace_into_result(engine, depsgraph, renderer, report, encoder)
 
 
@@ -99,8 +104,8 @@ def trace_into_result(engine, depsgraph, renderer, report, encoder=None):
 
 def render_stats(renderer, report, encoder=None):
     """What a finished (or cancelled) render measured: export, BVH build and tracing time,
-    rays per kind, the anti-aliasing mode and refined pixels, the stages that ran, and the
-    depth map's range."""
+    rays per kind, the anti-aliasing mode and refined pixels, the stages that ran, the time
+    slices of motion blur (1: none), and the depth map's range."""
     stats = {"export_seconds": report.seconds,
              "build_seconds": renderer.build_seconds,
              "render_seconds": renderer.render_seconds,
@@ -113,10 +118,13 @@ def render_stats(renderer, report, encoder=None):
     if encoder is not None:
         stats["depth_range"] = encoder.range
         stats["depth_transfer"] = encoder.transfer
-    stats["stages"] = ", ".join(stages_that_ran(renderer.accel.stats.rays,
-                                                renderer.refined_pixels,
-                                                depth_map=encoder is not None,
-                                                lens_pixels=renderer.lens_pixels))
+    stages = stages_that_ran(renderer.accel.stats.rays, renderer.refined_pixels,
+                             depth_map=encoder is not None, lens_pixels=renderer.lens_pixels)
+    slices = getattr(renderer, "slices", None)
+    stats["time_slices"] = 1 if slices is None else slices.count
+    if slices is not None:
+        stages.append(f"motion blur ({slices.count} time slices)")
+    stats["stages"] = ", ".join(stages)
     return stats
 
 

@@ -9,6 +9,7 @@ Facts about embreex that shape this module:
 - `run()` releases the GIL, so two threads tracing two chunks use two cores.
 """
 
+import copy
 import threading
 import time
 from dataclasses import dataclass
@@ -103,15 +104,16 @@ class RayStats:
 class Accelerator:
     """One Embree BVH over all triangles of a SceneData (robust mode: watertight edges)."""
 
-    def __init__(self, scene, record_rays=False, stats=None):
-        """stats: the RayStats to count into (a visibility view shares its parent's)."""
+    def __init__(self, scene, record_rays=False, stats=None, shared_stats=None):
+        """stats: the RayStats to count into (a visibility view shares its parent's);
+        shared_stats: a RayStats a whole BVH counts into (motion blur's time slices)."""
         if EmbreeScene is None:
             raise RuntimeError(
                 "the embreex package (Embree) could not be imported; install the Lumina "
                 "extension zip for your platform (make extension), which bundles it for "
                 f"Blender 4.2 and newer (import failed: {_EMBREE_IMPORT_ERROR})")
         view = stats is not None
-        self.stats = stats if view else RayStats()
+        self.stats = stats if view else shared_stats or RayStats()
         self.recorded = [] if record_rays else None
         self._scene = None
         self.triangles = None
@@ -128,6 +130,15 @@ class Accelerator:
         # Camera and shadow rays that must skip some objects trace their own BVH.
         self.views = {} if view else visibility_views(scene, self.stats)
         self.build_seconds = time.perf_counter() - start
+
+    def with_spheres(self, scene):
+        """An Accelerator of `scene`, whose triangles are this one's (its arrays must be the
+        same) and whose spheres are its own: motion blur's time slices when only spheres
+        move share one triangle BVH."""
+        other = copy.copy(self)
+        other.spheres = SphereSet(scene.spheres, self.recorded) if len(scene.spheres) else None
+        other.views = visibility_views(scene, self.stats) if self.views else {}
+        return other
 
     def intersect(self, origins, directions, t_max, kind="camera"):
         """Nearest hit of a triangle or a sphere along each ray ((3, N) origins and unit
