@@ -12,7 +12,16 @@ from types import SimpleNamespace
 import numpy as np
 
 from .camera import generate_camera_rays
+from .glossy import (
+    AFTER_GLOSSY,
+    GLOSSY_SPAWNED,
+    GLOSSY_THRESHOLD,
+    glossy_uv,
+    rough_dielectric,
+    rough_reflection,
+)
 from .interaction import offset_ray_origin, surface_interaction
+from .lights import point_key
 from .optics import beer_transmittance, fresnel_dielectric, fresnel_schlick, reflect, refract
 from .shading import ShadingPlan, direct_lighting
 from .vec import as_index, dot, gather
@@ -51,6 +60,9 @@ class RayBatch:
     pixel: np.ndarray  # (N,) int64
     medium: np.ndarray  # (N,) int32
     refracted: np.ndarray  # (N,) bool: a refraction ray (else a reflection), for the stats
+    # (N,) int8 glossy.SPECULAR_PATH / GLOSSY_SPAWNED / AFTER_GLOSSY; None in a scene without
+    # glossy lobes (then nothing about them is carried or computed).
+    glossy: np.ndarray = None
 
     def __len__(self):
         return len(self.pixel)
@@ -59,13 +71,29 @@ class RayBatch:
         rows = as_index(rows)
         return RayBatch(*(None if a is None else gather(a, rows)
                           for a in (self.origins, self.directions, self.t_max, self.weight,
-                                    self.pixel, self.medium, self.refracted)))
+                                    self.pixel, self.medium, self.refracted, self.glossy)))
 
     def arrivals(self, rows):
         """What shading and the next bounce read of the rays at `rows` that hit something:
-        weight, camera sample and medium (the rays themselves are not gathered)."""
+        weight, camera sample, medium and glossy code (the rays themselves are not
+        gathered)."""
         return RayBatch(None, None, None, gather(self.weight, rows), self.pixel[rows],
-                        self.medium[rows], None)
+                        self.medium[rows], None,
+                        None if self.glossy is None else self.glossy[rows])
+
+    def after_glossy(self):
+        """(N,) bool: rays of paths that had a glossy bounce (they take one ray per lobe)."""
+        if self.glossy is None:
+            return np.zeros(len(self.pixel), bool)
+        return self.glossy != 0
+
+    def descendants_glossy(self, rows=None):
+        """The glossy code of specular children of the rays (at `rows`): AFTER_GLOSSY for a
+        path that had a glossy bounce; None when the batch carries no codes."""
+        if self.glossy is None:
+            return None
+        codes = self.glossy if rows is None else self.glossy[rows]
+        return np.where(codes != 0, np.int8(AFTER_GLOSSY), np.int8(0)).astype(np.int8)
 
 
 def trace_camera_samples(scene, accel, px, py, plan=None):
@@ -117,13 +145,15 @@ def object_ids(scene, hits):
 SPHERE_ID_OFFSET = 1 << 24
 
 
-def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
+def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True, start=0):
     """Add to rgb (3, N camera samples) the radiance the batch's rays and all their
     reflected and refracted descendants bring back. Returns the interactions of the first
-    bounce (None if nothing was hit)."""
+    bounce (None if nothing was hit). start: the bounce the batch's rays leave from (a
+    glossy stratum's rays are traced from the bounce after the one that spawned them; hits
+    is then None)."""
     settings = scene.settings
     first = None
-    for bounce in range(settings.max_depth + 1):
+    for bounce in range(start, settings.max_depth + 1):
         if bounce:
             hits = accel.intersect(batch.origins, batch.directions, batch.t_max,
                                    kind=ray_kind_counts(batch))
@@ -144,6 +174,8 @@ def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True):
         if not plan.bounces:
             return first
         batch = spawn_secondary_rays(si, arriving, plan, settings)
+        if plan.glossy:
+            batch = trace_glossy_lobes(scene, accel, plan, si, arriving, batch, rgb, bounce)
         batch = batch.take(batch.weight.max(axis=0) >= settings.min_throughput)
         if len(batch) == 0:
             return first
@@ -180,6 +212,10 @@ def spawn_secondary_rays(si, arriving, plan, settings):
     d = -si.wo
     glass = mat.transmission > 0.5
     mirror = ~glass & (mat.mirror.max(axis=0) > 0.0)
+    if mat.roughness is not None:  # rough lobes are trace_glossy_lobes' rays
+        smooth = mat.roughness <= GLOSSY_THRESHOLD
+        glass &= smooth
+        mirror &= smooth
     parts = []
     if mirror.any():
         rows = np.flatnonzero(mirror)
@@ -194,6 +230,104 @@ def spawn_secondary_rays(si, arriving, plan, settings):
     return concatenate_batches(parts)
 
 
+def trace_glossy_lobes(scene, accel, plan, si, arriving, batch, rgb, bounce):
+    """The glossy lobes (Roughness above GLOSSY_THRESHOLD) of the rays that arrived at si.
+
+    A ray whose path had a glossy bounce already takes one ray per lobe, as path tracers do:
+    they join `batch`, the next bounce's rays, which is returned. A ray at its path's first
+    glossy bounce takes k x k stratified rays (k = glossy_samples), keyed by the shaded point
+    like the light samples; each stratum's rays and their descendants are traced to the end
+    here, into a buffer of their own that adds 1 / k^2 of itself to rgb, so at most one
+    stratum's tree is in memory and min_throughput compares a ray's estimate of its lobe,
+    not its 1 / k^2 share. Rays below min_throughput are not spawned."""
+    settings = scene.settings
+    mat = spawn_material(plan, si.material)
+    rough = (mat.roughness > GLOSSY_THRESHOLD) & (
+        (mat.transmission > 0.5) | (mat.mirror.max(axis=0) > 0.0))
+    if not rough.any():
+        return batch
+    later = rough & arriving.after_glossy()
+    if later.any():
+        rows = np.flatnonzero(later)
+        batch = concatenate_batches([batch] + glossy_lobe_rays(
+            si, arriving, mat, rows, plan, settings, bounce, 0, 1))
+    first = np.flatnonzero(rough & ~later)
+    if len(first) == 0:
+        return batch
+    k = plan.glossy_samples
+    share = np.float32(1.0 / (k * k))
+    key = point_key(si.p[:, first])
+    for stratum in range(k * k):
+        rays = concatenate_batches(glossy_lobe_rays(si, arriving, mat, first, plan, settings,
+                                                    bounce, stratum, k, key))
+        rays = rays.take(rays.weight.max(axis=0) >= settings.min_throughput)
+        if len(rays) == 0:
+            continue
+        radiance = np.zeros_like(rgb)
+        if bounce == settings.max_depth:  # past the depth limit: the background
+            splat(radiance, rays.pixel, rays.weight * world_radiance(scene, rays.directions))
+        else:
+            trace_paths(scene, accel, plan, rays, None, radiance, start=bounce + 1)
+        rgb += radiance * share
+    return batch
+
+
+def glossy_lobe_rays(si, arriving, mat, rows, plan, settings, bounce, stratum, k, key=None):
+    """One ray per glossy lobe (stratum `stratum` of k x k) of the interactions at `rows`:
+    GGX reflection weighted km G2 / G1 on mirrors, and on glass the Fresnel-weighted
+    reflection and refraction about one microfacet normal (glossy.py). Rays that would
+    leave on the wrong side of the surface, or carry nothing, are not spawned."""
+    sub = si.take(rows, SPAWN_FIELDS + ("wo",))
+    arr = arriving.take(rows)
+    material = si.material[rows]
+    key = point_key(sub.p) if key is None else key
+    u, v = glossy_uv(plan.seed, key, stratum, k, bounce)
+    roughness = mat.roughness[rows]
+    alpha = roughness * roughness
+    d = -sub.wo
+    n = np.where(dot(d, sub.ns) < 0.0, sub.ns, sub.ng)
+    glass = mat.transmission[rows] > 0.5
+    parts = []
+    if not glass.all():
+        metal = np.flatnonzero(~glass)
+        wi, ratio, valid = rough_reflection(gather(d, metal), gather(n, metal),
+                                            gather(sub.ng, metal), alpha[metal], u[metal],
+                                            v[metal])
+        weight = arr.weight[:, metal] * gather(mat.mirror, rows[metal]) * ratio
+        parts.append(lobe_batch(sub, arr, metal, wi, weight, valid, arr.medium[metal],
+                                refracted=False))
+    if glass.any():
+        g = np.flatnonzero(glass)
+        ior = mat.ior[rows[g]]
+        entering = arr.medium[g] != material[g]
+        eta_i = np.where(entering, np.float32(1.0), ior)
+        eta_t = np.where(entering, ior, np.float32(1.0))
+        (r_dir, r_weight, r_valid), (t_dir, t_weight, t_valid) = rough_dielectric(
+            gather(d, g), gather(n, g), gather(sub.ng, g), alpha[g], eta_i, eta_t,
+            settings.fresnel, u[g], v[g])
+        weight = arr.weight[:, g]
+        inside = np.where(entering, arr.medium[g], material[g]).astype(np.int32)
+        crossed = np.where(entering, material[g], -1).astype(np.int32)
+        parts.append(lobe_batch(sub, arr, g, r_dir, weight * r_weight, r_valid, inside,
+                                refracted=False))
+        parts.append(lobe_batch(sub, arr, g, t_dir, weight * t_weight, t_valid, crossed,
+                                refracted=True))
+    return parts
+
+
+def lobe_batch(sub, arr, rows, directions, weight, valid, medium, refracted):
+    """The glossy rays of interactions `rows` of sub that are `valid` and carry light."""
+    keep = np.flatnonzero(valid & (weight.max(axis=0) > 0.0))
+    at = rows[keep]
+    directions = gather(directions, keep)
+    origins = offset_ray_origin(gather(sub.p, at), gather(sub.p_error, at), gather(sub.ng, at),
+                                directions)
+    n = len(keep)
+    return RayBatch(origins, directions, np.full(n, np.inf, np.float32), gather(weight, keep),
+                    arr.pixel[at], medium[keep].astype(np.int32), np.full(n, refracted),
+                    np.full(n, GLOSSY_SPAWNED, np.int8))
+
+
 def spawn_material(plan, material):
     """The mirror colour, transmission and IOR of each hit's material: one gather of the
     table rows that hold them (adjacent in Materials.TABLE_ROWS), not of the whole table
@@ -202,9 +336,11 @@ def spawn_material(plan, material):
     first = min(rows["mirror"].start, rows["transmission"], rows["ior"])
     last = max(rows["mirror"].stop, rows["transmission"] + 1, rows["ior"] + 1)
     values = np.take(plan.table[first:last], material, axis=1)
+    roughness = (None if rows.get("roughness") is None
+                 else np.take(plan.table[rows["roughness"]], material))
     return SimpleNamespace(mirror=values[rows["mirror"].start - first:rows["mirror"].stop - first],
                            transmission=values[rows["transmission"] - first],
-                           ior=values[rows["ior"] - first])
+                           ior=values[rows["ior"] - first], roughness=roughness)
 
 
 # What the reflection and refraction stages read of an interaction.
@@ -222,7 +358,7 @@ def reflection_rays(si, d, arriving, weight, medium=None):
     return RayBatch(origins, r, np.full(len(si.t), np.inf, np.float32),
                     arriving.weight * weight, arriving.pixel,
                     arriving.medium if medium is None else medium,
-                    np.zeros(len(si.t), bool))
+                    np.zeros(len(si.t), bool), arriving.descendants_glossy())
 
 
 def dielectric_rays(si, d, arriving, ior, material, fresnel):
@@ -258,7 +394,8 @@ def dielectric_rays(si, d, arriving, ior, material, fresnel):
     origins = offset_ray_origin(sub.p, sub.p_error, sub.ng, t_dir)
     refracted = RayBatch(origins, t_dir, np.full(len(rows), np.inf, np.float32),
                          gather(arriving.weight, rows) * (1.0 - reflectance[rows]),
-                         arriving.pixel[rows], crossed, np.ones(len(rows), bool))
+                         arriving.pixel[rows], crossed, np.ones(len(rows), bool),
+                         arriving.descendants_glossy(rows))
     return [reflected, refracted]
 
 
@@ -268,13 +405,24 @@ def concatenate_batches(parts):
         return RayBatch(np.zeros((3, 0), np.float32), np.zeros((3, 0), np.float32),
                         np.zeros(0, np.float32), np.zeros((3, 0), np.float32),
                         np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros(0, bool))
-    return RayBatch(*(np.concatenate([getattr(p, f) for p in parts], axis=-1)
-                      for f in fields))
+    batch = RayBatch(*(np.concatenate([getattr(p, f) for p in parts], axis=-1)
+                       for f in fields))
+    if any(p.glossy is not None for p in parts):  # codes only in scenes with glossy lobes
+        batch.glossy = np.concatenate([np.zeros(len(p), np.int8) if p.glossy is None
+                                       else p.glossy for p in parts])
+    return batch
 
 
 def ray_kind_counts(batch):
     refracted = int(np.count_nonzero(batch.refracted))
-    return {"reflection": len(batch) - refracted, "refraction": refracted}
+    if batch.glossy is None:
+        return {"reflection": len(batch) - refracted, "refraction": refracted}
+    glossy = batch.glossy == GLOSSY_SPAWNED
+    glossy_refracted = int(np.count_nonzero(glossy & batch.refracted))
+    glossy_reflected = int(np.count_nonzero(glossy)) - glossy_refracted
+    return {"reflection": len(batch) - refracted - glossy_reflected,
+            "refraction": refracted - glossy_refracted,
+            "glossy reflection": glossy_reflected, "glossy refraction": glossy_refracted}
 
 
 def splat(rgb, pixel, radiance, unique=False):

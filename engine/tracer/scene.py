@@ -70,6 +70,9 @@ class Materials:
     # -ln(absorption_color) / absorption_distance.
     absorption: np.ndarray = None
     names: list = field(default_factory=list)
+    # (M,) Roughness of the mirror (metallic) and transmissive lobes, 0 to 1: above
+    # glossy.GLOSSY_THRESHOLD they are GGX lobes of alpha = roughness^2 (tracer/glossy.py).
+    roughness: np.ndarray = None
 
     def __post_init__(self):
         m = len(self.diffuse)
@@ -81,13 +84,19 @@ class Materials:
             self.ior = np.full(m, 1.5, np.float32)
         if self.absorption is None:
             self.absorption = np.zeros((m, 3), np.float32)
+        if self.roughness is None:
+            self.roughness = np.zeros(m, np.float32)
+        self.roughness = np.asarray(self.roughness, np.float32).reshape(-1)
+        if m and not (np.isfinite(self.roughness).all() and (self.roughness >= 0).all()
+                      and (self.roughness <= 1).all()):
+            raise ValueError("every roughness must be a number between 0 and 1")
         if m and not (np.asarray(self.ior) > 0).all():
             raise ValueError("every index of refraction must be above 0")
 
     @classmethod
     def from_list(cls, rows, names=None):
         """rows: dicts with any of diffuse, specular, shininess, ambient, emission, mirror,
-        transmission (bool), ior, absorption_color and absorption_distance."""
+        transmission (bool), ior, absorption_color, absorption_distance and roughness."""
         def column(key, default):
             return np.array([r.get(key, default) for r in rows], dtype=np.float32)
         sigma = [absorption_coefficient(r.get("absorption_color", (1.0, 1.0, 1.0)),
@@ -103,6 +112,7 @@ class Materials:
             ior=column("ior", 1.5),
             absorption=np.array(sigma, np.float32).reshape(-1, 3),
             names=list(names or [r.get("name", f"material{i}") for i, r in enumerate(rows)]),
+            roughness=column("roughness", 0.0),
         )
 
     def __len__(self):
@@ -111,15 +121,16 @@ class Materials:
     # Rows of `table`: one fancy index gathers every parameter of a batch of hits.
     TABLE_ROWS = {"diffuse": slice(0, 3), "specular": slice(3, 6), "shininess": 6,
                   "ambient": 7, "emission": slice(8, 11), "mirror": slice(11, 14),
-                  "transmission": 14, "ior": 15, "absorption": slice(16, 19)}
+                  "transmission": 14, "ior": 15, "absorption": slice(16, 19),
+                  "roughness": 19}
 
     @property
     def table(self):
-        """All parameters as one contiguous (19, M) float32 array (see TABLE_ROWS)."""
+        """All parameters as one contiguous (20, M) float32 array (see TABLE_ROWS)."""
         return np.ascontiguousarray(np.concatenate(
             [self.diffuse.T, self.specular.T, self.shininess[None], self.ambient[None],
              self.emission.T, self.mirror.T, self.transmission[None], self.ior[None],
-             self.absorption.T]), dtype=np.float32)
+             self.absorption.T, self.roughness[None]]), dtype=np.float32)
 
 
 def absorption_coefficient(absorption_color, absorption_distance):
@@ -323,6 +334,9 @@ class Settings:
     samples: int = 4  # n: n x n jittered strata per pixel where samples are spent
     # k: k x k stratified shadow rays per soft light (area, radius or angle > 0) per hit.
     light_samples: int = 4
+    # k: k x k stratified rays per glossy lobe (Roughness above glossy.GLOSSY_THRESHOLD on a
+    # mirror or glass) at a path's first glossy bounce; one per lobe beyond it.
+    glossy_samples: int = 4
     adaptive_threshold: float = 0.05  # per-channel colour contrast that makes an edge
     fresnel: str = "SCHLICK"  # or "EXACT": the dielectric Fresnel equations
     # "OPAQUE": any surface blocks a shadow ray; "FILTERED": shadow rays pass dielectrics,

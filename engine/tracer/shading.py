@@ -10,6 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .glossy import GLOSSY_THRESHOLD
 from .interaction import offset_ray_origin
 from .lights import point_key, sample_light, soft_light_sampler, stratum_sample
 from .transmittance import GlassFilter, shadow_transmittance
@@ -66,6 +67,14 @@ class ShadingPlan:
                             and scene.settings.max_depth >= 0)
         if not self.bounces:
             rows["mirror"] = rows["transmission"] = rows["ior"] = rows["absorption"] = None
+        # Glossy lobes only where some mirror or glass is rougher than the threshold; else
+        # the secondary rays are the perfect mirror / clear glass ones (glossy.py).
+        rough = (mats.roughness > GLOSSY_THRESHOLD) & (
+            (mats.mirror.max(axis=1, initial=0.0) > 0.0) | (mats.transmission > 0.5))
+        self.glossy = bool(self.bounces and rough.any())
+        if not self.glossy:
+            rows["roughness"] = None
+        self.glossy_samples = max(1, int(scene.settings.glossy_samples))
         self.rows = rows
         # What direct lighting reads; the secondary-ray stage reads `rows`.
         self.shading_rows = {k: rows[k] for k in ("diffuse", "specular", "shininess",

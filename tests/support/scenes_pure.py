@@ -544,3 +544,51 @@ MATERIAL_SCENES = {
     "glass_slab": glass_slab,
     "prism_and_mirror": prism_and_mirror,
 }
+
+
+# --- glossy reflection and refraction (tests/pure/test_glossy.py, scripts/bench_glossy.py) ---
+
+def rough_mirror_quad(roughness, tilt_degrees=0.0, mirror=(1.0, 1.0, 1.0), world=(0.5,) * 3,
+                      glass=False, ior=1.5, glossy_samples=4, size=(24, 18)):
+    """A furnace: one quad (a rough mirror, or rough glass) filling an orthographic view,
+    turned by `tilt_degrees` about x away from the camera, in a uniform world and nothing
+    else, so every pixel's expected value is the lobe's directional albedo times the world
+    (max depth 1: what leaves the quad returns the world)."""
+    params = (dict(ior=ior, **GLASS) if glass else dict(diffuse=(0.0, 0.0, 0.0), mirror=mirror))
+    mats = Materials.from_list([dict(name="rough", roughness=roughness, ambient=0.0,
+                                     **params)])
+    a = math.radians(tilt_degrees)
+    # The quad's normal (0, -cos a, sin a) points at the camera on -y, turned by a.
+    u = np.array([1.0, 0.0, 0.0])
+    w = np.array([0.0, math.sin(a), math.cos(a)])
+    corners = [tuple(4.0 * (sx * u + sy * w)) for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    mesh = MeshBuilder().add(quad(corners), 0)
+    camera = orthographic_camera((0.0, -5.0, 0.0), (0.0, 0.0, 0.0), 2.0, size=size)
+    return mesh.scene(mats, Lights.empty(), camera, world=world,
+                      settings=Settings(max_depth=1, glossy_samples=glossy_samples))
+
+
+def striped_glossy(roughness=0.3, glass=False, glossy_samples=4, size=(48, 36), max_depth=4):
+    """A smooth sphere (a rough mirror, or rough glass) between a striped emissive wall
+    behind the camera and another behind the sphere, over a diffuse ground under a point
+    light: the sphere reflects (or shows through it) the blurred stripes; the ground's
+    highlight-free diffuse and its shadow are untouched by the glossy rays."""
+    lobe = (dict(ior=1.5, **GLASS) if glass else
+            dict(diffuse=(0.0, 0.0, 0.0), mirror=(0.9, 0.8, 0.6)))
+    mats = Materials.from_list([
+        dict(name="ground", diffuse=(0.5, 0.5, 0.5)),
+        dict(name="sphere", roughness=roughness, **lobe),
+        dict(name="light stripe", diffuse=(0.0, 0.0, 0.0), emission=(1.0, 0.9, 0.7)),
+        dict(name="dark stripe", diffuse=(0.0, 0.0, 0.0), emission=(0.05, 0.1, 0.3)),
+    ])
+    sphere = icosphere((0.0, 0.0, 0.8), 0.8, 3)
+    mesh = MeshBuilder().add(ground(6.0), 0).add(sphere[:2], 1, corner_normals=sphere[2])
+    for wall_y in (-6.0, 4.0):
+        for i in range(12):
+            x0 = -6.0 + i
+            mesh.add(quad([(x0, wall_y, 0.0), (x0 + 1.0, wall_y, 0.0),
+                           (x0 + 1.0, wall_y, 5.0), (x0, wall_y, 5.0)]), 2 + i % 2)
+    lights = Lights.from_list([point_light((2.0, -3.0, 4.0), (1.0, 1.0, 1.0), 300.0)])
+    camera = perspective_camera((0.0, -4.0, 1.2), (0.0, 0.0, 0.8), lens=45.0, size=size)
+    return mesh.scene(mats, lights, camera, world=(0.1, 0.1, 0.15), smooth=True,
+                      settings=Settings(max_depth=max_depth, glossy_samples=glossy_samples))
