@@ -136,6 +136,8 @@ def result_pixels(film, pixels, encoder, passes):
 # Ray kinds of Accelerator.stats and the stage that traced them, in pipeline order.
 RAY_STAGES = (("shadow", "shadows"), ("shadow through glass", "shadows through glass"),
               ("reflection", "reflection"), ("refraction", "refraction"),
+              ("glossy reflection", "glossy reflection"),
+              ("glossy refraction", "glossy refraction"),
               ("sphere proxy", "analytic spheres"))
 
 

@@ -29,7 +29,7 @@ def draw_custom(layout, settings):
     diffuse = layout.column()
     diffuse.active = not settings.transmission  # glass has no diffuse term
     diffuse.prop(settings, "diffuse_color")
-    for name in ("specular_color", "shininess", "ambient", "mirror_color"):
+    for name in ("specular_color", "shininess", "ambient", "mirror_color", "roughness"):
         layout.prop(settings, name)
     layout.prop(settings, "transmission")
     glass = layout.column()
@@ -53,6 +53,8 @@ def draw_derived(layout, material):
     if params["transmission"]:
         rows += [("IOR", params["ior"]), ("Absorption", params["absorption_color"]),
                  ("Absorption Distance", params["absorption_distance"])]
+    if params["transmission"] or max(params["mirror"]) > 0.0:
+        rows.append(("Roughness", params["roughness"]))
     for label, value in rows:
         split = column.split(factor=0.4)
         split.alignment = "RIGHT"

@@ -44,6 +44,12 @@ class LuminaSceneSettings(bpy.types.PropertyGroup):
         description="Strata per side of a light with a size (area lights, point and spot "
                     "lights with a radius, suns with an angle): Light Samples x Light "
                     "Samples shadow rays per shaded point; lights of size 0 take one")
+    glossy_samples: IntProperty(
+        name="Glossy Samples", default=4, min=1, soft_max=8, max=32,
+        description="Strata per side of a rough mirror or glass lobe (Roughness above "
+                    "0.05): Glossy Samples x Glossy Samples rays at a path's first glossy "
+                    "bounce, one ray per lobe beyond it; smoother lobes take the one mirror "
+                    "or glass ray")
     adaptive_threshold: FloatProperty(
         name="Edge Threshold", default=0.05, min=0.0, max=1.0, precision=3,
         description="Colour difference between neighbouring pixels, in any channel (linear, "
@@ -122,6 +128,10 @@ class LuminaMaterialSettings(bpy.types.PropertyGroup):
                            description="Scale of the world's ambient light on this material")
     mirror_color: colour("Mirror", (0.0, 0.0, 0.0),
                          "Fraction of the mirror-reflected ray's colour that is added (km)")
+    roughness: FloatProperty(
+        name="Roughness", default=0.0, min=0.0, max=1.0, subtype="FACTOR",
+        description="Roughness of the mirror and glass lobes (GGX, alpha = roughness^2): "
+                    "above 0.05 reflections and refractions blur")
     transmission: BoolProperty(name="Glass", default=False,
                                description="The material is a dielectric that refracts light")
     ior: FloatProperty(name="IOR", default=1.5, min=1e-3, soft_min=1.0, soft_max=3.0, max=10.0,

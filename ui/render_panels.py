@@ -49,6 +49,7 @@ class LUMINA_PT_light_paths(LuminaRenderPanel, bpy.types.Panel):
         layout.prop(settings, "min_throughput")
         layout.prop(settings, "shadows")
         layout.prop(settings, "fresnel")
+        layout.prop(settings, "glossy_samples")
         col = layout.column()
         col.active = settings.shadows  # what shadow rays do at glass: only with shadows on
         col.prop(settings, "glass_shadows")

@@ -7,12 +7,15 @@ so this module stays importable by the pure tracer tests.
 import math
 import warnings
 
+from ..tracer.glossy import GLOSSY_THRESHOLD
+
 # Blender's surface for faces without a material: a grey diffuse of albedo 0.8.
 DEFAULT_MATERIAL = {"name": "(no material)", "diffuse": (0.8, 0.8, 0.8),
                     "specular": (0.0, 0.0, 0.0), "shininess": 1.0, "ambient": 1.0,
                     "emission": (0.0, 0.0, 0.0), "mirror": (0.0, 0.0, 0.0),
                     "transmission": False, "ior": 1.5,
-                    "absorption_color": (1.0, 1.0, 1.0), "absorption_distance": 1.0}
+                    "absorption_color": (1.0, 1.0, 1.0), "absorption_distance": 1.0,
+                    "roughness": 0.0}
 
 # A Principled BSDF is a dielectric for Lumina above this Transmission Weight.
 TRANSMISSION_THRESHOLD = 0.5
@@ -96,13 +99,38 @@ def principled_parameters(node):
             "emission": tuple(strength * e for e in emission),
             # Metals mirror their base colour (km = base x metallic); glass mirrors by Fresnel.
             "mirror": (0.0,) * 3 if glass else tuple(metallic * b for b in base),
-            "transmission": glass, "ior": ior}
+            "transmission": glass, "ior": ior,
+            # The metallic and transmissive lobes' GGX roughness (tracer/glossy.py).
+            "roughness": clamped_roughness(roughness)}
 
 
 def glass_parameters(node):
     """Cycles' Glass BSDF: a dielectric of its IOR; its colour tints nothing in Lumina."""
     return {"diffuse": (0.0, 0.0, 0.0), "specular": (0.0, 0.0, 0.0),
-            "transmission": True, "ior": float(socket_value(node, "IOR", 1.5))}
+            "transmission": True, "ior": float(socket_value(node, "IOR", 1.5)),
+            "roughness": clamped_roughness(float(socket_value(node, "Roughness", 0.0)))}
+
+
+def glossy_parameters(node):
+    """Cycles' Glossy BSDF: a mirror of its colour (constant Fresnel, as Cycles' Glossy
+    BSDF), with its roughness, and the Blinn-Phong highlight of that colour and width."""
+    colour = rgb(socket_value(node, "Color", (0.8, 0.8, 0.8, 1.0)))
+    roughness = float(socket_value(node, "Roughness", 0.5))
+    return {"diffuse": (0.0, 0.0, 0.0), "specular": colour, "mirror": colour,
+            "shininess": roughness_to_shininess(roughness),
+            "roughness": clamped_roughness(roughness)}
+
+
+def clamped_roughness(roughness):
+    """Roughness in [0, 1], as Blender's sockets hold it; NaN stays NaN for `checked`."""
+    return min(max(roughness, 0.0), 1.0) if math.isfinite(roughness) else roughness
+
+
+# Node distributions whose lobe Lumina renders as single-scattering GGX instead.
+MULTISCATTER_DISTRIBUTIONS = {"MULTI_GGX"}
+MULTISCATTER_WARNING = ("Multiscatter GGX is not modelled: rough metal and glass use "
+                        "single-scattering GGX (slightly darker than Cycles' Multiscatter "
+                        "GGX at high roughness)")
 
 
 def volume_absorption(node_tree):
@@ -124,7 +152,7 @@ CUSTOM_FIELDS = {"diffuse_color": "diffuse", "specular_color": "specular",
                  "shininess": "shininess", "ambient": "ambient", "mirror_color": "mirror",
                  "transmission": "transmission", "ior": "ior",
                  "absorption_color": "absorption_color",
-                 "absorption_distance": "absorption_distance"}
+                 "absorption_distance": "absorption_distance", "roughness": "roughness"}
 
 
 def custom_parameters(settings):
@@ -163,6 +191,8 @@ def node_parameters(material):
         params.update(principled_parameters(shader))
     elif kind == "ShaderNodeBsdfGlass":
         params.update(glass_parameters(shader))
+    elif kind == "ShaderNodeBsdfGlossy":
+        params.update(glossy_parameters(shader))
     elif kind == "ShaderNodeBsdfDiffuse":
         params["diffuse"] = rgb(socket_value(shader, "Color", (0.8, 0.8, 0.8, 1.0)))
     elif kind == "ShaderNodeEmission":
@@ -185,6 +215,9 @@ def checked(params, material):
     if not all(math.isfinite(c) for c in colours):
         raise ValueError(f"material '{material.name}' has a non-finite colour and renders "
                          "grey; set its colours to finite numbers")
+    if not 0.0 <= params.get("roughness", 0.0) <= 1.0:
+        raise ValueError(f"material '{material.name}' has roughness {params['roughness']:g} "
+                         "and renders grey; set its Roughness between 0 and 1")
     if params["transmission"] and not params["ior"] > 0.0:
         raise ValueError(f"material '{material.name}' has IOR {params['ior']:g} and renders "
                          "grey; set its IOR above 0 (glass is 1.5)")
@@ -195,10 +228,26 @@ def read_material(material, report):
     """A material's parameters, or the default material's with a warning when they cannot
     be read."""
     try:
-        return material_parameters(material)
+        params = material_parameters(material)
     except ValueError as error:
         report.warn(str(error))
         return dict(DEFAULT_MATERIAL, name=material.name)
+    if multiscatter_lobe(material, params):
+        report.warn(MULTISCATTER_WARNING)
+    return params
+
+
+def multiscatter_lobe(material, params):
+    """True when a glossy lobe Lumina traces (rough mirror or glass) comes from a node whose
+    distribution is Multiscatter GGX, which Lumina renders as single-scattering GGX."""
+    glossy = params["roughness"] > GLOSSY_THRESHOLD and (
+        params["transmission"] or max(params["mirror"]) > 0.0)
+    settings = getattr(material, "lumina", None)
+    if not glossy or (settings is not None and settings.source == "CUSTOM"):
+        return False
+    tree = getattr(material, "node_tree", None)
+    shader = surface_shader(tree) if uses_nodes(material) else None
+    return getattr(shader, "distribution", None) in MULTISCATTER_DISTRIBUTIONS
 
 
 def hidden_from_camera_by_shader(obj):

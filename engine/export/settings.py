@@ -30,4 +30,5 @@ SETTINGS_FIELDS = {"max_depth": int, "shadows": bool, "threads": int, "seed": in
                    "fresnel": str, "min_throughput": float, "output": str,
                    "glass_shadows": str,
                    "depth_encoding": str, "depth_auto": bool, "depth_near": float,
-                   "depth_far": float, "depth_invert": bool, "environment_sun": bool}
+                   "depth_far": float, "depth_invert": bool, "environment_sun": bool,
+                   "glossy_samples": int}
