@@ -47,7 +47,7 @@ class LuminaSceneSettings(bpy.types.PropertyGroup):
     glossy_samples: IntProperty(
         name="Glossy Samples", default=4, min=1, soft_max=8, max=32,
         description="Strata per side of a rough mirror or glass lobe (Roughness above "
-                    "0.05): Glossy Samples x Glossy Samples rays at a path's first glossy "
+                    "0.02): Glossy Samples x Glossy Samples rays at a path's first glossy "
                     "bounce, one ray per lobe beyond it; smoother lobes take the one mirror "
                     "or glass ray")
     adaptive_threshold: FloatProperty(
@@ -131,7 +131,7 @@ class LuminaMaterialSettings(bpy.types.PropertyGroup):
     roughness: FloatProperty(
         name="Roughness", default=0.0, min=0.0, max=1.0, subtype="FACTOR",
         description="Roughness of the mirror and glass lobes (GGX, alpha = roughness^2): "
-                    "above 0.05 reflections and refractions blur")
+                    "above 0.02 reflections and refractions blur")
     transmission: BoolProperty(name="Glass", default=False,
                                description="The material is a dielectric that refracts light")
     ior: FloatProperty(name="IOR", default=1.5, min=1e-3, soft_min=1.0, soft_max=3.0, max=10.0,

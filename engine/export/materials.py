@@ -126,8 +126,15 @@ def clamped_roughness(roughness):
     return min(max(roughness, 0.0), 1.0) if math.isfinite(roughness) else roughness
 
 
-# Node distributions whose lobe Lumina renders as single-scattering GGX instead.
+# The Glossy BSDF's node (Blender 4.x named it Anisotropic, which 5.0 still uses).
+GLOSSY_BSDFS = {"ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"}
+
+# Node distributions whose lobe Lumina renders as single-scattering GGX instead, and the
+# roughness from which that is reported: single scattering loses 1 % of the light at
+# normal incidence at roughness 0.3, 8 % at 0.5 (docs/materials.md); below 0.3 the
+# difference is under what the Cycles parity tests resolve.
 MULTISCATTER_DISTRIBUTIONS = {"MULTI_GGX"}
+MULTISCATTER_REPORTED_FROM = 0.3
 MULTISCATTER_WARNING = ("Multiscatter GGX is not modelled: rough metal and glass use "
                         "single-scattering GGX (slightly darker than Cycles' Multiscatter "
                         "GGX at high roughness)")
@@ -191,7 +198,7 @@ def node_parameters(material):
         params.update(principled_parameters(shader))
     elif kind == "ShaderNodeBsdfGlass":
         params.update(glass_parameters(shader))
-    elif kind == "ShaderNodeBsdfGlossy":
+    elif kind in GLOSSY_BSDFS:
         params.update(glossy_parameters(shader))
     elif kind == "ShaderNodeBsdfDiffuse":
         params["diffuse"] = rgb(socket_value(shader, "Color", (0.8, 0.8, 0.8, 1.0)))
@@ -238,9 +245,10 @@ def read_material(material, report):
 
 
 def multiscatter_lobe(material, params):
-    """True when a glossy lobe Lumina traces (rough mirror or glass) comes from a node whose
-    distribution is Multiscatter GGX, which Lumina renders as single-scattering GGX."""
-    glossy = params["roughness"] > GLOSSY_THRESHOLD and (
+    """True when a glossy lobe Lumina traces (rough mirror or glass, roughness from
+    MULTISCATTER_REPORTED_FROM) comes from a node whose distribution is Multiscatter GGX,
+    which Lumina renders as single-scattering GGX."""
+    glossy = params["roughness"] >= max(GLOSSY_THRESHOLD, MULTISCATTER_REPORTED_FROM) and (
         params["transmission"] or max(params["mirror"]) > 0.0)
     settings = getattr(material, "lumina", None)
     if not glossy or (settings is not None and settings.source == "CUSTOM"):

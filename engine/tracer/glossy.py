@@ -37,10 +37,11 @@ from .vec import dot
 GLOSSY_DIMENSION = 1 << 20
 
 # At or below this Roughness a lobe is traced as the perfect mirror / clear glass ray (the
-# existing spawn path, bit for bit): measured on the striped-backdrop test scene, one mirror
-# ray differs from the converged rough reflection by less than one 8-bit step (1/255) at
-# roughness 0.05 (scripts/bench_glossy.py, docs/materials.md).
-GLOSSY_THRESHOLD = 0.05
+# existing spawn path, bit for bit). Measured on the striped metal ball of the Cycles test
+# (scripts/bench_glossy.py, docs/materials.md): at roughness 0.02 one mirror ray differs from
+# the converged lobe by 0.07 8-bit sRGB steps on average and 1.4 steps at the 99th
+# percentile; at 0.05 by 0.9 on average but 16 steps along the stripes' edges.
+GLOSSY_THRESHOLD = 0.02
 
 # Codes of RayBatch.glossy: how a ray relates to glossy lobes (None when the scene has none).
 SPECULAR_PATH = 0  # no glossy scattering on its way from the camera

@@ -531,3 +531,49 @@ def test_absorbing_slab_matches_cycles(tmp_path):
                float(lumina[c] / expected[c] - 1), "<= 1e-3")
     np.testing.assert_allclose(lumina, cycles, rtol=0.01)
     np.testing.assert_allclose(lumina, expected, rtol=1e-3)
+
+
+# --- glossy lobes: roughness (issue 18 item 2) ----------------------------------------------
+
+def test_roughness_of_metal_glass_glossy_and_custom_materials_is_exported(lumina, empty_scene):
+    object_with(principled("Rough Metal", Metallic=1.0, roughness=0.35), "A")
+    glass = scenes.glass_material("Frosted", 1.5)
+    glass.node_tree.nodes["Principled BSDF"].inputs["Roughness"].default_value = 0.25
+    object_with(glass, "B", location=(2.0, 0.0, 0.0))
+    glass_bsdf = glass_bsdf_material("Glass BSDF", 1.45)
+    glass_bsdf.node_tree.nodes["Glass BSDF"].inputs["Roughness"].default_value = 0.15
+    object_with(glass_bsdf, "C", location=(-2.0, 0.0, 0.0))
+    glossy = scenes.shader_material("Glossy", "ShaderNodeBsdfAnisotropic",
+                                    Color=(0.9, 0.6, 0.3, 1.0), Roughness=0.3)
+    object_with(glossy, "D", location=(0.0, 2.0, 0.0))
+    custom = principled("Custom Rough")
+    custom.lumina.source = "CUSTOM"
+    custom.lumina.mirror_color = (0.8, 0.8, 0.8)
+    custom.lumina.roughness = 0.45
+    object_with(custom, "E", location=(0.0, -2.0, 0.0))
+    data, _ = export(lumina)
+    roughness = {name: float(data.materials.roughness[material_row(data, name)])
+                 for name in ("Rough Metal", "Frosted", "Glass BSDF", "Glossy", "Custom Rough")}
+    assert roughness == pytest.approx({"Rough Metal": 0.35, "Frosted": 0.25, "Glass BSDF": 0.15,
+                                       "Glossy": 0.3, "Custom Rough": 0.45}, rel=1e-6)
+    m = material_row(data, "Glossy")  # a mirror of its colour, no diffuse term
+    np.testing.assert_allclose(data.materials.mirror[m], (0.9, 0.6, 0.3), rtol=1e-6)
+    np.testing.assert_array_equal(data.materials.diffuse[m], 0.0)
+
+
+def test_multiscatter_ggx_is_reported_once_and_rendered_single_scattering(lumina, empty_scene):
+    for i, roughness in enumerate((0.3, 0.5)):
+        material = principled(f"Multi {i}", Metallic=1.0, roughness=roughness)
+        material.node_tree.nodes["Principled BSDF"].distribution = "MULTI_GGX"
+        object_with(material, f"M{i}", location=(2.0 * i, 0.0, 0.0))
+    smooth = principled("Multi smooth", Metallic=1.0, roughness=0.0)
+    smooth.node_tree.nodes["Principled BSDF"].distribution = "MULTI_GGX"
+    object_with(smooth, "S", location=(-2.0, 0.0, 0.0))
+    _, report = export(lumina)
+    warnings = [w for w in report.warnings if "Multiscatter" in w]
+    assert len(warnings) == 1 and "single-scattering GGX" in warnings[0]
+    for material in bpy.data.materials:
+        if material.node_tree is not None and "Principled BSDF" in material.node_tree.nodes:
+            material.node_tree.nodes["Principled BSDF"].distribution = "GGX"
+    _, report = export(lumina)
+    assert not [w for w in report.warnings if "Multiscatter" in w]

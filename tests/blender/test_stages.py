@@ -39,3 +39,18 @@ def test_showcase_lists_every_stage():
     bpy.ops.render.render()
     assert stats()["stages"] == ("camera, shading, shadows, reflection, refraction, "
                                  "analytic spheres, adaptive refinement")
+
+
+def test_rough_metal_and_frosted_glass_list_the_glossy_stages():
+    scene = fresh_scene(width=48, height=32, world=(0.4, 0.45, 0.5))
+    metal = scenes.metal_material("Brushed", (0.9, 0.9, 0.9), roughness=0.4)
+    frosted = scenes.glass_material("Frosted", 1.5)
+    frosted.node_tree.nodes["Principled BSDF"].inputs["Roughness"].default_value = 0.3
+    scenes.smooth_sphere("Metal Ball", (-1.1, 0.0, 0.0), 1.0, metal, 24, 12)
+    scenes.smooth_sphere("Glass Ball", (1.1, 0.0, 0.0), 1.0, frosted, 24, 12)
+    scenes.add_camera((0, -6, 1), (0, 0, 0))
+    scene.lumina.glossy_samples = 2
+    bpy.ops.render.render()
+    stages = stats()["stages"].split(", ")
+    assert "glossy reflection" in stages and "glossy refraction" in stages
+    assert stats()["rays"]["glossy reflection"] > 0
