@@ -7,13 +7,15 @@
    against each other); the table, and the plot docs/glossy.png;
 2. the roughness threshold: on the metal ball, one perfect-mirror ray against the converged
    glossy lobe (k = 16) at small roughness, the error in 8-bit sRGB steps over the ball;
-3. `--cost`: the showcase (no rough lobe) traced on two threads, best of 5: run it in this
-   tree and in a checkout of the commit before the feature to compare.
+3. `--cost`: the showcase (no rough lobe) traced on two threads, best of 5, and a hash of
+   its image: run it in this tree and in a checkout of the commit before the feature (the
+   script copied there) to compare time and bits.
 
     .venv/bin/python -m scripts.bench_glossy [--quick] [--cost]
 """
 
 import argparse
+import hashlib
 import json
 import time
 from pathlib import Path
@@ -49,20 +51,28 @@ def cost(rounds=5):
     scene = scenes.build_showcase(640, 360)
     scene.lumina.antialiasing = "NONE"
     data = export(scene)
-    best = min(trace(data)[1] for _ in range(rounds))
-    print(f"COST | showcase 640 x 360, no rough lobe | best of {rounds} | {best:.3f} s")
+    image, best = trace(data)
+    best = min([best] + [trace(data)[1] for _ in range(rounds - 1)])
+    digest = hashlib.sha256(np.ascontiguousarray(image).tobytes()).hexdigest()[:16]
+    print(f"COST | showcase 640 x 360, no rough lobe | best of {rounds} | {best:.3f} s | "
+          f"image sha256 {digest}")
 
 
-def cycles_reference(build, tmp, name, seed=0):
+def cycles_reference(build, tmp, name, seed=0, reuse=False):
+    """Cycles' render of the scene (seconds None when `reuse` found an earlier one)."""
+    from tests.support.blender import read_image
     from tests.support.cycles import render_linear
+    path = tmp / f"{name}_{seed}.exr"
+    if reuse and path.exists():
+        return read_image(path), None
     scene = build("CYCLES")
     scene.cycles.seed = seed
     start = time.perf_counter()
-    image = render_linear(scene, tmp / f"{name}_{seed}.exr", "CYCLES")
+    image = render_linear(scene, path, "CYCLES")
     return image, time.perf_counter() - start
 
 
-def speed_against_error(quick, tmp):
+def speed_against_error(quick, tmp, reuse=False):
     from tests.cycles import test_glossy as parity
     from tests.support.cycles import comparison_mask, relative_difference
     size = (96, 72) if quick else (192, 144)
@@ -73,8 +83,9 @@ def speed_against_error(quick, tmp):
     for name, (material, bounces) in cases.items():
         def build(engine, material=material, bounces=bounces):
             return parity.glossy_ball_scene(engine, material, size=size, bounces=bounces)
-        reference, cycles_seconds = cycles_reference(build, tmp, name.replace(" ", "_"))
-        second, _ = cycles_reference(build, tmp, name.replace(" ", "_"), seed=1)
+        reference, cycles_seconds = cycles_reference(build, tmp, name.replace(" ", "_"),
+                                                     reuse=reuse)
+        second, _ = cycles_reference(build, tmp, name.replace(" ", "_"), seed=1, reuse=reuse)
         floor, _ = relative_difference(second, reference, comparison_mask(second, reference,
                                                                            contrast=1.0))
         build("LUMINA")
@@ -94,7 +105,8 @@ def speed_against_error(quick, tmp):
         data.materials.roughness[:] = smooth
         results[name] = {"rows": rows, "cycles_floor": floor, "cycles_seconds": cycles_seconds,
                          "roughness_0_seconds": mirror_seconds}
-        print(f"GLOSSY | {name} | Cycles 1024 spp {cycles_seconds:.1f} s, seed-to-seed "
+        cycles_time = "reused" if cycles_seconds is None else f"{cycles_seconds:.1f} s"
+        print(f"GLOSSY | {name} | Cycles 1024 spp {cycles_time}, seed-to-seed "
               f"{floor:.4f} | roughness 0 (one ray) {mirror_seconds:.3f} s", flush=True)
     return results
 
@@ -162,6 +174,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="96 x 72, fewer k")
     parser.add_argument("--cost", action="store_true", help="only the no-glossy cost line")
+    parser.add_argument("--reuse-cycles", action="store_true",
+                        help="read Cycles' renders from an earlier run in out/bench_glossy")
     args = parser.parse_args()
     print(machine_line())
     if args.cost:
@@ -169,7 +183,7 @@ def main():
         return
     tmp = Path("out/bench_glossy")
     tmp.mkdir(parents=True, exist_ok=True)
-    results = speed_against_error(args.quick, tmp)
+    results = speed_against_error(args.quick, tmp, args.reuse_cycles)
     thresholds = threshold(args.quick)
     (tmp / "results.json").write_text(json.dumps({"speed_error": results,
                                                   "threshold": thresholds}, indent=1))
