@@ -78,7 +78,7 @@ def speed_against_error(quick, tmp, reuse=False):
     size = (96, 72) if quick else (192, 144)
     ks = (1, 2, 4, 8) if quick else (1, 2, 3, 4, 6, 8, 12, 16)
     cases = {"metal 0.4": (lambda: parity.rough_metal(0.4), 1),
-             "frosted glass 0.2": (lambda: parity.frosted_glass(0.2), 8)}
+             "frosted glass 0.2": (lambda: parity.frosted_glass(0.2), parity.GLASS_BOUNCES)}
     results = {}
     for name, (material, bounces) in cases.items():
         def build(engine, material=material, bounces=bounces):

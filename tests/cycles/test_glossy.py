@@ -17,6 +17,7 @@ from tests.support.cycles import (
 )
 
 GLOSSY_SAMPLES = 10  # Lumina: 100 rays per camera ray at the first glossy bounce
+GLASS_BOUNCES = 32
 CYCLES_SAMPLES = 512  # the three numbers move by under 0.1 % from 1024 samples
 
 
@@ -79,18 +80,23 @@ def test_a_rough_metal_ball_matches_cycles(tmp_path, roughness):
     mask = comparison_mask(lumina, cycles, erosion=2, contrast=1.0)
     value, bias = relative_difference(lumina, cycles, mask)
     record_parity(f"glossy metal roughness {roughness}", "mean relative", value, 0.05)
+    record_parity(f"glossy metal roughness {roughness}", "bias", bias, 0.03)
     assert mask.sum() > 1000
     assert value < 0.05 and abs(bias) < 0.03
 
 
 def test_frosted_glass_matches_cycles(tmp_path):
-    """Roughness 0.2, IOR 1.5, exact Fresnel: in, internal reflections, out (8 bounces)."""
+    """Roughness 0.2, IOR 1.5, exact Fresnel: in, internal reflections, out. 32 bounces:
+    at grazing angles rough glass traps light by total internal reflection at its
+    microfacets, and at 8 Cycles' paths stop black where Lumina's return the world (2 %
+    of the ball, all at its rim; docs/materials.md)."""
     lumina, cycles = both_engines(
         tmp_path, lambda engine: glossy_ball_scene(engine, lambda: frosted_glass(0.2),
-                                         bounces=8),
+                                                   bounces=GLASS_BOUNCES),
         "glass")
     mask = comparison_mask(lumina, cycles, erosion=2, contrast=1.0)
     value, bias = relative_difference(lumina, cycles, mask)
     record_parity("frosted glass roughness 0.2", "mean relative", value, 0.05)
+    record_parity("frosted glass roughness 0.2", "bias", bias, 0.03)
     assert mask.sum() > 1000
     assert value < 0.05 and abs(bias) < 0.03
