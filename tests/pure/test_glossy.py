@@ -198,3 +198,60 @@ def test_a_scene_without_rough_lobes_traces_no_glossy_stage():
     assert not renderer.plan.glossy
     assert set(renderer.accel.stats.rays) <= {"camera", "shadow", "reflection", "refraction",
                                               "sphere proxy"}
+
+
+def dielectric_albedo(theta, roughness, eta_i, eta_t, n=400_000, seed=0):
+    """Reflected and transmitted throughput of a single-scattering GGX dielectric interface
+    (exact Fresnel, no radiance eta^2 factor: it cancels between entering and leaving)
+    at incidence theta, sampling D(m) cos in float64 (Walter et al. 2007): both weights are
+    Fresnel part x G2 (wo.m) / ((wo.n)(m.n))."""
+    alpha = roughness * roughness
+    rng = np.random.default_rng(seed)
+    u, v = rng.random(n), rng.random(n)
+    wo = np.array([np.sin(theta), 0.0, np.cos(theta)])
+    cos_m = 1.0 / np.sqrt(1.0 + alpha * alpha * u / (1.0 - u))
+    sin_m = np.sqrt(1.0 - cos_m * cos_m)
+    m = np.stack([sin_m * np.cos(2 * np.pi * v), sin_m * np.sin(2 * np.pi * v), cos_m])
+    om = wo @ m
+    eta = eta_i / eta_t
+    sin_t = eta * np.sqrt(np.maximum(1.0 - om * om, 0.0))
+    tir = sin_t >= 1.0
+    ct = np.sqrt(np.maximum(1.0 - sin_t * sin_t, 0.0))
+    ci = np.maximum(om, 1e-12)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rs = (eta_i * ci - eta_t * ct) / (eta_i * ci + eta_t * ct)
+        rp = (eta_t * ci - eta_i * ct) / (eta_t * ci + eta_i * ct)
+    fresnel = np.where(tir, 1.0, 0.5 * (rs * rs + rp * rp))
+    wr = 2.0 * om * m - wo[:, None]
+    wt = -eta * wo[:, None] + (eta * om - ct) * m
+
+    def lam(c):
+        c = np.maximum(np.abs(c), 1e-12)
+        return 0.5 * (np.sqrt(1.0 + alpha * alpha * (1.0 - c * c) / (c * c)) - 1.0)
+
+    base = np.where(om > 0, om / (wo[2] * cos_m), 0.0)
+    lo = lam(wo[2])
+    reflected = np.where(wr[2] > 0, fresnel / (1.0 + lo + lam(wr[2])), 0.0)
+    transmitted = np.where(~tir & (wt[2] < 0), (1.0 - fresnel) / (1.0 + lo + lam(wt[2])), 0.0)
+    return float((base * reflected).mean()), float((base * transmitted).mean())
+
+
+@pytest.mark.parametrize("eta_i, eta_t", [(1.0, 1.5), (1.5, 1.0)])
+@pytest.mark.parametrize("degrees", [0.0, 35.0, 40.0, 60.0, 75.0])
+def test_rough_glass_weights_match_an_independent_estimate_entering_and_leaving(
+        eta_i, eta_t, degrees):
+    """The visible-normal estimator's mean reflected and refracted weights against sampling
+    D: equal expectations (leaving near the critical angle, 41.8 degrees, microfacets
+    reflect totally)."""
+    theta = np.radians(degrees)
+    n = 200_000
+    rng = np.random.default_rng(1)
+    d = np.tile(np.array([[-np.sin(theta)], [0.0], [-np.cos(theta)]], np.float32), n)
+    normal = np.tile(np.array([[0.0], [0.0], [1.0]], np.float32), n)
+    u, v = rng.random(n).astype(np.float32), rng.random(n).astype(np.float32)
+    (_, r_weight, r_valid), (_, t_weight, t_valid) = rough_dielectric(
+        d, normal, normal, np.full(n, 0.04, np.float32), np.full(n, eta_i, np.float32),
+        np.full(n, eta_t, np.float32), "EXACT", u, v)
+    reflected, transmitted = dielectric_albedo(theta, 0.2, eta_i, eta_t)
+    assert (r_weight * r_valid).mean() == pytest.approx(reflected, abs=2e-3)
+    assert (t_weight * t_valid).mean() == pytest.approx(transmitted, abs=2e-3)
