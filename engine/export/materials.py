@@ -135,6 +135,10 @@ GLOSSY_BSDFS = {"ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"}
 # difference is under what the Cycles parity tests resolve.
 MULTISCATTER_DISTRIBUTIONS = {"MULTI_GGX"}
 MULTISCATTER_REPORTED_FROM = 0.3
+ANISOTROPY_WARNING = ("Anisotropy is not modelled: rough metal and glass use an isotropic "
+                      "GGX lobe of the same roughness")
+# The anisotropy inputs of Principled (Anisotropic) and the Glossy BSDF (Anisotropy).
+ANISOTROPY_SOCKETS = ("Anisotropic", "Anisotropy")
 MULTISCATTER_WARNING = ("Multiscatter GGX is not modelled: rough metal and glass use "
                         "single-scattering GGX (slightly darker than Cycles' Multiscatter "
                         "GGX at high roughness)")
@@ -239,23 +243,27 @@ def read_material(material, report):
     except ValueError as error:
         report.warn(str(error))
         return dict(DEFAULT_MATERIAL, name=material.name)
-    if multiscatter_lobe(material, params):
-        report.warn(MULTISCATTER_WARNING)
+    shader = glossy_lobe_shader(material, params)
+    if shader is not None:
+        if (params["roughness"] >= MULTISCATTER_REPORTED_FROM
+                and getattr(shader, "distribution", None) in MULTISCATTER_DISTRIBUTIONS):
+            report.warn(MULTISCATTER_WARNING)
+        if any(socket_value(shader, name, 0.0) != 0.0 for name in ANISOTROPY_SOCKETS):
+            report.warn(ANISOTROPY_WARNING)
     return params
 
 
-def multiscatter_lobe(material, params):
-    """True when a glossy lobe Lumina traces (rough mirror or glass, roughness from
-    MULTISCATTER_REPORTED_FROM) comes from a node whose distribution is Multiscatter GGX,
-    which Lumina renders as single-scattering GGX."""
-    glossy = params["roughness"] >= max(GLOSSY_THRESHOLD, MULTISCATTER_REPORTED_FROM) and (
+def glossy_lobe_shader(material, params):
+    """The surface shader node of a material whose mirror or glass lobe Lumina traces as
+    glossy (roughness above GLOSSY_THRESHOLD), to check what of it is not modelled (its
+    distribution, anisotropy); None otherwise or for material.lumina's Custom source."""
+    glossy = params["roughness"] > GLOSSY_THRESHOLD and (
         params["transmission"] or max(params["mirror"]) > 0.0)
     settings = getattr(material, "lumina", None)
     if not glossy or (settings is not None and settings.source == "CUSTOM"):
-        return False
+        return None
     tree = getattr(material, "node_tree", None)
-    shader = surface_shader(tree) if uses_nodes(material) else None
-    return getattr(shader, "distribution", None) in MULTISCATTER_DISTRIBUTIONS
+    return surface_shader(tree) if uses_nodes(material) else None
 
 
 def hidden_from_camera_by_shader(obj):

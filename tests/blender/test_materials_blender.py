@@ -577,3 +577,18 @@ def test_multiscatter_ggx_is_reported_once_and_rendered_single_scattering(lumina
             material.node_tree.nodes["Principled BSDF"].distribution = "GGX"
     _, report = export(lumina)
     assert not [w for w in report.warnings if "Multiscatter" in w]
+
+
+def test_anisotropy_on_a_rough_lobe_is_reported_once(lumina, empty_scene):
+    metal = principled("Brushed", Metallic=1.0, roughness=0.3, Anisotropic=0.6)
+    metal.node_tree.nodes["Principled BSDF"].distribution = "GGX"
+    object_with(metal, "A")
+    glossy = scenes.shader_material("Brushed Glossy", "ShaderNodeBsdfAnisotropic",
+                                    Roughness=0.2, Anisotropy=0.5)
+    next(n for n in glossy.node_tree.nodes
+         if n.bl_idname == "ShaderNodeBsdfAnisotropic").distribution = "GGX"
+    object_with(glossy, "B", location=(2.0, 0.0, 0.0))
+    _, report = export(lumina)
+    warnings = [w for w in report.warnings if "Anisotropy" in w]
+    assert len(warnings) == 1 and "isotropic" in warnings[0]
+    assert not [w for w in report.warnings if "Multiscatter" in w]
