@@ -7,12 +7,15 @@ so this module stays importable by the pure tracer tests.
 import math
 import warnings
 
+from ..tracer.glossy import GLOSSY_THRESHOLD
+
 # Blender's surface for faces without a material: a grey diffuse of albedo 0.8.
 DEFAULT_MATERIAL = {"name": "(no material)", "diffuse": (0.8, 0.8, 0.8),
                     "specular": (0.0, 0.0, 0.0), "shininess": 1.0, "ambient": 1.0,
                     "emission": (0.0, 0.0, 0.0), "mirror": (0.0, 0.0, 0.0),
                     "transmission": False, "ior": 1.5,
-                    "absorption_color": (1.0, 1.0, 1.0), "absorption_distance": 1.0}
+                    "absorption_color": (1.0, 1.0, 1.0), "absorption_distance": 1.0,
+                    "roughness": 0.0}
 
 # A Principled BSDF is a dielectric for Lumina above this Transmission Weight.
 TRANSMISSION_THRESHOLD = 0.5
@@ -96,13 +99,49 @@ def principled_parameters(node):
             "emission": tuple(strength * e for e in emission),
             # Metals mirror their base colour (km = base x metallic); glass mirrors by Fresnel.
             "mirror": (0.0,) * 3 if glass else tuple(metallic * b for b in base),
-            "transmission": glass, "ior": ior}
+            "transmission": glass, "ior": ior,
+            # The metallic and transmissive lobes' GGX roughness (tracer/glossy.py).
+            "roughness": clamped_roughness(roughness)}
 
 
 def glass_parameters(node):
     """Cycles' Glass BSDF: a dielectric of its IOR; its colour tints nothing in Lumina."""
     return {"diffuse": (0.0, 0.0, 0.0), "specular": (0.0, 0.0, 0.0),
-            "transmission": True, "ior": float(socket_value(node, "IOR", 1.5))}
+            "transmission": True, "ior": float(socket_value(node, "IOR", 1.5)),
+            "roughness": clamped_roughness(float(socket_value(node, "Roughness", 0.0)))}
+
+
+def glossy_parameters(node):
+    """Cycles' Glossy BSDF: a mirror of its colour (constant Fresnel, as Cycles' Glossy
+    BSDF), with its roughness, and the Blinn-Phong highlight of that colour and width."""
+    colour = rgb(socket_value(node, "Color", (0.8, 0.8, 0.8, 1.0)))
+    roughness = float(socket_value(node, "Roughness", 0.5))
+    return {"diffuse": (0.0, 0.0, 0.0), "specular": colour, "mirror": colour,
+            "shininess": roughness_to_shininess(roughness),
+            "roughness": clamped_roughness(roughness)}
+
+
+def clamped_roughness(roughness):
+    """Roughness in [0, 1], as Blender's sockets hold it; NaN stays NaN for `checked`."""
+    return min(max(roughness, 0.0), 1.0) if math.isfinite(roughness) else roughness
+
+
+# The Glossy BSDF's node (Blender 4.x named it Anisotropic, which 5.0 still uses).
+GLOSSY_BSDFS = {"ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"}
+
+# Node distributions whose lobe Lumina renders as single-scattering GGX instead, and the
+# roughness from which that is reported: single scattering loses 1 % of the light at
+# normal incidence at roughness 0.3, 8 % at 0.5 (docs/materials.md); below 0.3 the
+# difference is under what the Cycles parity tests resolve.
+MULTISCATTER_DISTRIBUTIONS = {"MULTI_GGX"}
+MULTISCATTER_REPORTED_FROM = 0.3
+ANISOTROPY_WARNING = ("Anisotropy is not modelled: rough metal and glass use an isotropic "
+                      "GGX lobe of the same roughness")
+# The anisotropy inputs of Principled (Anisotropic) and the Glossy BSDF (Anisotropy).
+ANISOTROPY_SOCKETS = ("Anisotropic", "Anisotropy")
+MULTISCATTER_WARNING = ("Multiscatter GGX is not modelled: rough metal and glass use "
+                        "single-scattering GGX (slightly darker than Cycles' Multiscatter "
+                        "GGX at high roughness)")
 
 
 def volume_absorption(node_tree):
@@ -126,7 +165,7 @@ CUSTOM_FIELDS = {"diffuse_color": "diffuse", "specular_color": "specular",
                  "shininess": "shininess", "ambient": "ambient", "mirror_color": "mirror",
                  "transmission": "transmission", "ior": "ior",
                  "absorption_color": "absorption_color",
-                 "absorption_distance": "absorption_distance"}
+                 "absorption_distance": "absorption_distance", "roughness": "roughness"}
 
 
 def custom_parameters(settings):
@@ -165,6 +204,8 @@ def node_parameters(material):
         params.update(principled_parameters(shader))
     elif kind == "ShaderNodeBsdfGlass":
         params.update(glass_parameters(shader))
+    elif kind in GLOSSY_BSDFS:
+        params.update(glossy_parameters(shader))
     elif kind == "ShaderNodeBsdfDiffuse":
         params["diffuse"] = rgb(socket_value(shader, "Color", (0.8, 0.8, 0.8, 1.0)))
     elif kind == "ShaderNodeEmission":
@@ -187,6 +228,9 @@ def checked(params, material):
     if not all(math.isfinite(c) for c in colours):
         raise ValueError(f"material '{material.name}' has a non-finite colour and renders "
                          "grey; set its colours to finite numbers")
+    if not 0.0 <= params.get("roughness", 0.0) <= 1.0:
+        raise ValueError(f"material '{material.name}' has roughness {params['roughness']:g} "
+                         "and renders grey; set its Roughness between 0 and 1")
     if params["transmission"] and not params["ior"] > 0.0:
         raise ValueError(f"material '{material.name}' has IOR {params['ior']:g} and renders "
                          "grey; set its IOR above 0 (glass is 1.5)")
@@ -197,10 +241,31 @@ def read_material(material, report):
     """A material's parameters, or the default material's with a warning when they cannot
     be read."""
     try:
-        return material_parameters(material)
+        params = material_parameters(material)
     except ValueError as error:
         report.warn(str(error))
         return dict(DEFAULT_MATERIAL, name=material.name)
+    shader = glossy_lobe_shader(material, params)
+    if shader is not None:
+        if (params["roughness"] >= MULTISCATTER_REPORTED_FROM
+                and getattr(shader, "distribution", None) in MULTISCATTER_DISTRIBUTIONS):
+            report.warn(MULTISCATTER_WARNING)
+        if any(socket_value(shader, name, 0.0) != 0.0 for name in ANISOTROPY_SOCKETS):
+            report.warn(ANISOTROPY_WARNING)
+    return params
+
+
+def glossy_lobe_shader(material, params):
+    """The surface shader node of a material whose mirror or glass lobe Lumina traces as
+    glossy (roughness above GLOSSY_THRESHOLD), to check what of it is not modelled (its
+    distribution, anisotropy); None otherwise or for material.lumina's Custom source."""
+    glossy = params["roughness"] > GLOSSY_THRESHOLD and (
+        params["transmission"] or max(params["mirror"]) > 0.0)
+    settings = getattr(material, "lumina", None)
+    if not glossy or (settings is not None and settings.source == "CUSTOM"):
+        return None
+    tree = getattr(material, "node_tree", None)
+    return surface_shader(tree) if uses_nodes(material) else None
 
 
 def hidden_from_camera_by_shader(obj):

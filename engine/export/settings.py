@@ -31,4 +31,4 @@ SETTINGS_FIELDS = {"max_depth": int, "shadows": bool, "threads": int, "seed": in
                    "glass_shadows": str,
                    "depth_encoding": str, "depth_auto": bool, "depth_near": float,
                    "depth_far": float, "depth_invert": bool, "environment_sun": bool,
-                   "motion_slices": int}
+                   "motion_slices": int, "glossy_samples": int}
