@@ -21,7 +21,7 @@ import bpy
 
 from scripts.machine import machine_line
 from tests.support.blender import register_addon
-from tests.support.scenes import build_showcase
+from tests.support.scenes import build_showcase, set_linear
 
 
 def resident_mib():
@@ -72,15 +72,7 @@ def keyframe_x(obj, start_frame, distance):
     for frame, value in ((start_frame - 1, x - distance), (start_frame + 1, x + distance)):
         obj.location.x = value
         obj.keyframe_insert(data_path="location", index=0, frame=frame)
-    action = obj.animation_data.action
-    curves = list(getattr(action, "fcurves", []) or [])
-    for layer in getattr(action, "layers", []):
-        for strip in layer.strips:
-            for bag in strip.channelbags:
-                curves += list(bag.fcurves)
-    for curve in curves:
-        for point in curve.keyframe_points:
-            point.interpolation = "LINEAR"
+    set_linear(obj)
 
 
 def render_image(scene, path):

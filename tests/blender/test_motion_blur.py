@@ -17,20 +17,7 @@ def linear_keys(obj, path, index, values):
     for frame, value in values:
         getattr(obj, path)[index] = value
         obj.keyframe_insert(data_path=path, index=index, frame=frame)
-    set_linear(obj)
-
-
-def set_linear(obj):
-    """Every keyframe of obj's action LINEAR (Blender 5's layered actions included)."""
-    action = obj.animation_data.action
-    curves = list(getattr(action, "fcurves", []) or [])
-    for layer in getattr(action, "layers", []):
-        for strip in layer.strips:
-            for bag in strip.channelbags:
-                curves += list(bag.fcurves)
-    for fcurve in curves:
-        for point in fcurve.keyframe_points:
-            point.interpolation = "LINEAR"
+    scenes.set_linear(obj)
 
 
 def moving_cube_scene():

@@ -18,18 +18,6 @@ ROWS = slice(8, 24)
 ASSERTED = 0.05
 
 
-def set_linear(obj):
-    action = obj.animation_data.action
-    curves = list(getattr(action, "fcurves", []) or [])
-    for layer in getattr(action, "layers", []):
-        for strip in layer.strips:
-            for bag in strip.channelbags:
-                curves += list(bag.fcurves)
-    for fcurve in curves:
-        for point in fcurve.keyframe_points:
-            point.interpolation = "LINEAR"
-
-
 def moving_square_scene():
     """An 8 x 16 emissive rectangle moving +8 units a frame, seen at frame 2."""
     scene = fresh_scene("LUMINA", WIDTH, HEIGHT, world=(0.0, 0.0, 0.0))
@@ -42,7 +30,7 @@ def moving_square_scene():
     for frame, x in ((1, -SIZE), (3, SIZE)):
         square.location.x = x
         square.keyframe_insert(data_path="location", index=0, frame=frame)
-    set_linear(square)
+    scenes.set_linear(square)
     camera = scenes.add_camera((0.0, 0.0, 10.0), (0.0, 0.0, 0.0))
     camera.data.type = "ORTHO"
     camera.data.ortho_scale = float(WIDTH)

@@ -332,3 +332,17 @@ def build_corridor(width=640, height=360, length=1000.0):
     camera = add_camera((0.0, 0.0, eye_z), (0.0, 10.0, eye_z), lens=35.0)
     camera.data.clip_end = 2.0 * length
     return scene
+
+
+def set_linear(obj):
+    """Every keyframe of obj's action LINEAR (Blender 5's layered actions included): motion
+    between two keys then moves at a constant speed, as the motion-blur tests assume."""
+    action = obj.animation_data.action
+    curves = list(getattr(action, "fcurves", []) or [])
+    for layer in getattr(action, "layers", []):
+        for strip in layer.strips:
+            for bag in strip.channelbags:
+                curves += list(bag.fcurves)
+    for fcurve in curves:
+        for point in fcurve.keyframe_points:
+            point.interpolation = "LINEAR"
