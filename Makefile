@@ -36,6 +36,9 @@ bench: $(STAMP)
 	$(PY) -m scripts.bench_spheres
 	$(PY) -m scripts.bench_aa
 	$(PY) -m scripts.bench_environment
+	$(PY) -m scripts.bench_dof
+	$(PY) -m scripts.bench_glossy
+	$(PY) -m scripts.bench_motion
 
 # A smoke run of every benchmark at small sizes, one run each (about a minute).
 bench-quick: $(STAMP)
@@ -43,6 +46,9 @@ bench-quick: $(STAMP)
 	$(PY) -m scripts.bench_spheres --quick
 	$(PY) -m scripts.bench_aa --quick
 	$(PY) -m scripts.bench_environment --quick
+	$(PY) -m scripts.bench_dof --width 320 --height 180 --repeats 1
+	$(PY) -m scripts.bench_glossy --quick
+	$(PY) -m scripts.bench_motion --width 320 --height 180 --runs 1
 
 fuzz: $(STAMP)
 	LUMINA_FUZZ_SCENES=5000 $(PY) -m pytest tests/pure/test_fuzz.py -q
