@@ -12,20 +12,10 @@ from tests.support.scenes import (
     analytic,
     diffuse_material,
     glass_material,
+    lumina_scene,
     mesh_object,
-    reset_scene,
-    set_world_color,
     smooth_sphere,
 )
-
-
-def _frame(width, height, world):
-    scene = reset_scene()
-    scene.render.engine = "LUMINA"
-    scene.render.resolution_x, scene.render.resolution_y = width, height
-    scene.render.resolution_percentage = 100
-    set_world_color(scene, world)
-    return scene
 
 
 def _box(name, location, size, material, rotation_z=0.0):
@@ -56,7 +46,7 @@ def build_deep_glass(width=1280, height=720, max_depth=12):
     later bounces of issue 9's GIL contention); rays start inside nested sphere proxies
     (the broad phase's origin-containment tests and multi-face walks); Beer's law on every
     segment inside the absorbing panes."""
-    scene = _frame(width, height, (0.06, 0.07, 0.09))
+    scene = lumina_scene(width, height, (0.06, 0.07, 0.09))
     scene.lumina.max_depth = max_depth
     mesh_object("Ground", [(-12, -12, 0), (12, -12, 0), (12, 12, 0), (-12, 12, 0)],
                 [(0, 1, 2, 3)], diffuse_material("Ground", (0.55, 0.55, 0.55), 0.9,
@@ -88,7 +78,7 @@ def build_diffuse(width=1280, height=720):
     mirror, no glass, no analytic sphere): a ground, a smooth subdivided Suzanne, a box,
     two pillars and a faceted ball of triangles, two point lights and a sun. Only camera
     rays, shadow rays and Lambertian shading are needed."""
-    scene = _frame(width, height, (0.05, 0.07, 0.10))
+    scene = lumina_scene(width, height, (0.05, 0.07, 0.10))
     mesh_object("Ground", [(-12, -12, 0), (12, -12, 0), (12, 12, 0), (-12, 12, 0)],
                 [(0, 1, 2, 3)], diffuse_material("Ground", (0.6, 0.6, 0.6), 0.9,
                                                  specular=0.0))

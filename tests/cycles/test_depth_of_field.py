@@ -54,14 +54,19 @@ def boxes_scene(engine, seed=0, blades=0, rotation=0.0, ratio=1.0):
         bpy_cube(f"Cube{x}", (x, y, 0.4), 0.8, diffuse_bsdf_material(f"C{x}", colour))
     scenes.add_light("POINT", "Lamp", (2.0, -4.0, 5.0), 1500.0)
     camera = scenes.add_camera((0.0, -6.0, 1.2), (0.0, 0.0, 0.4), lens=50.0)
+    set_depth_of_field(camera, 6.0, 0.125, blades, rotation, ratio)
+    return scene
+
+
+def set_depth_of_field(camera, distance, fstop, blades, rotation, ratio):
+    """The camera's Depth of Field on, focused at `distance`, with this aperture."""
     dof = camera.data.dof
     dof.use_dof = True
-    dof.focus_distance = 6.0
-    dof.aperture_fstop = 0.125
+    dof.focus_distance = distance
+    dof.aperture_fstop = fstop
     dof.aperture_blades = blades
     dof.aperture_rotation = rotation
     dof.aperture_ratio = ratio
-    return scene
 
 
 def bpy_cube(name, location, size, material):
@@ -86,13 +91,7 @@ def bokeh_scene(engine, seed=0, blades=6, rotation=0.35, ratio=1.0):
     for x, z in zip(BEADS, (0.6, 0.0, -0.7)):
         scenes.smooth_sphere(f"Bead{x}", (x, 12.0, z), 0.25, lamp, 32, 16)
     camera = scenes.add_camera((0.0, -2.0, 0.0), (0.0, 12.0, 0.0), lens=50.0)
-    dof = camera.data.dof
-    dof.use_dof = True
-    dof.focus_distance = 1.0
-    dof.aperture_fstop = 0.45
-    dof.aperture_blades = blades
-    dof.aperture_rotation = rotation
-    dof.aperture_ratio = ratio
+    set_depth_of_field(camera, 1.0, 0.45, blades, rotation, ratio)
     return scene
 
 

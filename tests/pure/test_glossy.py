@@ -17,10 +17,9 @@ from engine.tracer.glossy import (
 from tests.support import scenes_pure
 
 
-def ggx_albedo(roughness, theta, n=1_000_000, seed=1):
-    """Directional albedo of a single-scattering GGX mirror (F = 1) at incidence theta,
-    estimated in float64 by sampling the distribution of normals D(m) cos (Walter et al.
-    2007, eq. 35), not the visible normals the tracer uses: weight G2 (wo.m) / ((wo.n)(m.n))."""
+def ggx_normal_samples(roughness, theta, n, seed):
+    """(alpha, wo, m, wo.m): n microfacet normals m drawn from D(m) cos (Walter et al. 2007,
+    eq. 35) in float64, for the view direction wo at incidence theta."""
     alpha = roughness * roughness
     rng = np.random.default_rng(seed)
     u, v = rng.random(n), rng.random(n)
@@ -28,7 +27,14 @@ def ggx_albedo(roughness, theta, n=1_000_000, seed=1):
     cos_m = 1.0 / np.sqrt(1.0 + alpha * alpha * u / (1.0 - u))
     sin_m = np.sqrt(1.0 - cos_m * cos_m)
     m = np.stack([sin_m * np.cos(2 * np.pi * v), sin_m * np.sin(2 * np.pi * v), cos_m])
-    om = wo @ m
+    return alpha, wo, m, wo @ m
+
+
+def ggx_albedo(roughness, theta, n=1_000_000, seed=1):
+    """Directional albedo of a single-scattering GGX mirror (F = 1) at incidence theta,
+    estimated in float64 by sampling the distribution of normals D(m) cos (Walter et al.
+    2007, eq. 35), not the visible normals the tracer uses: weight G2 (wo.m) / ((wo.n)(m.n))."""
+    alpha, wo, m, om = ggx_normal_samples(roughness, theta, n, seed)
     wi = 2.0 * om * m - wo[:, None]
     ok = (wi[2] > 0) & (om > 0)
 
@@ -36,7 +42,7 @@ def ggx_albedo(roughness, theta, n=1_000_000, seed=1):
         return 0.5 * (np.sqrt(1.0 + alpha * alpha * (1.0 - c * c) / (c * c)) - 1.0)
 
     g2 = 1.0 / (1.0 + lam(wo[2]) + lam(np.where(ok, wi[2], 1.0)))
-    return float(np.where(ok, g2 * om / (wo[2] * cos_m), 0.0).mean())
+    return float(np.where(ok, g2 * om / (wo[2] * m[2]), 0.0).mean())
 
 
 def furnace_value(roughness, tilt, **kwargs):
@@ -205,14 +211,7 @@ def dielectric_albedo(theta, roughness, eta_i, eta_t, n=400_000, seed=0):
     (exact Fresnel, no radiance eta^2 factor: it cancels between entering and leaving)
     at incidence theta, sampling D(m) cos in float64 (Walter et al. 2007): both weights are
     Fresnel part x G2 (wo.m) / ((wo.n)(m.n))."""
-    alpha = roughness * roughness
-    rng = np.random.default_rng(seed)
-    u, v = rng.random(n), rng.random(n)
-    wo = np.array([np.sin(theta), 0.0, np.cos(theta)])
-    cos_m = 1.0 / np.sqrt(1.0 + alpha * alpha * u / (1.0 - u))
-    sin_m = np.sqrt(1.0 - cos_m * cos_m)
-    m = np.stack([sin_m * np.cos(2 * np.pi * v), sin_m * np.sin(2 * np.pi * v), cos_m])
-    om = wo @ m
+    alpha, wo, m, om = ggx_normal_samples(roughness, theta, n, seed)
     eta = eta_i / eta_t
     sin_t = eta * np.sqrt(np.maximum(1.0 - om * om, 0.0))
     tir = sin_t >= 1.0
@@ -229,7 +228,7 @@ def dielectric_albedo(theta, roughness, eta_i, eta_t, n=400_000, seed=0):
         c = np.maximum(np.abs(c), 1e-12)
         return 0.5 * (np.sqrt(1.0 + alpha * alpha * (1.0 - c * c) / (c * c)) - 1.0)
 
-    base = np.where(om > 0, om / (wo[2] * cos_m), 0.0)
+    base = np.where(om > 0, om / (wo[2] * m[2]), 0.0)
     lo = lam(wo[2])
     reflected = np.where(wr[2] > 0, fresnel / (1.0 + lo + lam(wr[2])), 0.0)
     transmitted = np.where(~tir & (wt[2] < 0), (1.0 - fresnel) / (1.0 + lo + lam(wt[2])), 0.0)
