@@ -1,6 +1,8 @@
 """The colour management an image is written with, and the settings under which 8-bit files
 of the depth map hold its encoded levels exactly (docs/depth.md)."""
 
+import os
+
 from .tracer import depth as depth_map
 
 
@@ -39,3 +41,16 @@ def set_exact_output(scene):
     view.gamma = 1.0
     view.use_curve_mapping = False
     scene.render.dither_intensity = 0.0
+
+
+def ocio_config_path():
+    """The OpenColorIO config Blender reads its colour spaces from (colormanagement.cc
+    colormanagement_init): the file $OCIO names, else datafiles/colormanagement/config.ocio
+    of Blender's user, local or system resources, the first that exists; None if none."""
+    import bpy
+    candidates = [os.environ.get("OCIO", "")]
+    for kind in ("USER", "LOCAL", "SYSTEM"):
+        root = bpy.utils.resource_path(kind)
+        if root:
+            candidates.append(os.path.join(root, "datafiles", "colormanagement", "config.ocio"))
+    return next((path for path in candidates if path and os.path.isfile(path)), None)

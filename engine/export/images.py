@@ -3,18 +3,20 @@
 Cycles (blender/image.cpp BlenderImageLoader, kernel/svm/image.h): a float image is taken as
 Blender holds it, already scene-linear (Blender converts float files when it loads them); an
 8-bit image in the sRGB colour space is stored as bytes and converted to linear after
-interpolation; other 8-bit images are read in their colour space (Non-Color and the linear
-ones as they are). image.pixels gives the stored values (bytes / 255, floats as held), rows
-from the bottom.
+interpolation; Non-Color and scene-linear bytes are read as they are; 8-bit images in any
+other colour space are converted to float scene-linear texels at load, through the
+transforms of Blender's OpenColorIO config (engine/export/ocio.py), as Cycles' ImageManager
+does (scene/image.cpp: such bytes become half floats, converted by OCIO). image.pixels
+gives the stored values (bytes / 255, floats as held), rows from the bottom.
 """
 
 import zlib
 
 import numpy as np
 
-# Colour spaces whose values Lumina reads as scene-linear (Blender 4.x / 5.0 names).
-LINEAR_SPACES = {"Linear Rec.709", "Linear", "Linear CIE-XYZ D65", "Non-Color", "Raw",
-                 "Linear Rec.2020", "scene_linear"}
+from . import colour_transforms
+from .ocio import Config
+
 SRGB_SPACES = {"sRGB", "sRGB EOTF"}
 
 
@@ -34,15 +36,14 @@ def image_texels(image, report, user):
     image.pixels.foreach_get(pixels)
     pixels = pixels.reshape(height, width, channels)
     rgb = pixels[..., :3] if channels >= 3 else np.repeat(pixels[..., :1], 3, axis=2)
-    space = image.colorspace_settings.name
     if image.is_float:
         return np.ascontiguousarray(rgb), False
-    if space in SRGB_SPACES:
+    conversion = byte_conversion(image, report, user)
+    if conversion == "srgb":
         return np.ascontiguousarray(rgb), True  # bytes: linearised after the lookup
-    if space not in LINEAR_SPACES:
-        report.warn(f"{user}: image '{image.name}' is in colour space '{space}', which "
-                    "Lumina does not convert; it reads the values as linear")
-    return np.ascontiguousarray(rgb), False
+    if conversion in ("data", "linear"):
+        return np.ascontiguousarray(rgb), False
+    return to_scene_linear(conversion, rgb), False
 
 
 def missing_texels():
@@ -57,20 +58,75 @@ def missing_texels():
 DATA_SPACES = {"Non-Color", "Raw", "Generic Data"}
 
 
-def decode_table(image, report, user):
-    """(table, data) for an 8-bit image: the byte code -> linear value table of its colour
-    space (sRGB's curve, or code / 255 for Non-Color and the linear spaces) and whether it is
-    Non-Color data (its alpha never associated)."""
-    from ..tracer.textures import LINEAR_TABLE, SRGB_TABLE
+# The OpenColorIO configs read, by path (Blender reads one per session).
+CONFIGS = {}
+
+
+def colour_config():
+    """The Config of the OpenColorIO config Blender uses (read once), or None."""
+    from ..colour_management import ocio_config_path
+    path = ocio_config_path()
+    if path is None:
+        return None
+    if path not in CONFIGS:
+        try:
+            CONFIGS[path] = Config.read(path)
+        except (OSError, ValueError, KeyError, IndexError, colour_transforms.Unsupported) as e:
+            CONFIGS[path] = e
+    return None if isinstance(CONFIGS[path], Exception) else CONFIGS[path]
+
+
+def byte_conversion(image, report, user):
+    """How an 8-bit image's codes become scene-linear values, as Cycles reads them:
+    "srgb" (bytes kept, sRGB's curve after the lookup), "data" (Non-Color: code / 255,
+    alpha never associated), "linear" (code / 255: the scene-linear space itself, or a
+    space Lumina cannot convert, with a warning), or the colour space's transform to scene
+    linear (applied to code / 255 at load)."""
     space = image.colorspace_settings.name
     if space in SRGB_SPACES:
-        return SRGB_TABLE, False
+        return "srgb"
     if space in DATA_SPACES:
-        return LINEAR_TABLE, True
-    if space not in LINEAR_SPACES:
+        return "data"
+    config = colour_config()
+    try:
+        if config is None:
+            raise colour_transforms.Unsupported("Blender's OpenColorIO config (not found)")
+        if config.is_data(space):
+            return "data"
+        if config.resolve(space) == "sRGB":
+            return "srgb"
+        transform = config.to_scene_linear(space)
+    except colour_transforms.Unsupported as missing:
         report.warn(f"{user}: image '{image.name}' is in colour space '{space}', which "
-                    "Lumina does not convert; it reads the values as linear")
-    return LINEAR_TABLE, False
+                    f"Lumina does not convert ({missing} is not evaluated); it reads the "
+                    "values as linear")
+        return "linear"
+    return "linear" if isinstance(transform, colour_transforms.Identity) else transform
+
+
+# Pixels converted at a time (bounds the float64 temporaries of a large image).
+CONVERSION_CHUNK = 1 << 20
+
+
+def to_scene_linear(transform, rgb):
+    """(H, W, 3) code / 255 values -> float32 scene linear by `transform`, quantised as
+    Cycles quantises such bytes: code / 255 stored as a half float, converted, stored as a
+    half float again, both times rounded toward zero (measured against Cycles 5.0: this
+    matches its texels bit for bit, where rounding to nearest is off by an ulp)."""
+    flat = rgb.reshape(-1, 3)
+    out = np.empty(flat.shape, np.float32)
+    for start in range(0, len(flat), CONVERSION_CHUNK):
+        block = half_toward_zero(flat[start:start + CONVERSION_CHUNK].astype(np.float64))
+        out[start:start + CONVERSION_CHUNK] = half_toward_zero(np.nan_to_num(transform(block)))
+    return out.reshape(rgb.shape)
+
+
+def half_toward_zero(x):
+    """x (float64) rounded to a half float toward zero (beyond the half range: +-65504)."""
+    half = x.astype(np.float16)
+    past = np.abs(half.astype(np.float64)) > np.abs(x)
+    half[past] = np.nextafter(half[past], np.float16(0.0))
+    return half.astype(np.float64)
 
 
 def image_pixels(image):
@@ -151,9 +207,24 @@ def read_texture(image, report, user, pixels=None):
     if image.is_float:
         return Texture.from_texels(pixels, name=image.name,
                                    data=image.colorspace_settings.name in DATA_SPACES)
-    decode, data = decode_table(image, report, user)
+    from ..tracer.textures import LINEAR_TABLE, SRGB_TABLE
+    conversion = byte_conversion(image, report, user)
+    if not isinstance(conversion, str):
+        return Texture.from_texels(converted_texels(conversion, pixels), name=image.name)
     codes = np.clip(pixels * 255.0 + 0.5, 0.0, 255.0).astype(np.uint8)
-    return Texture.from_texels(codes, decode, name=image.name, data=data)
+    decode = SRGB_TABLE if conversion == "srgb" else LINEAR_TABLE
+    return Texture.from_texels(codes, decode, name=image.name, data=conversion == "data")
+
+
+def converted_texels(transform, pixels):
+    """(H, W, C) code / 255 values -> float texels in scene linear (RGB, and alpha as it
+    is: OCIO converts straight colour), grey images as three equal channels."""
+    channels = pixels.shape[2]
+    rgb = pixels[..., :3] if channels >= 3 else np.repeat(pixels[..., :1], 3, axis=2)
+    parts = [to_scene_linear(transform, rgb)]
+    if channels in (2, 4):
+        parts.append(pixels[..., -1:])
+    return np.concatenate(parts, axis=2)
 
 
 # The export's cache: textures survive from one export to the next (F12 frames, viewport).

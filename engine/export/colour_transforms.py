@@ -1,0 +1,344 @@
+"""The colour transforms of an OpenColorIO v2 config, as whole-array numpy functions.
+
+Each transform maps (N, 3) float arrays to (N, 3) arrays and has an inverse; together they
+cover the transform types Blender's own config (datafiles/colormanagement/config.ocio)
+uses to bring an image's colour space to scene linear. The formulas follow OpenColorIO's
+CPU ops (src/OpenColorIO/ops/*); each class cites its own. No bpy here: tests/pure checks
+them against hand-computed values.
+"""
+
+import numpy as np
+
+FLT_MIN = np.float32(np.finfo(np.float32).tiny)  # OCIO's LogOp clamps its input to this
+
+
+class Unsupported(Exception):
+    """A transform Lumina cannot evaluate (the sentence says which)."""
+
+
+class Transform:
+    def __call__(self, rgb):
+        raise NotImplementedError
+
+    def inverse(self):
+        raise NotImplementedError
+
+
+class Identity(Transform):
+    def __call__(self, rgb):
+        return rgb
+
+    def inverse(self):
+        return self
+
+
+class Group(Transform):
+    """GroupTransform: the children in order; its inverse, the inverses in reverse."""
+
+    def __init__(self, children):
+        self.children = list(children)
+
+    def __call__(self, rgb):
+        for child in self.children:
+            rgb = child(rgb)
+        return rgb
+
+    def inverse(self):
+        return Group(child.inverse() for child in reversed(self.children))
+
+
+class Matrix(Transform):
+    """MatrixTransform: out = M in + offset (the 4 x 4 matrix's colour block)."""
+
+    def __init__(self, matrix, offset=(0.0, 0.0, 0.0)):
+        self.matrix = np.asarray(matrix, np.float64).reshape(3, 3)
+        self.offset = np.asarray(offset, np.float64).reshape(3)
+
+    @classmethod
+    def from_ocio(cls, values, offset=None):
+        """From a config's 16 row-major values (and its 4 offsets)."""
+        m = np.asarray(values, np.float64).reshape(4, 4)
+        return cls(m[:3, :3], (0.0, 0.0, 0.0) if offset is None else offset[:3])
+
+    def __call__(self, rgb):
+        return rgb @ self.matrix.T + self.offset
+
+    def inverse(self):
+        inverse = np.linalg.inv(self.matrix)
+        return Matrix(inverse, -inverse @ self.offset)
+
+
+class Log2Allocation(Transform):
+    """AllocationTransform lg2 (ops/allocation/AllocationOp.cpp): log2(x + offset), then
+    [lo, hi] fitted to [0, 1]; log2 of values below FLT_MIN is taken at FLT_MIN."""
+
+    def __init__(self, lo, hi, offset=0.0, inverted=False):
+        self.lo, self.hi, self.offset, self.inverted = lo, hi, offset, inverted
+
+    def __call__(self, rgb):
+        if self.inverted:
+            return np.exp2(rgb * (self.hi - self.lo) + self.lo) - self.offset
+        return (np.log2(np.maximum(rgb + self.offset, FLT_MIN)) - self.lo) / (self.hi - self.lo)
+
+    def inverse(self):
+        return Log2Allocation(self.lo, self.hi, self.offset, not self.inverted)
+
+
+def uniform_allocation(lo, hi):
+    """AllocationTransform uniform: [lo, hi] fitted to [0, 1] (a FitOp, no clamp)."""
+    scale = 1.0 / (hi - lo)
+    return Matrix(np.eye(3) * scale, np.full(3, -lo * scale))
+
+
+class Exponent(Transform):
+    """ExponentTransform: x^value per channel, negatives clamped to 0 (OCIO's default
+    negative style, 'clamp'); its inverse x^(1 / value)."""
+
+    def __init__(self, value):
+        self.value = np.broadcast_to(np.asarray(value, np.float64), (3,))
+
+    def __call__(self, rgb):
+        return np.power(np.maximum(rgb, 0.0), self.value)
+
+    def inverse(self):
+        return Exponent(1.0 / self.value)
+
+
+class ExponentWithLinear(Transform):
+    """ExponentWithLinearTransform forward (ops/gamma/GammaOpCPU.cpp, the 'moncurve'
+    decode): ((x + o) / (1 + o))^g above the break point o / (g - 1), a line of matching
+    slope below it (negatives included). gamma 2.4, offset 0.055 is the sRGB curve."""
+
+    def __init__(self, gamma, offset, inverted=False):
+        self.gamma = np.broadcast_to(np.asarray(gamma, np.float64), (3,))
+        self.offset = np.broadcast_to(np.asarray(offset, np.float64), (3,))
+        self.inverted = inverted
+        g, o = self.gamma, self.offset
+        self.encoded_break = o / (g - 1.0)
+        self.linear_break = (o * g / ((g - 1.0) * (1.0 + o))) ** g
+        self.slope = self.linear_break / self.encoded_break
+
+    def __call__(self, rgb):
+        g, o = self.gamma, self.offset
+        if self.inverted:
+            curve = (1.0 + o) * np.power(np.maximum(rgb, self.linear_break), 1.0 / g) - o
+            return np.where(rgb > self.linear_break, curve, rgb / self.slope)
+        curve = np.power((np.maximum(rgb, self.encoded_break) + o) / (1.0 + o), g)
+        return np.where(rgb > self.encoded_break, curve, rgb * self.slope)
+
+    def inverse(self):
+        return ExponentWithLinear(self.gamma, self.offset, not self.inverted)
+
+
+class Lut1D(Transform):
+    """A 1D LUT (.spi1d): the input's [lo, hi] over the table's entries, linear between
+    them, clamped at the ends (ops/lut1d/Lut1DOpCPU.cpp); its inverse the same curve read
+    backwards (the LUT is monotonic), as OCIO's exact inverse."""
+
+    def __init__(self, table, lo=0.0, hi=1.0, inverted=False):
+        table = np.asarray(table, np.float64)
+        self.table = np.repeat(table[:, None], 3, axis=1) if table.ndim == 1 else table
+        self.lo, self.hi, self.inverted = lo, hi, inverted
+        self.inputs = np.linspace(lo, hi, len(self.table))
+
+    def __call__(self, rgb):
+        out = np.empty_like(rgb, dtype=np.float64)
+        for c in range(3):  # three channels, each one np.interp over all the pixels
+            if self.inverted:
+                values, order = self.table[:, c], np.argsort(self.table[:, c], kind="stable")
+                out[:, c] = np.interp(rgb[:, c], values[order], self.inputs[order])
+            else:
+                out[:, c] = np.interp(rgb[:, c], self.inputs, self.table[:, c])
+        return out
+
+    def inverse(self):
+        return Lut1D(self.table, self.lo, self.hi, not self.inverted)
+
+
+class Lut3D(Transform):
+    """A 3D LUT (.cube): (n, n, n, 3) values indexed [r, g, b] over the domain [lo, hi],
+    tetrahedral or trilinear between lattice points (ops/lut3d/Lut3DOpCPU.cpp), the input
+    clamped to the domain. OCIO inverts a 3D LUT by search, which Lumina does not."""
+
+    def __init__(self, values, lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0),
+                 interpolation="tetrahedral", name="3D LUT"):
+        self.values = np.asarray(values, np.float64)
+        self.lo, self.hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+        self.interpolation, self.name = interpolation, name
+
+    def __call__(self, rgb):
+        n = self.values.shape[0]
+        x = np.clip((rgb - self.lo) / (self.hi - self.lo), 0.0, 1.0) * (n - 1)
+        base = np.minimum(np.floor(x).astype(np.intp), n - 2)
+        f = x - base
+        corner = lambda dr, dg, db: self.values[base[:, 0] + dr, base[:, 1] + dg,  # noqa: E731
+                                                base[:, 2] + db]
+        if self.interpolation != "tetrahedral":
+            out = 0.0
+            for dr in (0, 1):
+                for dg in (0, 1):
+                    for db in (0, 1):
+                        w = ((f[:, 0] if dr else 1 - f[:, 0]) * (f[:, 1] if dg else 1 - f[:, 1])
+                             * (f[:, 2] if db else 1 - f[:, 2]))
+                        out = out + w[:, None] * corner(dr, dg, db)
+            return out
+        return tetrahedral(f, corner)
+
+    def inverse(self):
+        raise Unsupported(f"the inverse of the 3D LUT {self.name}")
+
+
+# The six tetrahedra of a lattice cube, by the order of the fractions (Kasson et al. 1995,
+# as OCIO's Lut3DOpCPU): each walks from corner 000 to 111 adding one axis at a time.
+TETRAHEDRA = [(0, 1, 2), (0, 2, 1), (2, 0, 1), (1, 0, 2), (1, 2, 0), (2, 1, 0)]
+
+
+def tetrahedral(f, corner):
+    """Tetrahedral interpolation of corner(dr, dg, db) (N, 3) at fractions f (N, 3)."""
+    out = np.zeros_like(f)
+    order = np.argsort(-f, axis=1, kind="stable")  # largest fraction first
+    for axes in TETRAHEDRA:
+        rows = np.all(order == np.array(axes), axis=1)
+        if not rows.any():
+            continue
+        fr = f[rows]
+        step = [0, 0, 0]
+        previous = corner(0, 0, 0)[rows]
+        acc = previous * (1.0 - fr[:, axes[0]])[:, None]
+        for k, axis in enumerate(axes):
+            step[axis] = 1
+            point = corner(*step)[rows]
+            following = fr[:, axes[k + 1]] if k < 2 else np.zeros(len(fr))
+            acc += point * (fr[:, axis] - following)[:, None]
+        out[rows] = acc
+    return out
+
+
+# --- OpenColorIO's BuiltinTransforms the config names -------------------------------------
+
+# CIE 1931 xy chromaticities (OCIO ColorMatrixHelpers / ACES S-2014-004).
+AP0 = ((0.7347, 0.2653), (0.0, 1.0), (0.0001, -0.0770))
+AP1 = ((0.713, 0.293), (0.165, 0.830), (0.128, 0.044))
+ACES_WHITE = (0.32168, 0.33767)
+D65_WHITE = (0.3127, 0.3290)
+BRADFORD = np.array([[0.8951, 0.2664, -0.1614], [-0.7502, 1.7135, 0.0367],
+                     [0.0389, -0.0685, 1.0296]])
+
+
+def xy_to_xyz(xy):
+    x, y = xy
+    return np.array([x / y, 1.0, (1.0 - x - y) / y])
+
+
+def rgb_to_xyz(primaries, white):
+    """The RGB -> XYZ matrix of primaries with their white at Y = 1 (SMPTE RP 177)."""
+    columns = np.array([[x, y, 1.0 - x - y] for x, y in primaries]).T
+    scale = np.linalg.solve(columns, xy_to_xyz(white))
+    return columns * scale
+
+
+def bradford(source_white, target_white):
+    """The von Kries adaptation in Bradford's cone space between two whites."""
+    source, target = BRADFORD @ xy_to_xyz(source_white), BRADFORD @ xy_to_xyz(target_white)
+    return np.linalg.inv(BRADFORD) @ np.diag(target / source) @ BRADFORD
+
+
+def aces_to_xyz_d65(primaries):
+    """UTILITY - ACES-AP*_to_CIE-XYZ-D65_BFD: to XYZ, adapted from the ACES white to D65."""
+    return Matrix(bradford(ACES_WHITE, D65_WHITE) @ rgb_to_xyz(primaries, ACES_WHITE))
+
+
+def ap1_to_ap0():
+    return Matrix(np.linalg.inv(rgb_to_xyz(AP0, ACES_WHITE)) @ rgb_to_xyz(AP1, ACES_WHITE))
+
+
+HALF_MAX = 65504.0
+
+
+class AcesLog(Transform):
+    """ACEScc (S-2014-003) or ACEScct (S-2016-001) code -> linear AP1 (then the builtin
+    takes AP1 to AP0); the inverse the encoding."""
+
+    def __init__(self, toe, inverted=False):
+        self.toe, self.inverted = toe, inverted
+
+    def __call__(self, x):
+        if self.inverted:
+            return self.encode(x)
+        linear = np.exp2(x * 17.52 - 9.72)
+        if self.toe:  # ACEScct's straight toe below 0.155251141552511
+            low = (x - 0.0729055341958355) / 10.5402377416545
+            out = np.where(x <= 0.155251141552511, low, linear)
+        else:
+            low = (linear - 2.0 ** -16) * 2.0
+            out = np.where(x <= (9.72 - 15.0) / 17.52, low, linear)
+        return np.where(x >= (np.log2(HALF_MAX) + 9.72) / 17.52, HALF_MAX, out)
+
+    def encode(self, lin):
+        logs = (np.log2(np.maximum(lin, FLT_MIN)) + 9.72) / 17.52
+        if self.toe:
+            return np.where(lin <= 0.0078125, 10.5402377416545 * lin + 0.0729055341958355,
+                            logs)
+        small = (np.log2(2.0 ** -16 + np.maximum(lin, 0.0) * 0.5) + 9.72) / 17.52
+        return np.where(lin < 2.0 ** -15, small, logs)
+
+    def inverse(self):
+        return AcesLog(self.toe, not self.inverted)
+
+
+class ClampBelow(Transform):
+    """A RangeTransform with only a lower bound: max(x, lo); its own inverse in OCIO."""
+
+    def __init__(self, lo):
+        self.lo = lo
+
+    def __call__(self, rgb):
+        return np.maximum(rgb, self.lo)
+
+    def inverse(self):
+        return self
+
+
+REC2020 = ((0.708, 0.292), (0.170, 0.797), (0.131, 0.046))
+
+
+class PerceptualQuantizer(Transform):
+    """SMPTE ST 2084 (PQ) encoding of linear light with 1.0 at 100 nits, 10 000 nits the
+    top code (OCIO's DISPLAY - CIE-XYZ-D65_to_REC.2100-PQ after its matrix to Rec.2020)."""
+
+    M1, M2 = 2610.0 / 16384.0, 2523.0 / 4096.0 * 128.0
+    C1, C2, C3 = 3424.0 / 4096.0, 2413.0 / 4096.0 * 32.0, 2392.0 / 4096.0 * 32.0
+
+    def __init__(self, inverted=False):
+        self.inverted = inverted
+
+    def __call__(self, x):
+        if self.inverted:  # code -> linear
+            p = np.power(np.maximum(x, 0.0), 1.0 / self.M2)
+            y = np.maximum(p - self.C1, 0.0) / (self.C2 - self.C3 * p)
+            return np.power(y, 1.0 / self.M1) * 100.0
+        y = np.power(np.maximum(x, 0.0) / 100.0, self.M1)
+        return np.power((self.C1 + self.C2 * y) / (1.0 + self.C3 * y), self.M2)
+
+    def inverse(self):
+        return PerceptualQuantizer(not self.inverted)
+
+
+def builtin_transform(style):
+    """The BuiltinTransforms of Blender's config that an input colour space uses."""
+    if style == "UTILITY - ACES-AP0_to_CIE-XYZ-D65_BFD":
+        return aces_to_xyz_d65(AP0)
+    if style == "UTILITY - ACES-AP1_to_CIE-XYZ-D65_BFD":
+        return aces_to_xyz_d65(AP1)
+    if style == "ACEScc_to_ACES2065-1":
+        # OCIO (ACES.cpp): the input ranged from [-0.36, 1.5], a 4096-entry LUT of the
+        # curve, the matrix, then AP0 clamped at 0 (to match the CTL's inverse)
+        codes = np.linspace(-0.36, 1.5, 4096)
+        return Group([Lut1D(AcesLog(toe=False)(codes), -0.36, 1.5), ap1_to_ap0(),
+                      ClampBelow(0.0)])
+    if style == "ACEScct_to_ACES2065-1":
+        return Group([AcesLog(toe=True), ap1_to_ap0()])
+    if style == "DISPLAY - CIE-XYZ-D65_to_REC.2100-PQ":
+        return Group([Matrix(np.linalg.inv(rgb_to_xyz(REC2020, D65_WHITE))),
+                      PerceptualQuantizer()])
+    raise Unsupported(f"OpenColorIO's builtin transform '{style}'")

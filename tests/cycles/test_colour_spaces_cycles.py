@@ -1,0 +1,88 @@
+"""8-bit images in every colour space Blender's OpenColorIO config lets an image have,
+against Cycles: one orthographic render of a grid of emission tiles (Emission of Strength 1
+whose Color is an Image Texture of a packed PNG), one per colour space, 0 bounces, one
+sample at each pixel centre. Cycles converts such bytes to scene linear through OCIO at
+load; Lumina through engine/export/ocio.py. A pixel agrees when each channel's difference
+is at most 1e-3 of the pixel's brightest channel (negative radiance clipped to 0 in both,
+as the film keeps none); every pixel of a tile must agree.
+
+Before this, Lumina read Linear Rec.2020 and Linear CIE-XYZ D65 bytes as Rec.709 and every
+log and display space as linear: those tiles were off by up to 60 x.
+"""
+
+import numpy as np
+
+from tests.support import shader_graphs as graphs
+from tests.support.cycles import fresh_scene, record_parity, render_linear, set_cycles
+
+TOLERANCE = 1e-3
+COLUMNS = 6
+PIXELS = 24
+
+CONVERTED = ["Linear Rec.2020", "ACEScg", "Filmic Log", "AgX Log", "Display P3",
+             "ACES2065-1", "ACEScc", "ACEScct", "Rec.1886", "Rec.2020", "Linear CIE-XYZ E",
+             "Linear CIE-XYZ D65", "Linear DCI-P3 D65", "Linear FilmLight E-Gamut",
+             "Filmic sRGB", "Rec.2100-PQ", "sRGB", "Non-Color", "Linear Rec.709"]
+# Spaces whose conversion needs a transform Lumina does not evaluate (the inverse of a 3D
+# LUT, ACES output transforms, HLG): read as linear, with one warning each.
+UNCONVERTED = ["AgX Base sRGB", "Khronos PBR Neutral sRGB", "ACES 1.3 sRGB",
+               "ACES 2.0 sRGB", "Rec.2100-HLG"]
+
+
+def image_material(space):
+    # Codes in (0.05, 0.95): log spaces reach far above 1 (AgX Log 0.95 is ~3000). 8 x 8
+    # texels over 24 pixels: magnified, so Lumina's ray cones pick mip level 0 as Cycles.
+    image = graphs.packed_image(f"img {space}", graphs.smooth_rgba(8, 8, seed=3), space)
+
+    def build(tree, a, b, uv):
+        texture = graphs.node(tree, "ShaderNodeTexImage", image=image)
+        graphs.link(tree, uv, texture.inputs["Vector"])
+        return texture.outputs["Color"]
+    return graphs.emission_material(f"mat {space}", build)
+
+
+def render(spaces, tmp_path, engine):
+    scene = fresh_scene(engine)
+    graphs.tile_grid([image_material(s) for s in spaces], COLUMNS, pixels=PIXELS)
+    set_cycles(scene, samples=1)
+    return np.maximum(render_linear(scene, tmp_path / f"{engine}.exr", engine)[..., :3], 0.0)
+
+
+def tile_window(index, count, shape):
+    """The inside of tile `index` (2 px in from its edges), image rows top to bottom."""
+    rows = (count + COLUMNS - 1) // COLUMNS
+    row, column = divmod(index, COLUMNS)
+    centre_x = (column - (COLUMNS - 1) / 2.0) * 1.25 * PIXELS + shape[1] / 2.0
+    centre_y = (row - (rows - 1) / 2.0) * 1.25 * PIXELS + shape[0] / 2.0
+    half = PIXELS // 2 - 2
+    return (slice(int(centre_y) - half, int(centre_y) + half),
+            slice(int(centre_x) - half, int(centre_x) + half))
+
+
+def test_byte_images_convert_as_cycles(tmp_path, export_reports):
+    lumina = render(CONVERTED, tmp_path, "LUMINA")
+    cycles = render(CONVERTED, tmp_path, "CYCLES")
+    failures = []
+    for index, space in enumerate(CONVERTED):
+        ys, xs = tile_window(index, len(CONVERTED), lumina.shape)
+        lum, cyc = lumina[ys, xs], cycles[ys, xs]
+        # relative to the pixel (its brightest channel): a channel near 0 beside a bright
+        # one inherits the half floats' quantisation of the bright one through the matrix
+        relative = np.abs(lum - cyc) / np.maximum(np.abs(cyc).max(-1, keepdims=True), 1e-3)
+        worst = float(relative.max())
+        record_parity(f"colour space {space}", "max relative difference", worst,
+                      f"<= {TOLERANCE}")
+        if worst > TOLERANCE or cyc.max() <= 0.0:
+            at = np.unravel_index(np.argmax(relative.max(-1)), relative.shape[:2])
+            failures.append(f"{space}: {worst:.2e} (Lumina {lum[at]}, Cycles {cyc[at]})")
+    assert not failures, "; ".join(failures)
+    assert not [w for r in export_reports for w in r.warnings], "a colour space was reported"
+
+
+def test_unconverted_spaces_are_reported(tmp_path, export_reports):
+    render(UNCONVERTED, tmp_path, "LUMINA")
+    warnings = [w for r in export_reports for w in r.warnings]
+    for space in UNCONVERTED:
+        named = [w for w in warnings if f"colour space '{space}'" in w]
+        assert len(named) == 1, (space, warnings)
+        assert "reads the values as linear" in named[0]

@@ -1,0 +1,203 @@
+"""The OpenColorIO config reader (engine/export/ocio.py) and its transforms
+(engine/export/colour_transforms.py) against hand-computed values and OpenColorIO's own
+reference values, on Blender's shipped config (read as a file: no Blender is imported)."""
+
+import importlib.util
+import os
+
+import numpy as np
+import pytest
+
+from engine.export import colour_transforms as ct
+from engine.export.ocio import Config, parse_yaml, read_cube
+
+BPY_ROOT = os.path.dirname(importlib.util.find_spec("bpy").origin)
+BLENDER_CONFIG = os.path.join(BPY_ROOT, "5.0", "datafiles", "colormanagement", "config.ocio")
+
+
+@pytest.fixture(scope="module")
+def config():
+    return Config.read(BLENDER_CONFIG)
+
+
+def rgb(*values):
+    return np.array(values, np.float64).reshape(-1, 3)
+
+
+def test_matrix_space_is_its_primaries_matrix(config):
+    """Linear Rec.2020 -> Rec.709: ITU-R BT.2087's matrix (both D65, no adaptation). The old
+    code read these values as Rec.709 unchanged."""
+    bt2087 = np.array([[1.6605, -0.5876, -0.0728], [-0.1246, 1.1329, -0.0083],
+                       [-0.0182, -0.1006, 1.1187]])
+    to_709 = config.to_scene_linear("Linear Rec.2020")
+    colours = rgb(1, 0, 0, 0, 1, 0, 0, 0, 1, 0.3, 0.5, 0.2)
+    np.testing.assert_allclose(to_709(colours), colours @ bt2087.T, atol=2e-4)
+    np.testing.assert_allclose(to_709(rgb(1, 1, 1)), rgb(1, 1, 1), atol=1e-6)  # same white
+
+
+def test_aces_builtins_match_opencolorio(config):
+    """OpenColorIO's BuiltinTransform unit-test values (BuiltinTransform_tests.cpp) for
+    (0.5, 0.4, 0.3), and ACEScg -> Rec.709 against its AP1_to_LINEAR-REC709_BFD."""
+    x = rgb(0.5, 0.4, 0.3)
+    cases = {"UTILITY - ACES-AP0_to_CIE-XYZ-D65_BFD": (0.472347603390, 0.440425934827,
+                                                       0.326581044758),
+             "UTILITY - ACES-AP1_to_CIE-XYZ-D65_BFD": (0.428407900093, 0.420968434905,
+                                                       0.325777868096),
+             "ACEScct_to_ACES2065-1": (0.386397222658, 0.158557251811, 0.043152537925),
+             "ACEScc_to_ACES2065-1": (0.386398554, 0.158557251811, 0.043152537925)}
+    for style, expected in cases.items():
+        np.testing.assert_allclose(ct.builtin_transform(style)(x), rgb(*expected), atol=1e-6,
+                                   err_msg=style)
+    np.testing.assert_allclose(config.to_scene_linear("ACEScg")(x),
+                               rgb(0.578830986466, 0.388029190156, 0.282302431033), atol=1e-6)
+
+
+def test_srgb_curve_and_display_space(config):
+    """ExponentWithLinear(2.4, 0.055) is the sRGB curve: 0.5 -> 0.214041, the break at
+    0.04045 -> 0.0031308 (IEC 61966-2-1), a line below (of OCIO's continuous slope 12.923,
+    where the standard rounds to 12.92); through the display reference and back, the sRGB
+    display space gives the same."""
+    curve = ct.ExponentWithLinear(2.4, 0.055)
+    np.testing.assert_allclose(curve(rgb(0.5, 0.04045, 0.02)),
+                               rgb(0.2140411, 0.0031308, 0.02 / 12.92), rtol=3e-4)
+    np.testing.assert_allclose(curve.inverse()(curve(rgb(0.5, 0.04, 0.9))), rgb(0.5, 0.04, 0.9))
+    np.testing.assert_allclose(config.to_scene_linear("sRGB")(rgb(0.5, 0.04045, 0.02)),
+                               rgb(0.2140411, 0.0031308, 0.02 / 12.92), rtol=3e-4)
+    # Rec.1886 is a pure 2.4 power of Rec.709
+    np.testing.assert_allclose(config.to_scene_linear("Rec.1886")(rgb(0.5, 0.25, 1.0)),
+                               rgb(0.5 ** 2.4, 0.25 ** 2.4, 1.0), atol=1e-6)
+
+
+@pytest.mark.parametrize("space", ["Filmic Log", "AgX Log"])
+def test_log_spaces_round_trip_their_encoding(config, space):
+    """Scene linear -> the space by its from_scene_reference (allocations, 3D LUTs, the
+    AgX inset matrix) -> back by Lumina's to_scene_linear: the identity for greys and
+    mildly saturated colours (AgX's and Filmic's LUTs only move saturated colours)."""
+    encode = config.conversion("scene_linear", space)
+    decode = config.to_scene_linear(space)
+    colours = rgb(0.001, 0.001, 0.001, 0.18, 0.18, 0.18, 1, 1, 1, 4, 4, 4, 0.3, 0.2, 0.1)
+    np.testing.assert_allclose(decode(encode(colours)), colours, rtol=2e-4)
+    # Filmic Log: lg2 over 25 stops, the LUT (greys stay), [0, 0.66] fitted to [0, 1]: 0.18
+    # at (log2(0.18) + 12.473931188) / 25 / 0.66, i.e. over the 16.5 stops it decodes by
+    if space == "Filmic Log":
+        grey = (np.log2(0.18) + 12.473931188) / 25.0 / 0.66
+        np.testing.assert_allclose(encode(rgb(0.18, 0.18, 0.18)), rgb(grey, grey, grey),
+                                   atol=2e-4)
+
+
+def write_cube(path, values):
+    """A .cube file of (n, n, n, 3) values indexed [r, g, b], red varying fastest."""
+    n = values.shape[0]
+    rows = values.transpose(2, 1, 0, 3).reshape(-1, 3)
+    path.write_text(f"LUT_3D_SIZE {n}\n" + "\n".join(" ".join(f"{v:.9f}" for v in row)
+                                                     for row in rows) + "\n")
+
+
+def test_cube_tetrahedral_lookup(tmp_path):
+    n = 5
+    grid = np.stack(np.meshgrid(*[np.linspace(0, 1, n)] * 3, indexing="ij"), -1)
+    curved = grid ** 2 + 0.1 * grid[..., ::-1]
+    write_cube(tmp_path / "curved.cube", curved)
+    lut = read_cube(str(tmp_path / "curved.cube"), "tetrahedral")
+    # at lattice points: the stored values exactly
+    points = grid.reshape(-1, 3)[::7]
+    np.testing.assert_allclose(lut(points), curved.reshape(-1, 3)[::7], atol=1e-9)
+    # tetrahedral interpolation reproduces an affine LUT exactly between points
+    affine = grid @ np.array([[0.9, 0.2, -0.1], [0.05, 0.7, 0.3], [0.1, 0.0, 1.2]]).T + 0.01
+    write_cube(tmp_path / "affine.cube", affine)
+    between = np.random.default_rng(3).uniform(0, 1, (50, 3))
+    np.testing.assert_allclose(read_cube(str(tmp_path / "affine.cube"), "tetrahedral")(between),
+                               between @ np.array([[0.9, 0.2, -0.1], [0.05, 0.7, 0.3],
+                                                   [0.1, 0.0, 1.2]]).T + 0.01, atol=1e-8)
+
+
+def test_tetrahedral_weights_by_hand():
+    """One 2^3 cell with a single corner set: at fractions (0.7, 0.2, 0.4) the tetrahedron
+    r > b > g weighs corner 111 by the smallest fraction 0.2, corner 100 by 0.7 - 0.4, corner
+    101 by 0.4 - 0.2, corner 000 by 1 - 0.7, and corners off that walk (010, 110) by 0."""
+    expected = {(1, 1, 1): 0.2, (1, 0, 0): 0.3, (1, 0, 1): 0.2, (0, 0, 0): 0.3,
+                (0, 1, 0): 0.0, (1, 1, 0): 0.0}
+    for corner, weight in expected.items():
+        values = np.zeros((2, 2, 2, 3))
+        values[corner] = 1.0
+        out = ct.Lut3D(values)(rgb(0.7, 0.2, 0.4))
+        np.testing.assert_allclose(out, rgb(weight, weight, weight), atol=1e-12,
+                                   err_msg=str(corner))
+    trilinear = ct.Lut3D(np.ones((2, 2, 2, 3)) * np.array([1.0, 2.0, 3.0]),
+                         interpolation="linear")
+    np.testing.assert_allclose(trilinear(rgb(0.3, 0.6, 0.9)), rgb(1, 2, 3))
+
+
+def test_allocations_and_lut1d_inverse():
+    lg2 = ct.Log2Allocation(-12.473931188, 12.526068812)
+    np.testing.assert_allclose(lg2(rgb(0.18, 1.0, 2 ** -12.473931188)),
+                               rgb((np.log2(0.18) + 12.473931188) / 25, 12.473931188 / 25, 0),
+                               atol=1e-12)
+    np.testing.assert_allclose(lg2.inverse()(lg2(rgb(0.18, 3.0, 1e-3))), rgb(0.18, 3.0, 1e-3))
+    assert np.isfinite(lg2(rgb(0.0, -1.0, 0.0))).all()  # log of <= 0 clamped, not NaN
+    uniform = ct.uniform_allocation(0.0, 0.66)
+    np.testing.assert_allclose(uniform(rgb(0.33, 0.66, 0)), rgb(0.5, 1, 0))
+    lut = ct.Lut1D(np.linspace(0, 1, 11) ** 2)
+    np.testing.assert_allclose(lut(rgb(0.25, 0.5, 2.0)), rgb(0.065, 0.25, 1.0))
+    np.testing.assert_allclose(lut.inverse()(rgb(0.065, 0.25, 1.0)), rgb(0.25, 0.5, 1.0))
+
+
+def test_every_image_space_builds_or_names_what_it_lacks(config):
+    """Each colour space an image can be set to converts to finite values, or raises
+    Unsupported naming the transform (the warning's text), never anything else."""
+    unsupported = {}
+    for name in config.spaces:
+        try:
+            out = config.to_scene_linear(name)(rgb(0.0, 0.0, 0.0, 0.2, 0.5, 0.9, 1, 1, 1))
+        except ct.Unsupported as missing:
+            unsupported[name] = str(missing)
+            continue
+        assert np.isfinite(out).all(), name
+    # (Luminance Compensation Rec.2020 is one of the config's inactive_colorspaces: no image
+    # can be set to it)
+    assert set(unsupported) == {"AgX Base sRGB", "Khronos PBR Neutral sRGB", "ACES 1.3 sRGB",
+                                "ACES 2.0 sRGB", "Rec.2100-HLG",
+                                "Luminance Compensation Rec.2020"}, unsupported
+    assert "3D LUT AgX_Base_sRGB.cube" in unsupported["AgX Base sRGB"]
+    assert config.to_scene_linear("Linear ACEScg") is config.to_scene_linear("Linear ACEScg")
+
+
+CONFIG_TEXT = """
+ocio_profile_version: 2
+roles:
+  scene_linear: lin
+  data: raw   # a comment
+colorspaces:
+  - !<ColorSpace>
+    name: lin
+    description: |
+      the reference: # not a comment
+    aliases: [linear, "Lin: 709"]
+  - !<ColorSpace>
+    name: raw
+    isdata: true
+  - !<ColorSpace>
+    name: doubled
+    to_scene_reference: !<GroupTransform>
+      children:
+        - !<MatrixTransform> {matrix: [2, 0, 0, 0, 0, 2, 0, 0, 0, 0, 2, 0, 0, 0, 0, 1],
+                              offset: [0.1, 0, 0, 0]}
+        - !<ExponentTransform> {value: [2, 2, 2, 1]}
+  - !<ColorSpace>
+    name: graded
+    from_scene_reference: !<CDLTransform> {slope: [1, 1, 1]}
+"""
+
+
+def test_config_subset(tmp_path):
+    (tmp_path / "config.ocio").write_text(CONFIG_TEXT)
+    config = Config.read(str(tmp_path / "config.ocio"))
+    assert config.resolve("Lin: 709") == config.resolve("LINEAR") == "lin"
+    assert config.is_data("raw") and not config.is_data("lin")
+    assert parse_yaml(CONFIG_TEXT)["roles"] == {"scene_linear": "lin", "data": "raw"}
+    np.testing.assert_allclose(config.to_scene_linear("doubled")(rgb(0.2, 0.5, 1)),
+                               rgb(0.25, 1.0, 4.0))
+    with pytest.raises(ct.Unsupported, match="CDLTransform"):
+        config.to_scene_linear("graded")
+    with pytest.raises(ct.Unsupported, match="'nowhere'"):
+        config.to_scene_linear("nowhere")
