@@ -17,6 +17,8 @@ class Unsupported(Exception):
 
 
 class Transform:
+    per_channel = False  # each output channel a function of the same input channel only
+
     def __call__(self, rgb):
         raise NotImplementedError
 
@@ -60,6 +62,10 @@ class Matrix(Transform):
         m = np.asarray(values, np.float64).reshape(4, 4)
         return cls(m[:3, :3], (0.0, 0.0, 0.0) if offset is None else offset[:3])
 
+    @property
+    def per_channel(self):
+        return not np.any(self.matrix - np.diag(np.diag(self.matrix)))
+
     def __call__(self, rgb):
         return rgb @ self.matrix.T + self.offset
 
@@ -71,6 +77,8 @@ class Matrix(Transform):
 class Log2Allocation(Transform):
     """AllocationTransform lg2 (ops/allocation/AllocationOp.cpp): log2(x + offset), then
     [lo, hi] fitted to [0, 1]; log2 of values below FLT_MIN is taken at FLT_MIN."""
+
+    per_channel = True
 
     def __init__(self, lo, hi, offset=0.0, inverted=False):
         self.lo, self.hi, self.offset, self.inverted = lo, hi, offset, inverted
@@ -94,6 +102,8 @@ class Exponent(Transform):
     """ExponentTransform: x^value per channel, negatives clamped to 0 (OCIO's default
     negative style, 'clamp'); its inverse x^(1 / value)."""
 
+    per_channel = True
+
     def __init__(self, value):
         self.value = np.broadcast_to(np.asarray(value, np.float64), (3,))
 
@@ -108,6 +118,8 @@ class ExponentWithLinear(Transform):
     """ExponentWithLinearTransform forward (ops/gamma/GammaOpCPU.cpp, the 'moncurve'
     decode): ((x + o) / (1 + o))^g above the break point o / (g - 1), a line of matching
     slope below it (negatives included). gamma 2.4, offset 0.055 is the sRGB curve."""
+
+    per_channel = True
 
     def __init__(self, gamma, offset, inverted=False):
         self.gamma = np.broadcast_to(np.asarray(gamma, np.float64), (3,))
@@ -134,6 +146,8 @@ class Lut1D(Transform):
     """A 1D LUT (.spi1d): the input's [lo, hi] over the table's entries, linear between
     them, clamped at the ends (ops/lut1d/Lut1DOpCPU.cpp); its inverse the same curve read
     backwards (the LUT is monotonic), as OCIO's exact inverse."""
+
+    per_channel = True
 
     def __init__(self, table, lo=0.0, hi=1.0, inverted=False):
         table = np.asarray(table, np.float64)
@@ -186,6 +200,21 @@ class Lut3D(Transform):
 
     def inverse(self):
         raise Unsupported(f"the inverse of the 3D LUT {self.name}")
+
+
+def primitive_steps(transform):
+    """The transform as a flat list of its steps, groups expanded, identities dropped and
+    adjacent matrices multiplied into one (a matrix colour space is one 3 x 3 product)."""
+    steps = []
+    for step in (transform.children if isinstance(transform, Group) else [transform]):
+        for leaf in (primitive_steps(step) if isinstance(step, Group) else [step]):
+            if isinstance(leaf, Identity):
+                continue
+            if isinstance(leaf, Matrix) and steps and isinstance(steps[-1], Matrix):
+                first = steps.pop()
+                leaf = Matrix(leaf.matrix @ first.matrix, leaf.matrix @ first.offset + leaf.offset)
+            steps.append(leaf)
+    return steps
 
 
 # The six tetrahedra of a lattice cube, by the order of the fractions (Kasson et al. 1995,
@@ -259,6 +288,8 @@ class AcesLog(Transform):
     """ACEScc (S-2014-003) or ACEScct (S-2016-001) code -> linear AP1 (then the builtin
     takes AP1 to AP0); the inverse the encoding."""
 
+    per_channel = True
+
     def __init__(self, toe, inverted=False):
         self.toe, self.inverted = toe, inverted
 
@@ -289,6 +320,8 @@ class AcesLog(Transform):
 class ClampBelow(Transform):
     """A RangeTransform with only a lower bound: max(x, lo); its own inverse in OCIO."""
 
+    per_channel = True
+
     def __init__(self, lo):
         self.lo = lo
 
@@ -305,6 +338,8 @@ REC2020 = ((0.708, 0.292), (0.170, 0.797), (0.131, 0.046))
 class PerceptualQuantizer(Transform):
     """SMPTE ST 2084 (PQ) encoding of linear light with 1.0 at 100 nits, 10 000 nits the
     top code (OCIO's DISPLAY - CIE-XYZ-D65_to_REC.2100-PQ after its matrix to Rec.2020)."""
+
+    per_channel = True
 
     M1, M2 = 2610.0 / 16384.0, 2523.0 / 4096.0 * 128.0
     C1, C2, C3 = 3424.0 / 4096.0, 2413.0 / 4096.0 * 32.0, 2392.0 / 4096.0 * 32.0

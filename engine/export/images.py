@@ -16,6 +16,7 @@ import numpy as np
 
 from . import colour_transforms
 from .ocio import Config
+from .sequences import FrameFile, frame_file
 
 SRGB_SPACES = {"sRGB", "sRGB EOTF"}
 
@@ -112,21 +113,33 @@ def to_scene_linear(transform, rgb):
     """(H, W, 3) code / 255 values -> float32 scene linear by `transform`, quantised as
     Cycles quantises such bytes: code / 255 stored as a half float, converted, stored as a
     half float again, both times rounded toward zero (measured against Cycles 5.0: this
-    matches its texels bit for bit, where rounding to nearest is off by an ulp)."""
-    flat = rgb.reshape(-1, 3)
-    out = np.empty(flat.shape, np.float32)
-    for start in range(0, len(flat), CONVERSION_CHUNK):
-        block = half_toward_zero(flat[start:start + CONVERSION_CHUNK].astype(np.float64))
-        out[start:start + CONVERSION_CHUNK] = half_toward_zero(np.nan_to_num(transform(block)))
+    matches its texels bit for bit, where rounding to nearest is off by an ulp). The
+    transform's leading per-channel steps (curves, logs) are evaluated once per byte code,
+    a table; the rest (matrices multiplied into one) per pixel, in chunks."""
+    steps = colour_transforms.primitive_steps(transform)
+    split = next((i for i, step in enumerate(steps) if not step.per_channel), len(steps))
+    table = half_toward_zero(np.arange(256, dtype=np.float32)[:, None].repeat(3, 1) / 255.0)
+    for step in steps[:split]:
+        table = step(table)
+    rest = steps[split:]
+    codes = np.clip(np.rint(rgb.reshape(-1, 3) * 255.0), 0, 255).astype(np.intp)
+    out = np.empty(codes.shape, np.float32)
+    for start in range(0, len(codes), CONVERSION_CHUNK):
+        chunk = codes[start:start + CONVERSION_CHUNK]
+        block = np.stack([table[chunk[:, c], c] for c in range(3)], axis=1)
+        for step in rest:
+            block = step(block)
+        out[start:start + CONVERSION_CHUNK] = half_toward_zero(np.nan_to_num(block))
     return out.reshape(rgb.shape)
 
 
 def half_toward_zero(x):
-    """x (float64) rounded to a half float toward zero (beyond the half range: +-65504)."""
-    half = x.astype(np.float16)
-    past = np.abs(half.astype(np.float64)) > np.abs(x)
-    half[past] = np.nextafter(half[past], np.float16(0.0))
-    return half.astype(np.float64)
+    """x as float32 values of half floats, rounded toward zero (beyond the half range:
+    +-65504): float32's mantissa cut to half's 10 bits, subnormal halves (below 2^-14) cut
+    to multiples of 2^-24."""
+    x = np.clip(np.asarray(x, np.float32), -65504.0, 65504.0)
+    cut = (x.view(np.uint32) & np.uint32(0xFFFFE000)).view(np.float32)
+    return np.where(np.abs(x) < 2.0 ** -14, np.trunc(x * 2.0 ** 24) / 2.0 ** 24, cut)
 
 
 def image_pixels(image):
@@ -137,17 +150,19 @@ def image_pixels(image):
     return pixels.reshape(height, width, int(image.channels))
 
 
-def image_key(image, image_user):
+def image_key(image, image_user, frame=None):
     """What identifies an image's texels: the datablock, its file / packed data, source,
-    colour space, size and (for sequences and movies) the frame."""
+    colour space, size and, for sequences and movies, the frame (a sequence's FrameFile
+    when the render's frame is known: its file and that file's size and time, so frames
+    that share a file share a Texture and an edited file is read again)."""
     packed = getattr(image, "packed_file", None)
-    frame = None
-    if image.source in ("SEQUENCE", "MOVIE") and image_user is not None:
+    if frame is None and image.source in ("SEQUENCE", "MOVIE") and image_user is not None:
         frame = (image_user.frame_current, image_user.frame_offset, image_user.frame_start)
     generated = ((image.generated_type, tuple(image.generated_color), image.generated_width,
                   image.generated_height) if image.source == "GENERATED" else None)
+    size = None if isinstance(frame, FrameFile) else tuple(image.size)
     return (image.name_full, image.filepath_raw, image.source, image.colorspace_settings.name,
-            tuple(image.size), int(image.channels), bool(image.is_float),
+            size, int(image.channels), bool(image.is_float),
             None if packed is None else packed.size, frame, generated)
 
 
@@ -163,17 +178,30 @@ class TextureCache:
         self.textures = {}  # key -> Texture, in order of use
         self.reads = 0  # Textures built (what the tests count)
 
-    def texture(self, image, image_user, report, user):
-        """The Texture of a Blender image, or None (with a warning) when it has no pixels."""
-        key = image_key(image, image_user)
+    def texture(self, image, image_user, report, user, frame=None):
+        """The Texture of a Blender image at scene frame `frame` (None: the frame Blender
+        holds), or None (with a warning) when it has no pixels."""
+        sequence = None
+        if (image.source == "SEQUENCE" and frame is not None and image_user is not None
+                and getattr(image, "packed_file", None) is None):
+            sequence = frame_file(image, image_user, frame)
+            if sequence.stamp is None:
+                report.warn(f"{user}: image '{image.name}' has no file for frame "
+                            f"{sequence.number} (scene frame {frame}): '{sequence.path}' "
+                            "does not exist; Lumina renders it magenta, as Cycles does")
+                return None
+        key = image_key(image, image_user, sequence)
         pixels = None
-        if getattr(image, "is_dirty", False) and min(image.size) > 0:
+        if sequence is None and getattr(image, "is_dirty", False) and min(image.size) > 0:
             pixels = image_pixels(image)
             key += (zlib.crc32(pixels.view(np.uint8)),)
         if key in self.textures:
             self.textures[key] = self.textures.pop(key)  # most recently used last
             return self.textures[key]
-        texture = read_texture(image, report, user, pixels)
+        if sequence is not None:
+            texture = read_frame_texture(image, sequence, report, user)
+        else:
+            texture = read_texture(image, report, user, pixels)
         self.reads += 1
         if texture is not None:
             self.textures[key] = texture
@@ -187,10 +215,7 @@ class TextureCache:
 
 
 def read_texture(image, report, user, pixels=None):
-    """A Texture of the image's pixels: 8-bit images as uint8 codes with their colour
-    space's decode table, float images as float32 (already scene linear, as Blender holds
-    them)."""
-    from ..tracer.textures import Texture
+    """A Texture of the image's pixels (the frame Blender holds)."""
     width, height = (int(s) for s in image.size)
     if width < 1 or height < 1 or image.channels < 1:
         report.warn(f"{user}: image '{image.name}' has no pixels (a missing file?); Lumina "
@@ -204,10 +229,34 @@ def read_texture(image, report, user, pixels=None):
                     "magenta, as Cycles does for an image it cannot read")
         return None
     pixels = image_pixels(image) if pixels is None else pixels
-    if image.is_float:
+    return texture_of(image, pixels, bool(image.is_float), report, user)
+
+
+def read_frame_texture(image, sequence, report, user):
+    """A Texture of a sequence's frame: image.pixels when Blender holds that very file
+    (its current frame, loaded), else the file read into a temporary BlendData."""
+    from ..image_files import read_image_file
+    held = (image.filepath_from_user() == sequence.path and min(image.size) > 0
+            and len(image.pixels) == int(image.size[0]) * int(image.size[1]) * image.channels)
+    if held:
+        return texture_of(image, image_pixels(image), bool(image.is_float), report, user)
+    read = read_image_file(sequence.path, image.colorspace_settings.name)
+    if read is None:
+        report.warn(f"{user}: image '{image.name}': Blender cannot read frame "
+                    f"{sequence.number}'s file '{sequence.path}'; Lumina renders it magenta, "
+                    "as Cycles does")
+        return None
+    return texture_of(image, *read, report, user)
+
+
+def texture_of(image, pixels, is_float, report, user):
+    """A Texture of (H, W, C) pixels: 8-bit images as uint8 codes with their colour
+    space's decode table (or converted to float scene linear), float images as float32
+    (already scene linear, as Blender holds them)."""
+    from ..tracer.textures import LINEAR_TABLE, SRGB_TABLE, Texture
+    if is_float:
         return Texture.from_texels(pixels, name=image.name,
                                    data=image.colorspace_settings.name in DATA_SPACES)
-    from ..tracer.textures import LINEAR_TABLE, SRGB_TABLE
     conversion = byte_conversion(image, report, user)
     if not isinstance(conversion, str):
         return Texture.from_texels(converted_texels(conversion, pixels), name=image.name)

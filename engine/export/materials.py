@@ -255,14 +255,15 @@ def checked(params, material):
     return params
 
 
-def read_material(material, report):
+def read_material(material, report, frame=None):
     """A material's parameters, or the default material's with a warning when they cannot
     be read. A node tree the hand-read parameters do not cover (links into the shader, Mix
     / Add Shader) is compiled (engine/export/shader_graph.py): its constant rows replace
-    the parameters, and "program" holds the ShaderProgram of the rows that vary per hit."""
+    the parameters, and "program" holds the ShaderProgram of the rows that vary per hit.
+    `frame`: the scene frame image sequences are read at (None: the frame Blender holds)."""
     try:
-        params = checked(with_node_program(material, material_parameters(material), report),
-                         material)
+        params = checked(with_node_program(material, material_parameters(material), report,
+                                           frame=frame), material)
     except ValueError as error:
         report.warn(str(error))
         return dict(DEFAULT_MATERIAL, name=material.name)
@@ -276,7 +277,7 @@ def read_material(material, report):
     return params
 
 
-def with_node_program(material, params, report, textures=None):
+def with_node_program(material, params, report, textures=None, frame=None):
     """params updated from the compiled node tree (shader_graph.compile_material);
     textures(image_node, user) gives the Texture of an Image Texture node (default: the
     export's cache, images.TEXTURES)."""
@@ -288,7 +289,7 @@ def with_node_program(material, params, report, textures=None):
         return params
     if textures is None:
         def textures(node, user):
-            return TEXTURES.texture(node.image, node.image_user, report, user)
+            return TEXTURES.texture(node.image, node.image_user, report, user, frame)
     compiled = compile_material(material, report, textures)
     if compiled is None:
         return params

@@ -86,8 +86,9 @@ class MeshCollector:
     flattens the meshes that are cheaper flattened (arrays()) and instances the others
     (instanced()). instancing=False flattens everything (motion blur's time slices)."""
 
-    def __init__(self, report, instancing=True):
+    def __init__(self, report, instancing=True, frame=None):
         self.report = report
+        self.frame = frame  # the scene frame image sequences are read at
         self.instancing = instancing
         self.material_rows = [dict(DEFAULT_MATERIAL)]
         self.material_index = {}
@@ -308,7 +309,7 @@ class MeshCollector:
 
     def material_parameters(self, material):
         """A material's parameters (a viewport's cache keeps them across exports instead)."""
-        return read_material(material, self.report)
+        return read_material(material, self.report, self.frame)
 
     def split(self):
         """(flattened placements, instanced placements, each placement's mesh group, each

@@ -31,7 +31,7 @@ def export_scene(depsgraph, report=None, skip=None, set_time=None):
     # Instance keys only when the shutter's ends will be matched to them (no cost off);
     # time slices place meshes by object, so motion blur flattens every instance.
     keys = set_time is not None and scene.render.use_motion_blur
-    geometry = MeshCollector(report, instancing=not keys)
+    geometry = MeshCollector(report, instancing=not keys, frame=scene.frame_current)
     light_rows = gather_instances(depsgraph, geometry, report, skip=skip, keys=keys)
     data = scene_data(scene, camera, geometry.arrays(), geometry.spheres(),
                       geometry.object_names, geometry.material_rows, light_rows, report,

@@ -199,6 +199,7 @@ class ExportCache:
         self.materials = {}  # original material address -> parameters
         self.mesh_reads = 0
         self.material_reads = 0
+        self.frame = None  # the scene frame of the latest sync (image sequences)
         self.geometry_builds = 0
         self.data = None
         self.last_changes = None
@@ -216,7 +217,7 @@ class ExportCache:
         """A material's parameters, read again only when `changes` names it."""
         key = material.original.as_pointer()
         if key not in self.materials or changes.material_changed(key):
-            self.materials[key] = read_material(material, report)
+            self.materials[key] = read_material(material, report, self.frame)
             self.material_reads += 1
         return self.materials[key]
 
@@ -230,6 +231,7 @@ class ExportCache:
             changes = SceneChanges.from_updates(updates)
         self.last_changes = changes
         scene = depsgraph.scene
+        self.frame = scene.frame_current  # image sequences' frame
         if not changes.walk and self.attribute_reads_changed(depsgraph, changes):
             changes.walk = True  # its meshes export other corner attributes now
         if changes.walk:
