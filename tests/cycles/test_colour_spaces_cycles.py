@@ -48,23 +48,12 @@ def render(spaces, tmp_path, engine):
     return np.maximum(render_linear(scene, tmp_path / f"{engine}.exr", engine)[..., :3], 0.0)
 
 
-def tile_window(index, count, shape):
-    """The inside of tile `index` (2 px in from its edges), image rows top to bottom."""
-    rows = (count + COLUMNS - 1) // COLUMNS
-    row, column = divmod(index, COLUMNS)
-    centre_x = (column - (COLUMNS - 1) / 2.0) * 1.25 * PIXELS + shape[1] / 2.0
-    centre_y = (row - (rows - 1) / 2.0) * 1.25 * PIXELS + shape[0] / 2.0
-    half = PIXELS // 2 - 2
-    return (slice(int(centre_y) - half, int(centre_y) + half),
-            slice(int(centre_x) - half, int(centre_x) + half))
-
-
 def test_byte_images_convert_as_cycles(tmp_path, export_reports):
     lumina = render(CONVERTED, tmp_path, "LUMINA")
     cycles = render(CONVERTED, tmp_path, "CYCLES")
     failures = []
     for index, space in enumerate(CONVERTED):
-        ys, xs = tile_window(index, len(CONVERTED), lumina.shape)
+        ys, xs = graphs.tile_window(index, len(CONVERTED), lumina.shape, COLUMNS, PIXELS)
         lum, cyc = lumina[ys, xs], cycles[ys, xs]
         # relative to the pixel (its brightest channel): a channel near 0 beside a bright
         # one inherits the half floats' quantisation of the bright one through the matrix

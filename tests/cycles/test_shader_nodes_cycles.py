@@ -14,6 +14,7 @@ import bpy
 import numpy as np
 import pytest
 
+from tests.support import shader_graphs as graphs
 from tests.support.cycles import fresh_scene, record_parity, render_linear, set_cycles
 from tests.support.shader_graphs import emission_material, link, node, tile_grid
 
@@ -222,16 +223,7 @@ def render_family(cases, tmp_path, engine):
 
 
 def tile_window(index, count, shape):
-    """Pixel rows and columns (image top to bottom) of tile `index`'s inside, 2 px in from
-    its edges: tile_grid's tiles are 1 unit at PIXELS per unit, 1.25 units apart, and the
-    camera looks at the grid's centre."""
-    rows = (count + COLUMNS - 1) // COLUMNS
-    row, column = divmod(index, COLUMNS)
-    centre_x = (column - (COLUMNS - 1) / 2.0) * 1.25 * PIXELS + shape[1] / 2.0
-    centre_y = (row - (rows - 1) / 2.0) * 1.25 * PIXELS + shape[0] / 2.0
-    half = PIXELS // 2 - 2
-    return (slice(int(centre_y) - half, int(centre_y) + half),
-            slice(int(centre_x) - half, int(centre_x) + half))
+    return graphs.tile_window(index, count, shape, COLUMNS, PIXELS)
 
 
 @pytest.mark.parametrize("family", list(FAMILIES))

@@ -110,6 +110,19 @@ def tile_grid(materials, columns, tile=1.0, gap=0.25, pixels=24):
     return scene
 
 
+def tile_window(index, count, shape, columns, pixels):
+    """Pixel rows and columns (image top to bottom) of tile `index`'s inside, 2 px in from
+    its edges, in tile_grid's render of `count` tiles (1 unit at `pixels` per unit, 1.25
+    units apart, the camera on the grid's centre)."""
+    rows = (count + columns - 1) // columns
+    row, column = divmod(index, columns)
+    centre_x = (column - (columns - 1) / 2.0) * 1.25 * pixels + shape[1] / 2.0
+    centre_y = (row - (rows - 1) / 2.0) * 1.25 * pixels + shape[0] / 2.0
+    half = pixels // 2 - 2
+    return (slice(int(centre_y) - half, int(centre_y) + half),
+            slice(int(centre_x) - half, int(centre_x) + half))
+
+
 def gltf_material(name, base, metallic_roughness, normal, emission, occlusion,
                   alpha_mode="OPAQUE", alpha_cutoff=0.5):
     """The graph Blender's glTF importer builds (io_import_scene_gltf2, blender/imp/
