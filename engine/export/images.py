@@ -176,6 +176,7 @@ class TextureCache:
     def __init__(self, limit=2 << 30):
         self.limit = limit
         self.textures = {}  # key -> Texture, in order of use
+        self.warnings = {}  # key -> what reading it warned (said again on every render)
         self.reads = 0  # Textures built (what the tests count)
 
     def texture(self, image, image_user, report, user, frame=None):
@@ -197,21 +198,40 @@ class TextureCache:
             key += (zlib.crc32(pixels.view(np.uint8)),)
         if key in self.textures:
             self.textures[key] = self.textures.pop(key)  # most recently used last
+            for warning in self.warnings.get(key, ()):
+                report.warn(warning)
             return self.textures[key]
+        recording = RecordingReport(report)
         if sequence is not None:
-            texture = read_frame_texture(image, sequence, report, user)
+            texture = read_frame_texture(image, sequence, recording, user)
         else:
-            texture = read_texture(image, report, user, pixels)
+            texture = read_texture(image, recording, user, pixels)
         self.reads += 1
         if texture is not None:
             self.textures[key] = texture
+            self.warnings[key] = recording.warnings
             self.evict()
         return texture
 
     def evict(self):
         while len(self.textures) > 1 and sum(
                 t.texels.nbytes for t in self.textures.values()) > self.limit:
-            self.textures.pop(next(iter(self.textures)))
+            oldest = next(iter(self.textures))
+            self.textures.pop(oldest)
+            self.warnings.pop(oldest, None)
+
+
+class RecordingReport:
+    """An ExportReport's warn that also keeps what it was told (a cached Texture's
+    warnings are said again by every render that uses it)."""
+
+    def __init__(self, report):
+        self.report = report
+        self.warnings = []
+
+    def warn(self, message):
+        self.warnings.append(message)
+        self.report.warn(message)
 
 
 def read_texture(image, report, user, pixels=None):

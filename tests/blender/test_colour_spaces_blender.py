@@ -64,3 +64,17 @@ def test_byte_textures_and_environments_are_converted():
     np.testing.assert_allclose(data.environment.image.reshape(-1, 3),
                                ocio.to_scene_linear("ACEScg")(codes.reshape(-1, 3)), rtol=3e-3,
                                atol=3e-3)
+
+
+def test_an_unconverted_space_is_reported_on_every_render():
+    """A cached Texture's warning is said again by the next export that uses it."""
+    fresh_scene()
+    image = graphs.packed_image("agx", graphs.smooth_rgba(4, 4), "AgX Base sRGB")
+    _, addon = config()
+    cache = addon.engine.export.images.TextureCache()
+    for _ in range(2):
+        report = addon.engine.export.ExportReport()
+        cache.texture(image, None, report, "Material 'M'")
+        assert len(report.warnings) == 1 and "'AgX Base sRGB'" in report.warnings[0]
+        assert "3D LUT AgX_Base_sRGB.cube" in report.warnings[0]
+    assert cache.reads == 1
