@@ -185,8 +185,9 @@ class Lut3D(Transform):
         x = np.clip((rgb - self.lo) / (self.hi - self.lo), 0.0, 1.0) * (n - 1)
         base = np.minimum(np.floor(x).astype(np.intp), n - 2)
         f = x - base
-        corner = lambda dr, dg, db: self.values[base[:, 0] + dr, base[:, 1] + dg,  # noqa: E731
-                                                base[:, 2] + db]
+
+        def corner(dr, dg, db):
+            return self.values[base[:, 0] + dr, base[:, 1] + dg, base[:, 2] + db]
         if self.interpolation != "tetrahedral":
             out = 0.0
             for dr in (0, 1):

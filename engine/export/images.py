@@ -44,7 +44,7 @@ def image_texels(image, report, user):
         return np.ascontiguousarray(rgb), True  # bytes: linearised after the lookup
     if conversion in ("data", "linear"):
         return np.ascontiguousarray(rgb), False
-    return to_scene_linear(conversion, rgb), False
+    return scene_linear_texels(conversion, rgb), False
 
 
 def missing_texels():
@@ -109,7 +109,7 @@ def byte_conversion(image, report, user):
 CONVERSION_CHUNK = 1 << 20
 
 
-def to_scene_linear(transform, rgb):
+def scene_linear_texels(transform, rgb):
     """(H, W, 3) code / 255 values -> float32 scene linear by `transform`, quantised as
     Cycles quantises such bytes: code / 255 stored as a half float, converted, stored as a
     half float again, both times rounded toward zero (measured against Cycles 5.0: this
@@ -290,7 +290,7 @@ def converted_texels(transform, pixels):
     is: OCIO converts straight colour), grey images as three equal channels."""
     channels = pixels.shape[2]
     rgb = pixels[..., :3] if channels >= 3 else np.repeat(pixels[..., :1], 3, axis=2)
-    parts = [to_scene_linear(transform, rgb)]
+    parts = [scene_linear_texels(transform, rgb)]
     if channels in (2, 4):
         parts.append(pixels[..., -1:])
     return np.concatenate(parts, axis=2)

@@ -201,3 +201,22 @@ def test_config_subset(tmp_path):
         config.to_scene_linear("graded")
     with pytest.raises(ct.Unsupported, match="'nowhere'"):
         config.to_scene_linear("nowhere")
+
+
+def test_byte_conversion_tables_and_half_floats(config):
+    """images.scene_linear_texels (per-channel steps tabled per byte code, matrices fused)
+    equals the plain transform between two half-float cuts toward zero, and the cut is
+    toward zero: never above |x|, within one half ulp, 65504 at most."""
+    from engine.export.images import half_toward_zero, scene_linear_texels
+    codes = np.random.default_rng(5).integers(0, 256, (6, 5, 3)) / 255.0
+    for space in ("ACEScg", "AgX Log", "Filmic sRGB", "ACEScc", "Rec.2100-PQ"):
+        transform = config.to_scene_linear(space)
+        direct = half_toward_zero(transform(half_toward_zero(codes.reshape(-1, 3))))
+        np.testing.assert_allclose(scene_linear_texels(transform, codes.astype(np.float32)),
+                                   direct.reshape(codes.shape), rtol=2e-3, atol=1e-6,
+                                   err_msg=space)
+    x = np.array([0.3, -0.3, 1.0, 70000.0, -1e-6, 1e-5, 2.0 ** -14 * 1.5])
+    cut = half_toward_zero(x).astype(np.float64)
+    assert np.all(np.abs(cut) <= np.abs(x)) and cut[3] == 65504.0
+    assert np.all(cut.astype(np.float16).astype(np.float64) == cut)  # exact halves
+    np.testing.assert_allclose(cut, x.clip(-65504, 65504), rtol=2.0 ** -10, atol=2.0 ** -24)
