@@ -114,8 +114,8 @@ class InstanceSet:
         # small proxy, so every small proxy holding the origin is entered on the way.
         self.back_up = 2.0 * float(self.radius[small].max()) if small.any() else 0.0
         self.max_queries = 2 * len(instances) + 4  # a box meets a line in two faces
-        faces = (BOX_FACES[None] + 8 * np.arange(len(instances))[:, None, None])
-        self._scene, self._mesh = committed_scene(world.reshape(-1, 3), faces.reshape(-1, 3))
+        self._scene, self._mesh = committed_scene(world.reshape(-1, 3),
+                                                  proxy_faces(instances.mirrored))
 
     def same_prototypes(self, prototypes):
         """Whether this set was built for these very Prototype objects."""
@@ -299,6 +299,15 @@ def inverse_transpose(inv_rows, normals):
         out[i] = inv_rows[i] * normals[0] + inv_rows[4 + i] * normals[1] \
             + inv_rows[8 + i] * normals[2]
     return out
+
+
+def proxy_faces(mirrored):
+    """(12 I, 3) triangles of the instances' proxies, wound so that Embree's Ng points out
+    of every box: a mirroring matrix reverses the winding of BOX_FACES, so its boxes take
+    them reversed (the walk reads entry and exit faces from Ng)."""
+    faces = np.where(np.asarray(mirrored, bool)[:, None, None], BOX_FACES[None, :, ::-1],
+                     BOX_FACES[None])
+    return (faces + 8 * np.arange(len(faces))[:, None, None]).reshape(-1, 3)
 
 
 def proxy_corners(prototypes, instances):

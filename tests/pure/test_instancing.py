@@ -255,3 +255,13 @@ def test_geometry_counts_say_prototypes_instances_and_triangles():
     flat = geometry_counts(flatten_instances(scene))
     assert flat["instances"] == 0
     assert flat["unique_triangles"] == 2 + counts["instanced_triangles"]
+
+
+@pytest.mark.parametrize("seed", [6, 7])
+def test_crowds_beyond_the_brute_force_origin_test_hit_what_their_flattened_twins_hit(seed):
+    """Past large_proxies' all_below (64) only the few large proxies are tested round the
+    origin: rays starting inside small proxies rely on the walk (its back-up for nearest
+    hits, its start at the origin for long shadow rays)."""
+    scene = random_instance_scene(seed, count=90)
+    assert len(InstanceSet(scene.prototypes, scene.instances).containing) < 10
+    assert_same_hits(scene, flatten_instances(scene), seed)
