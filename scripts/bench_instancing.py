@@ -11,7 +11,7 @@ resident memory (VmHWM) is its own; times are best of the runs asked for.
    memory above the empty scene, and an F12 render.
 4. Blender: the 1000-instance scene rendered by Lumina (F12) and by Cycles at 16 samples.
 
-    .venv/bin/python -m scripts.bench_instancing [--quick] [--runs 1]
+    .venv/bin/python -m scripts.bench_instancing [--quick] [--runs 1] [--cycles]
 """
 
 import argparse
@@ -227,19 +227,29 @@ def cycles_case(copies, width, height):
     cycles = scene.cycles
     cycles.device, cycles.samples = "CPU", 16
     cycles.use_adaptive_sampling = cycles.use_denoising = False
-    times = {}
-    for engine in ("LUMINA", "CYCLES"):
+    times, stats = {}, {}
+    # Lumina with its defaults (ADAPTIVE), and with antialiasing NONE: its first pass alone
+    # (one centre ray a pixel), so the difference is what the refinement takes.
+    for name, engine, mode in (("LUMINA", "LUMINA", "ADAPTIVE"),
+                               ("LUMINA_NONE", "LUMINA", "NONE"), ("CYCLES", "CYCLES", None)):
         scene.render.engine = engine
+        if mode is not None:
+            scene.lumina.antialiasing = mode
         start = time.perf_counter()
         bpy.ops.render.render()
-        times[engine] = time.perf_counter() - start
+        times[name] = time.perf_counter() - start
         if engine == "LUMINA":
-            stats = dict(latest_render_stats())
+            stats[name] = dict(latest_render_stats())
     peak, _ = peak_rss_mb()
+    adaptive, first = stats["LUMINA"], stats["LUMINA_NONE"]
     return {"copies": copies, "lumina_s": times["LUMINA"], "cycles_16_s": times["CYCLES"],
-            "lumina_instances": stats["instances"], "lumina_build_s": stats["build_seconds"],
-            "lumina_render_s": stats["render_seconds"], "peak_mb": peak,
-            "pixels": f"{width}x{height}"}
+            "lumina_none_s": times["LUMINA_NONE"],
+            "lumina_instances": adaptive["instances"], "lumina_build_s": adaptive["build_seconds"],
+            "lumina_render_s": adaptive["render_seconds"],
+            "lumina_none_render_s": first["render_seconds"],
+            "lumina_rays": adaptive["rays"], "lumina_none_rays": first["rays"],
+            "refined_pixels": adaptive["refined_pixels"], "peak_mb": peak,
+            "pixels": f"{width}x{height}", "cycles_samples": 16 * width * height}
 
 
 # --- driver ---------------------------------------------------------------------------
@@ -255,6 +265,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes, one run")
     parser.add_argument("--runs", type=int, default=2)
+    parser.add_argument("--cycles", action="store_true",
+                        help="only the 1000-instance scene against Cycles")
     parser.add_argument("--case", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.case:
@@ -263,6 +275,10 @@ def main():
         result = {"tracer": tracer_case, "scatter": scatter_case,
                   "cycles": cycles_case}[kind](**case)
         print(json.dumps(result))
+        return
+    if args.cycles:
+        print(f"# Instancing against Cycles ({machine_line()})")
+        print_cycles(run_case(dict(kind="cycles", copies=1000, width=WIDTH, height=HEIGHT)))
         return
     runs = 1 if args.quick else args.runs
     size = (320, 180) if args.quick else (WIDTH, HEIGHT)
@@ -306,13 +322,26 @@ def main():
     print(f"- F12 at {scatter['pixels']}: export {scatter['f12_export_s']:.2f} s, build "
           f"{scatter['f12_build_s']:.2f} s, render {scatter['f12_render_s']:.2f} s")
     if not args.quick:
-        c = run_case(dict(kind="cycles", copies=1000, width=WIDTH, height=HEIGHT))
-        print(f"\nBlender, 1000 collection instances of the mesh, F12 wall times at "
-              f"{c['pixels']}: Lumina {c['lumina_s']:.2f} s ({c['lumina_instances']} "
-              f"instances; build {c['lumina_build_s']:.2f} s, render "
-              f"{c['lumina_render_s']:.2f} s), Cycles 16 samples {c['cycles_16_s']:.2f} s: "
-              f"ratio {c['lumina_s'] / c['cycles_16_s']:.2f} (target <= 1.5); peak "
-              f"{c['peak_mb']:.0f} MB")
+        print_cycles(run_case(dict(kind="cycles", copies=1000, width=WIDTH, height=HEIGHT)))
+
+
+def print_cycles(c):
+    """The 1000-instance scene's Lumina and Cycles F12 lines."""
+    rays = sum(c["lumina_rays"].values())
+    camera_shadow = rays - c["lumina_rays"].get("instance proxy", 0)
+    refine = c["lumina_render_s"] - c["lumina_none_render_s"]
+    print(f"\nBlender, 1000 collection instances of the mesh, F12 wall times at "
+          f"{c['pixels']}: Lumina {c['lumina_s']:.2f} s ({c['lumina_instances']} "
+          f"instances; build {c['lumina_build_s']:.2f} s, render "
+          f"{c['lumina_render_s']:.2f} s, of which the refinement of "
+          f"{c['refined_pixels']:,} pixels {refine:.2f} s; antialiasing NONE: "
+          f"{c['lumina_none_s']:.2f} s), Cycles 16 samples {c['cycles_16_s']:.2f} s: "
+          f"ratio {c['lumina_s'] / c['cycles_16_s']:.2f} (target <= 1.5), NONE / Cycles "
+          f"{c['lumina_none_s'] / c['cycles_16_s']:.2f}; peak {c['peak_mb']:.0f} MB")
+    print(f"- Lumina traced {camera_shadow:,} camera and shadow rays ("
+          f"{camera_shadow / c['lumina_render_s'] / 1e6:.2f} M/s, plus {rays - camera_shadow:,}"
+          f" instance proxy queries); Cycles {c['cycles_samples']:,} samples "
+          f"({c['cycles_samples'] / c['cycles_16_s'] / 1e6:.2f} M samples/s)")
 
 
 def crossover(quick):

@@ -135,16 +135,22 @@ class InstanceSet:
         if len(rays):
             self._test(gather(o, rays), gather(d, rays), rays, inst, best)
         pos = np.flatnonzero(best.instance < 0) if first_hit else np.arange(n)
-        traced = self._walk(o, d, pos, best, first_hit)
+        start = np.full(len(pos), -self.back_up)
+        if first_hit:
+            # Any hit within t_max will do, so a small proxy holding the origin needs no
+            # back-up when the ray leaves it before t_max (one longer than back_up does):
+            # its exit face is met on the way and its instance tested there.
+            start[best.t[pos] >= self.back_up] = 0.0
+        traced = self._walk(o, d, pos, start, best, first_hit)
         rows = np.flatnonzero(best.instance >= 0)
         return (rows, best.t[rows], best.instance[rows], best.prim[rows], best.u[rows],
                 best.v[rows], traced)
 
-    def _walk(self, o, d, pos, best, first_hit):
-        """Proxy faces along the rays `pos`, nearest first from back_up behind each origin,
-        each face's instance tested; returns the proxy rays traced. The walking rays'
-        origins and directions shrink with them (a gather of the survivors only)."""
-        start = np.full(len(pos), -self.back_up)
+    def _walk(self, o, d, pos, start, best, first_hit):
+        """Proxy faces along the rays `pos`, nearest first from `start` (ray parameters,
+        negative: behind the origin), each face's instance tested; returns the proxy rays
+        traced. The walking rays' origins and directions shrink with them (a gather of the
+        survivors only)."""
         last = np.full(len(pos), -1, np.int64)  # the instance each ray tested last
         op, dp = gather(o, pos), gather(d, pos)
         traced = 0
