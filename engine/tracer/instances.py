@@ -149,90 +149,112 @@ class InstanceSet:
     def _walk(self, o, d, pos, start, best, first_hit):
         """Proxy faces along the rays `pos`, nearest first from `start` (ray parameters,
         negative: behind the origin), each face's instance tested; returns the proxy rays
-        traced. The walking rays' origins and directions shrink with them (a gather of the
-        survivors only)."""
+        traced. The walking rays' state shrinks with them (a gather of the survivors only,
+        skipped when all survive); their float32 directions, Embree's rows, are converted
+        once."""
         last = np.full(len(pos), -1, np.int64)  # the instance each ray tested last
         op, dp = gather(o, pos), gather(d, pos)
+        rows = aos(dp)
         traced = 0
         for _ in range(self.max_queries):
             if len(pos) == 0:
                 break
-            face, t_face, entering = self._query(op + start * dp, dp)
+            face, t_face, entering = self._query(aos(op + start * dp), rows)
             traced += len(pos)
-            t_face = start + t_face
+            t_face += start
             found = np.flatnonzero((face >= 0) & (t_face < best.t[pos]))
-            pos, start, t_face, last = pos[found], start[found], t_face[found], last[found]
-            op, dp = gather(op, found), gather(dp, found)
-            inst, entering = face[found] // PROXY_FACES, entering[found]
+            if len(found) < len(pos):
+                pos, start, t_face, last = pos[found], start[found], t_face[found], last[found]
+                op, dp, rows = gather(op, found), gather(dp, found), rows[found]
+                face, entering = face[found], entering[found]
+            inst = face // PROXY_FACES
             # Behind the origin only entry faces matter: a box left before the origin
             # cannot hold a hit past it. The exit face of the box just tested (over the
             # whole ray) needs no second test.
             test = np.flatnonzero(((t_face >= 0.0) | entering) & (inst != last))
             last[test] = inst[test]
             closer = self._test(gather(op, test), gather(dp, test), pos[test], inst[test],
-                                best)
-            hit = np.zeros(len(pos), bool)
-            hit[test[closer]] = True
+                                best, unique=True)
             start = t_face + step_past(op + t_face * dp, t_face)
-            # Past an isolated proxy (tested over the whole ray), resume where the ray
-            # leaves its bounding sphere: no other proxy reaches inside it.
-            isolated = np.zeros(len(pos), bool)
-            isolated[test] = self.isolated[inst[test]]
-            skip = np.flatnonzero(isolated)
-            if len(skip):
-                start[skip] = np.maximum(start[skip], bound_exit(
-                    self.centre, self.radius, gather(op, skip), gather(dp, skip),
-                    inst[skip]))
-            settled = hit if first_hit else hit & isolated
-            keep = np.flatnonzero(~settled & (start < best.t[pos]))
-            pos, start, last = pos[keep], start[keep], last[keep]
-            op, dp = gather(op, keep), gather(dp, keep)
+            settled = self._skip_isolated(op, dp, start, test, inst, closer, first_hit)
+            keep = (start < best.t[pos]) if settled is None else (~settled & (start < best.t[pos]))
+            keep = np.flatnonzero(keep)
+            if len(keep) < len(pos):
+                pos, start, last = pos[keep], start[keep], last[keep]
+                op, dp, rows = gather(op, keep), gather(dp, keep), rows[keep]
         return traced
 
+    def _skip_isolated(self, op, dp, start, test, inst, closer, first_hit):
+        """Past an isolated proxy (tested over the whole ray), resume (in `start`) where
+        the ray leaves its bounding sphere: no other proxy reaches inside it. Returns the
+        walking rays whose hit is final (a shadow ray's any hit, a hit in an isolated
+        proxy), or None when there are none."""
+        tested_isolated = self.isolated[inst[test]]
+        skip = test[tested_isolated]
+        if len(skip):
+            start[skip] = np.maximum(start[skip], bound_exit(
+                self.centre, self.radius, gather(op, skip), gather(dp, skip), inst[skip]))
+        final = test[closer] if first_hit else test[closer & tested_isolated]
+        if len(final) == 0:
+            return None
+        settled = np.zeros(len(start), bool)
+        settled[final] = True
+        return settled
+
     def _query(self, origins, directions):
-        """Nearest proxy face along each (3, P) ray, with no length limit: (face, t,
-        whether the ray enters the box there)."""
-        o = aos(origins)
-        dirs = aos(directions)
-        reach = np.full(len(o), T_INFINITY, np.float32)
+        """Nearest proxy face along each ray ((P, 3) float32 rows), with no length limit:
+        (face, t (float64), whether the ray enters the box there)."""
+        reach = np.full(len(origins), T_INFINITY, np.float32)
         if self.recorded is not None:
-            self.recorded.append(("INTERSECT", o, dirs, reach.copy(), self._scene))
-        out = self._scene.run(o, dirs, dists=reach, output=1)
-        entering = (out["Ng"] * dirs).sum(axis=1) < 0.0
+            self.recorded.append(("INTERSECT", origins, directions, reach.copy(), self._scene))
+        out = self._scene.run(origins, directions, dists=reach, output=1)
+        entering = (out["Ng"] * directions).sum(axis=1) < 0.0
         return out["primID"], out["tfar"].astype(np.float64), entering
 
-    def _test(self, o, d, rays, inst, best):
+    def _test(self, o, d, rays, inst, best, unique=False):
         """Trace rays `rays` ((3, P) world origins o and directions d, one per pair)
         against instances `inst` in object space from their origin to their best t; keep
-        the nearer hits in best. Returns the pairs' mask of hits that became the best."""
+        the nearer hits in best. Returns the pairs' mask of hits that became the best.
+        unique: no ray appears twice (the walk's tests), so no order among them is needed."""
         closer = np.zeros(len(rays), bool)
         if len(rays) == 0:
             return closer
         m = np.take(self.to_object, inst, axis=1)
         oo, dd = transform_rays(m, o, d)
-        proto = self.prototype[inst]
-        order = np.argsort(proto, kind="stable")
-        bounds = np.flatnonzero(np.diff(proto[order])) + 1
-        for group in np.split(order, bounds):  # one Embree call per distinct mesh
-            scene = self.scenes[proto[group[0]]][0]
-            limit = np.minimum(best.t[rays[group]], T_INFINITY).astype(np.float32)
-            og, dg = aos(gather(oo, group)), aos(gather(dd, group))
+        for group in self._by_prototype(inst):  # one Embree call per distinct mesh
+            if group is None:  # every pair tests the one prototype
+                group, og, dg, r = slice(None), aos(oo), aos(dd), rays
+            else:
+                og, dg, r = aos(gather(oo, group)), aos(gather(dd, group)), rays[group]
+            scene = self.scenes[self.prototype[inst[group][0]]][0]
+            limit = np.minimum(best.t[r], T_INFINITY).astype(np.float32)
             if self.recorded is not None:
                 self.recorded.append(("INTERSECT", og, dg, limit.copy(), scene))
             out = scene.run(og, dg, dists=limit, output=1)
             # d' = M^-1 d is not renormalised, so Embree's t is the world distance.
             t = out["tfar"].astype(np.float64)
-            win = np.flatnonzero((out["primID"] >= 0) & (t < best.t[rays[group]]))
-            # Two pairs of one ray in a group (containing tests) keep the nearer: apply in
-            # order of decreasing t, so the nearest is written last.
-            win = win[np.argsort(-t[win], kind="stable")]
-            r = rays[group[win]]
-            best.t[r] = t[win]
-            best.instance[r] = inst[group[win]]
-            best.prim[r] = self.row_offset[inst[group[win]]] + out["primID"][win]
-            best.u[r], best.v[r] = out["u"][win], out["v"][win]
-            closer[group[win]] = True
+            win = np.flatnonzero((out["primID"] >= 0) & (t < best.t[r]))
+            if not unique:
+                # Two pairs of one ray in a group (containing tests) keep the nearer:
+                # apply in order of decreasing t, so the nearest is written last.
+                win = win[np.argsort(-t[win], kind="stable")]
+            winner = r[win]
+            placed = inst[group][win]
+            best.t[winner] = t[win]
+            best.instance[winner] = placed
+            best.prim[winner] = self.row_offset[placed] + out["primID"][win]
+            best.u[winner], best.v[winner] = out["u"][win], out["v"][win]
+            closer[np.arange(len(rays))[group][win]] = True
         return closer
+
+    def _by_prototype(self, inst):
+        """Index groups of the pairs `inst` by prototype; [None] when the instance set has
+        one prototype (no sort, no gathers)."""
+        if len(self.scenes) == 1:
+            return [None]
+        proto = self.prototype[inst]
+        order = np.argsort(proto, kind="stable")
+        return np.split(order, np.flatnonzero(np.diff(proto[order])) + 1)
 
     def any_hit(self, origins, directions, t_max):
         """True where an instance lies along (N, 3) float32 rows within t_max (shadow

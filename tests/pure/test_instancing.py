@@ -265,3 +265,13 @@ def test_crowds_beyond_the_brute_force_origin_test_hit_what_their_flattened_twin
     scene = random_instance_scene(seed, count=90)
     assert len(InstanceSet(scene.prototypes, scene.instances).containing) < 10
     assert_same_hits(scene, flatten_instances(scene), seed)
+
+
+def test_a_crowd_of_one_prototype_hits_what_its_flattened_twin_hits():
+    """One prototype takes the walk's path without grouping by prototype."""
+    scene = random_instance_scene(8, count=90)
+    inst = scene.instances
+    one = dataclasses.replace(scene, prototypes=scene.prototypes[:1], instances=Instances(
+        inst.object_to_world, np.zeros(len(inst), np.int32), object_id=inst.object_id,
+        material_map=inst.material_map, slot_materials=inst.slot_materials))
+    assert_same_hits(one, flatten_instances(one), 8)
