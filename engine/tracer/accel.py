@@ -17,7 +17,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .instances import InstanceSet
+from .instances import InstanceSet, prototype_table
 from .scene import VISIBLE_CAMERA, VISIBLE_SHADOW, Instances, Spheres
 from .spheres import SphereSet
 from .vec import aos, cross, normalize
@@ -349,4 +349,5 @@ def instance_set(scene, recorded, reuse=None):
     shared = getattr(scene, "shared_instances", None)
     if shared is None and reuse is not None and reuse.same_prototypes(scene.prototypes):
         shared = reuse
-    return InstanceSet(scene.prototypes, instances, recorded, shared)
+    table = prototype_table(scene, None if shared is None else shared.table)
+    return InstanceSet(scene.prototypes, instances, recorded, shared, table)

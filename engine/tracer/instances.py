@@ -84,19 +84,36 @@ class PrototypeTable:
         self.face_slot = np.concatenate([p.face_slot for p in prototypes])
         self.prototypes = prototypes
 
+    def made_of(self, prototypes):
+        """Whether this table was made of these very Prototype objects."""
+        mine = self.prototypes
+        return len(mine) == len(prototypes) and all(a is b for a, b in zip(mine, prototypes))
+
+
+def prototype_table(scene, shared=None):
+    """The PrototypeTable of a SceneData's prototypes, made once per SceneData: the
+    InstanceSet traces with it and surface.triangle_corners reads its corners. shared: a
+    table of the same prototypes to keep instead (a view's or the viewport's previous)."""
+    table = scene.__dict__.get("_prototype_table")
+    if table is None or not table.made_of(scene.prototypes):
+        table = shared if shared is not None else PrototypeTable(scene.prototypes)
+        scene.__dict__["_prototype_table"] = table
+    return table
+
 
 class InstanceSet:
     """The prototypes' BVHs and the instances' top-level proxy scene of a SceneData."""
 
-    def __init__(self, prototypes, instances, recorded=None, shared=None):
+    def __init__(self, prototypes, instances, recorded=None, shared=None, table=None):
         """shared: an InstanceSet of the same prototypes whose BVHs and table this one
-        uses (a visibility view's subset of the instances)."""
+        uses (a visibility view's subset of the instances); table: the prototypes'
+        PrototypeTable when the caller has it (prototype_table)."""
         self.instances = instances
         self.recorded = recorded  # the Accelerator's list of rays for the benchmark's floor
         if shared is not None:
             self.table, self.scenes = shared.table, shared.scenes
         else:
-            self.table = PrototypeTable(prototypes)
+            self.table = table if table is not None else PrototypeTable(prototypes)
             self.scenes = [committed_scene(p.vertices, p.faces) for p in prototypes]
         self.to_object = matrix_rows(instances.world_to_object)
         self.to_world = matrix_rows(instances.object_to_world)
@@ -119,8 +136,7 @@ class InstanceSet:
 
     def same_prototypes(self, prototypes):
         """Whether this set was built for these very Prototype objects."""
-        mine = self.table.prototypes
-        return len(mine) == len(prototypes) and all(a is b for a, b in zip(mine, prototypes))
+        return self.table.made_of(prototypes)
 
     def nearest_hits(self, origins, directions, t_max, first_hit=False):
         """The rays of (3, N) origins and unit directions whose nearest instance hit lies

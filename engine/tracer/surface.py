@@ -11,6 +11,7 @@ import copy
 
 import numpy as np
 
+from .instances import prototype_table
 from .scene import Materials
 from .shader_program import HitInputs, evaluate
 from .textures import MIN_CONE_COSINE, uv_footprint
@@ -198,21 +199,12 @@ def triangle_corners(scene, prim, instance):
         for i in range(3):
             corners[i][:, flat] = scene.vertices[faces[:, i]].T
     if len(placed):
-        local = prototype_corners(scene)[prim[placed]]  # (N, 3 corners, 3)
+        rows = np.take(prototype_table(scene).corners, prim[placed], axis=1)
+        local = rows.T.reshape(-1, 3, 3).astype(np.float64)  # (N, 3 corners, 3)
         m = scene.instances.object_to_world[instance[placed]]
         world = np.einsum("nij,ncj->cin", m[:, :3, :3], local) + m[:, :3, 3].T[None]
         corners[:, :, placed] = world
     return corners[0], corners[1], corners[2]
-
-
-def prototype_corners(scene):
-    """(F, 3, 3) object-space corners of every prototype's faces in the prototypes' table
-    order, joined once per SceneData."""
-    cache = scene.__dict__.setdefault("_prototype_corners", [])
-    if not cache:
-        cache.append(np.concatenate([p.vertices[p.faces] for p in scene.prototypes])
-                     .astype(np.float64))
-    return cache[0]
 
 
 def object_normal_matrices(scene, sub):

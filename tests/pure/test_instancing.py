@@ -275,3 +275,20 @@ def test_a_crowd_of_one_prototype_hits_what_its_flattened_twin_hits():
         inst.object_to_world, np.zeros(len(inst), np.int32), object_id=inst.object_id,
         material_map=inst.material_map, slot_materials=inst.slot_materials))
     assert_same_hits(one, flatten_instances(one), 8)
+
+
+def test_triangle_corners_of_instanced_hits_are_the_flattened_corners():
+    """surface.triangle_corners (bump's and the ray differentials' surface offsets) reads
+    an instanced hit's corners from the PrototypeTable and places them by the matrix."""
+    from engine.tracer.surface import triangle_corners
+    scene = random_instance_scene(3)
+    flat = flatten_instances(scene)
+    o, d = random_rays(np.random.default_rng(3), 4000)
+    hits = [Accelerator(s).intersect(o, d, np.full(4000, 1e30)) for s in (scene, flat)]
+    rows = np.flatnonzero(hits[0].hit & (hits[0].instance >= 0))
+    assert len(rows) > 500
+    corners = [np.stack(triangle_corners(s, h.prim[rows], h.instance[rows]))
+               for s, h in zip((scene, flat), hits)]
+    # Mirrored instances' flattened triangles list their corners reversed: compare the
+    # sets of corners (each coordinate sorted over the three).
+    np.testing.assert_allclose(*(np.sort(c, axis=0) for c in corners), atol=1e-5)
