@@ -177,12 +177,18 @@ class MeshCollector:
         matrix_world (memoryview(instance.matrix_world).tobytes(), row-major: the cheapest
         read of a matrix, converted for all instances at once). Kept to a few appends:
         a scatter calls it 100 000 times."""
-        self._placed.append(entry[4])
-        self._object_of.append(len(self.object_names))
-        self._matrices.append(matrix)
-        self.object_names.append(entry[2])
-        self.object_visibility.append(entry[3])
-        self.object_keys.append(key)
+        self.place_all([entry], [matrix], [key])
+
+    def place_all(self, entries, matrices, keys=None):
+        """place() of many instances, in order: a few list operations per run of instances
+        instead of six appends each (the walk hands its runs of mesh instances here)."""
+        base = len(self.object_names)
+        self._placed.extend([e[4] for e in entries])
+        self._object_of.extend(range(base, base + len(entries)))
+        self._matrices.extend(matrices)
+        self.object_names.extend([e[2] for e in entries])
+        self.object_visibility.extend([e[3] for e in entries])
+        self.object_keys.extend(keys if keys is not None else [None] * len(entries))
 
     def matrices(self, rows=None):
         """(P, 4, 4) float64 matrices of the placements (or of placements `rows`)."""

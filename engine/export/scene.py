@@ -58,6 +58,9 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
     (instance_plan) and the matrices are converted all at once (docs/instancing.md)."""
     light_rows = []
     plans, hidden_owners = {}, {}
+    # Runs of mesh instances, placed together (MeshCollector.place_all) before a sphere
+    # takes the next object id and at the end, so the ids stay in walk order.
+    entries, matrices, instance_keys = [], [], ([] if keys else None)
     for instance in depsgraph.object_instances:
         obj = instance.object
         parent = instance.parent if instance.is_instance else None
@@ -80,16 +83,29 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
         if plan is None:
             plan = plans[plan_key] = instance_plan(instance, obj, geometry)
         kind, entry = plan
-        key = instance_key(instance) if keys else None
         if kind == "mesh":
-            geometry.place(entry, memoryview(instance.matrix_world).tobytes(), key)
+            entries.append(entry)
+            matrices.append(memoryview(instance.matrix_world).tobytes())
+            if keys:
+                instance_keys.append(instance_key(instance))
         elif kind == "sphere":
-            geometry.add_sphere(obj, np.array(instance.matrix_world, np.float64), entry, key)
+            place_run(geometry, entries, matrices, instance_keys)
+            geometry.add_sphere(obj, np.array(instance.matrix_world, np.float64), entry,
+                                instance_key(instance) if keys else None)
         elif kind == "light":
             row = export_light(obj.data, np.array(instance.matrix_world, np.float64), report)
             if row is not None:
                 light_rows.append(row)
+    place_run(geometry, entries, matrices, instance_keys)
     return light_rows
+
+
+def place_run(geometry, entries, matrices, keys):
+    """Hand a run of mesh instances to geometry.place_all, and empty the run's lists."""
+    if entries:
+        geometry.place_all(entries, matrices, keys)
+    for run in (entries, matrices, keys or []):
+        run.clear()
 
 
 def instance_plan(instance, obj, geometry):
