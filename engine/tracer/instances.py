@@ -121,6 +121,7 @@ class InstanceSet:
         self.row_offset = self.table.offset[instances.prototype]
         self.mirrored = instances.mirrored
         world = proxy_corners(prototypes, instances)
+        self.bounds = union_box(world)
         self.isolated = isolated_proxies(world, max_run=ISOLATION_MAX_RUN)
         self.centre, self.radius = proxy_bounds(world)
         large = large_proxies(self.radius)
@@ -157,17 +158,22 @@ class InstanceSet:
             # back-up when the ray leaves it before t_max (one longer than back_up does):
             # its exit face is met on the way and its instance tested there.
             start[best.t[pos] >= self.back_up] = 0.0
-        traced = self._walk(o, d, pos, start, best, first_hit)
+        # No proxy lies outside the box round them all: a ray that misses it, or leaves
+        # it behind its origin, walks not at all, and a walk ends where its ray leaves it.
+        near, far = slab_span(*self.bounds, gather(o, pos), gather(d, pos))
+        live = np.flatnonzero((far >= np.maximum(near, 0.0)) & (near < best.t[pos]))
+        pos, start, far = pos[live], start[live], far[live]
+        traced = self._walk(o, d, pos, start, far, best, first_hit)
         rows = np.flatnonzero(best.instance >= 0)
         return (rows, best.t[rows], best.instance[rows], best.prim[rows], best.u[rows],
                 best.v[rows], traced)
 
-    def _walk(self, o, d, pos, start, best, first_hit):
+    def _walk(self, o, d, pos, start, far, best, first_hit):
         """Proxy faces along the rays `pos`, nearest first from `start` (ray parameters,
-        negative: behind the origin), each face's instance tested; returns the proxy rays
-        traced. The walking rays' state shrinks with them (a gather of the survivors only,
-        skipped when all survive); their float32 directions, Embree's rows, are converted
-        once."""
+        negative: behind the origin) up to `far` (where each leaves the proxies' box), each
+        face's instance tested; returns the proxy rays traced. The walking rays' state
+        shrinks with them (a gather of the survivors only, skipped when all survive);
+        their float32 directions, Embree's rows, are converted once."""
         last = np.full(len(pos), -1, np.int64)  # the instance each ray tested last
         op, dp = gather(o, pos), gather(d, pos)
         rows = aos(dp)
@@ -181,6 +187,7 @@ class InstanceSet:
             found = np.flatnonzero((face >= 0) & (t_face < best.t[pos]))
             if len(found) < len(pos):
                 pos, start, t_face, last = pos[found], start[found], t_face[found], last[found]
+                far = far[found]
                 op, dp, rows = gather(op, found), gather(dp, found), rows[found]
                 face, entering = face[found], entering[found]
             inst = face // PROXY_FACES
@@ -193,10 +200,10 @@ class InstanceSet:
                                 best, unique=True)
             start = t_face + step_past(op + t_face * dp, t_face)
             settled = self._skip_isolated(op, dp, start, test, inst, closer, first_hit)
-            keep = (start < best.t[pos]) if settled is None else (~settled & (start < best.t[pos]))
-            keep = np.flatnonzero(keep)
+            keep = start < np.minimum(best.t[pos], far)
+            keep = np.flatnonzero(keep if settled is None else keep & ~settled)
             if len(keep) < len(pos):
-                pos, start, last = pos[keep], start[keep], last[keep]
+                pos, start, last, far = pos[keep], start[keep], last[keep], far[keep]
                 op, dp, rows = gather(op, keep), gather(dp, keep), rows[keep]
         return traced
 
@@ -343,6 +350,30 @@ def inverse_transpose(inv_rows, normals):
         out[i] = inv_rows[i] * normals[0] + inv_rows[4 + i] * normals[1] \
             + inv_rows[8 + i] * normals[2]
     return out
+
+
+def union_box(world):
+    """(low, high) (3,) corners of the axis-aligned box round every proxy corner (I, 8, 3),
+    grown by a millionth of the scene's size: Embree meets the faces in float32."""
+    low, high = world.min(axis=(0, 1)), world.max(axis=(0, 1))
+    pad = 1e-6 * max(float(np.abs(low).max()), float(np.abs(high).max()), 1.0)
+    return low - pad, high + pad
+
+
+def slab_span(low, high, o, d):
+    """Ray parameters (near, far) where each (3, N) ray enters and leaves the box
+    [low, high] (the slab test; far < near: a miss). An axis the ray runs parallel to
+    bounds nothing with the origin inside its slab and misses with it outside."""
+    low, high = low[:, None], high[:, None]
+    moving = d != 0.0
+    step = np.where(moving, d, 1.0)
+    # Parallel: (-inf, inf) inside the slab, (inf, inf) outside (near = inf: a miss).
+    t0 = np.where(moving, (low - o) / step,
+                  np.where((o >= low) & (o <= high), -np.inf, np.inf))
+    t1 = np.where(moving, (high - o) / step, np.inf)
+    near = np.minimum(t0, t1).max(axis=0)
+    far = np.maximum(t0, t1).min(axis=0)
+    return near, np.where(near == np.inf, -np.inf, far)
 
 
 def proxy_faces(mirrored):

@@ -292,3 +292,32 @@ def test_triangle_corners_of_instanced_hits_are_the_flattened_corners():
     # Mirrored instances' flattened triangles list their corners reversed: compare the
     # sets of corners (each coordinate sorted over the three).
     np.testing.assert_allclose(*(np.sort(c, axis=0) for c in corners), atol=1e-5)
+
+
+def test_slab_span_of_the_proxies_box():
+    from engine.tracer.instances import slab_span
+    low, high = np.zeros(3), np.ones(3)
+    o = np.array([[-1.0, 0.5, 0.5], [0.5, 0.5, 0.5], [0.5, 2.0, 0.5], [0.0, 0.5, 0.5]]).T
+    d = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]).T
+    near, far = slab_span(low, high, o, d)
+    np.testing.assert_allclose(near[:2], [1.0, -0.5])
+    np.testing.assert_allclose(far[:2], [2.0, 0.5])
+    assert far[2] < near[2]  # parallel to x outside the y slab: a miss
+    # On the x = 0 plane, parallel to it: x bounds nothing.
+    np.testing.assert_allclose([near[3], far[3]], [-0.5, 0.5])
+
+
+def test_rays_that_miss_the_box_round_every_proxy_query_no_proxy():
+    scene = random_instance_scene(6, count=90)
+    instances = InstanceSet(scene.prototypes, scene.instances)
+    low, high = instances.bounds
+    n = 1000
+    o = np.tile(((low + high) / 2.0)[:, None], n)
+    o[2] = high[2] + 1.0  # above every instance, looking up
+    d = np.zeros((3, n))
+    d[2] = 1.0
+    *_, traced = instances.nearest_hits(o, d, np.full(n, 1e30))
+    assert traced == 0
+    d[2] = -1.0  # looking down through them: walked
+    rows, *_, traced = instances.nearest_hits(o, d, np.full(n, 1e30))
+    assert traced >= n
