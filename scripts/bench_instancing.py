@@ -327,21 +327,21 @@ def main():
 
 def print_cycles(c):
     """The 1000-instance scene's Lumina and Cycles F12 lines."""
-    rays = sum(c["lumina_rays"].values())
-    camera_shadow = rays - c["lumina_rays"].get("instance proxy", 0)
     refine = c["lumina_render_s"] - c["lumina_none_render_s"]
     print(f"\nBlender, 1000 collection instances of the mesh, F12 wall times at "
           f"{c['pixels']}: Lumina {c['lumina_s']:.2f} s ({c['lumina_instances']} "
           f"instances; build {c['lumina_build_s']:.2f} s, render "
-          f"{c['lumina_render_s']:.2f} s, of which the refinement of "
-          f"{c['refined_pixels']:,} pixels {refine:.2f} s; antialiasing NONE: "
+          f"{c['lumina_render_s']:.2f} s, of which the refinement {refine:.2f} s; "
+          f"antialiasing NONE: "
           f"{c['lumina_none_s']:.2f} s), Cycles 16 samples {c['cycles_16_s']:.2f} s: "
           f"ratio {c['lumina_s'] / c['cycles_16_s']:.2f} (target <= 1.5), NONE / Cycles "
           f"{c['lumina_none_s'] / c['cycles_16_s']:.2f}; peak {c['peak_mb']:.0f} MB")
-    print(f"- Lumina traced {camera_shadow:,} camera and shadow rays ("
-          f"{camera_shadow / c['lumina_render_s'] / 1e6:.2f} M/s, plus {rays - camera_shadow:,}"
-          f" instance proxy queries); Cycles {c['cycles_samples']:,} samples "
-          f"({c['cycles_samples'] / c['cycles_16_s'] / 1e6:.2f} M samples/s)")
+    pixels = int(np.prod([int(v) for v in c["pixels"].split("x")]))
+    print(f"- Lumina NONE: {pixels:,} centre rays a frame in {c['lumina_none_render_s']:.2f} s "
+          f"of render ({pixels / c['lumina_none_render_s'] / 1e6:.3f} M pixels/s, each with "
+          f"its shadow rays); Cycles {c['cycles_samples']:,} samples "
+          f"({c['cycles_samples'] / c['cycles_16_s'] / 1e6:.3f} M samples/s). (The F12 "
+          "ray statistics of worker processes are not all the frame's rays.)")
 
 
 def crossover(quick):
