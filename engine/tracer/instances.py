@@ -84,19 +84,36 @@ class PrototypeTable:
         self.face_slot = np.concatenate([p.face_slot for p in prototypes])
         self.prototypes = prototypes
 
+    def made_of(self, prototypes):
+        """Whether this table was made of these very Prototype objects."""
+        mine = self.prototypes
+        return len(mine) == len(prototypes) and all(a is b for a, b in zip(mine, prototypes))
+
+
+def prototype_table(scene, shared=None):
+    """The PrototypeTable of a SceneData's prototypes, made once per SceneData: the
+    InstanceSet traces with it and surface.triangle_corners reads its corners. shared: a
+    table of the same prototypes to keep instead (a view's or the viewport's previous)."""
+    table = scene.__dict__.get("_prototype_table")
+    if table is None or not table.made_of(scene.prototypes):
+        table = shared if shared is not None else PrototypeTable(scene.prototypes)
+        scene.__dict__["_prototype_table"] = table
+    return table
+
 
 class InstanceSet:
     """The prototypes' BVHs and the instances' top-level proxy scene of a SceneData."""
 
-    def __init__(self, prototypes, instances, recorded=None, shared=None):
+    def __init__(self, prototypes, instances, recorded=None, shared=None, table=None):
         """shared: an InstanceSet of the same prototypes whose BVHs and table this one
-        uses (a visibility view's subset of the instances)."""
+        uses (a visibility view's subset of the instances); table: the prototypes'
+        PrototypeTable when the caller has it (prototype_table)."""
         self.instances = instances
         self.recorded = recorded  # the Accelerator's list of rays for the benchmark's floor
         if shared is not None:
             self.table, self.scenes = shared.table, shared.scenes
         else:
-            self.table = PrototypeTable(prototypes)
+            self.table = table if table is not None else PrototypeTable(prototypes)
             self.scenes = [committed_scene(p.vertices, p.faces) for p in prototypes]
         self.to_object = matrix_rows(instances.world_to_object)
         self.to_world = matrix_rows(instances.object_to_world)
@@ -104,6 +121,7 @@ class InstanceSet:
         self.row_offset = self.table.offset[instances.prototype]
         self.mirrored = instances.mirrored
         world = proxy_corners(prototypes, instances)
+        self.bounds = union_box(world)
         self.isolated = isolated_proxies(world, max_run=ISOLATION_MAX_RUN)
         self.centre, self.radius = proxy_bounds(world)
         large = large_proxies(self.radius)
@@ -114,13 +132,12 @@ class InstanceSet:
         # small proxy, so every small proxy holding the origin is entered on the way.
         self.back_up = 2.0 * float(self.radius[small].max()) if small.any() else 0.0
         self.max_queries = 2 * len(instances) + 4  # a box meets a line in two faces
-        faces = (BOX_FACES[None] + 8 * np.arange(len(instances))[:, None, None])
-        self._scene, self._mesh = committed_scene(world.reshape(-1, 3), faces.reshape(-1, 3))
+        self._scene, self._mesh = committed_scene(world.reshape(-1, 3),
+                                                  proxy_faces(instances.mirrored))
 
     def same_prototypes(self, prototypes):
         """Whether this set was built for these very Prototype objects."""
-        mine = self.table.prototypes
-        return len(mine) == len(prototypes) and all(a is b for a, b in zip(mine, prototypes))
+        return self.table.made_of(prototypes)
 
     def nearest_hits(self, origins, directions, t_max, first_hit=False):
         """The rays of (3, N) origins and unit directions whose nearest instance hit lies
@@ -135,98 +152,132 @@ class InstanceSet:
         if len(rays):
             self._test(gather(o, rays), gather(d, rays), rays, inst, best)
         pos = np.flatnonzero(best.instance < 0) if first_hit else np.arange(n)
-        traced = self._walk(o, d, pos, best, first_hit)
+        start = np.full(len(pos), -self.back_up)
+        if first_hit:
+            # Any hit within t_max will do, so a small proxy holding the origin needs no
+            # back-up when the ray leaves it before t_max (one longer than back_up does):
+            # its exit face is met on the way and its instance tested there.
+            start[best.t[pos] >= self.back_up] = 0.0
+        # No proxy lies outside the box round them all: a ray that misses it, or leaves
+        # it behind its origin, walks not at all, and a walk ends where its ray leaves it.
+        near, far = slab_span(*self.bounds, gather(o, pos), gather(d, pos))
+        live = np.flatnonzero((far >= np.maximum(near, 0.0)) & (near < best.t[pos]))
+        pos, start, far = pos[live], start[live], far[live]
+        traced = self._walk(o, d, pos, start, far, best, first_hit)
         rows = np.flatnonzero(best.instance >= 0)
         return (rows, best.t[rows], best.instance[rows], best.prim[rows], best.u[rows],
                 best.v[rows], traced)
 
-    def _walk(self, o, d, pos, best, first_hit):
-        """Proxy faces along the rays `pos`, nearest first from back_up behind each origin,
-        each face's instance tested; returns the proxy rays traced. The walking rays'
-        origins and directions shrink with them (a gather of the survivors only)."""
-        start = np.full(len(pos), -self.back_up)
+    def _walk(self, o, d, pos, start, far, best, first_hit):
+        """Proxy faces along the rays `pos`, nearest first from `start` (ray parameters,
+        negative: behind the origin) up to `far` (where each leaves the proxies' box), each
+        face's instance tested; returns the proxy rays traced. The walking rays' state
+        shrinks with them (a gather of the survivors only, skipped when all survive);
+        their float32 directions, Embree's rows, are converted once."""
         last = np.full(len(pos), -1, np.int64)  # the instance each ray tested last
         op, dp = gather(o, pos), gather(d, pos)
+        rows = aos(dp)
         traced = 0
         for _ in range(self.max_queries):
             if len(pos) == 0:
                 break
-            face, t_face, entering = self._query(op + start * dp, dp)
+            face, t_face, entering = self._query(aos(op + start * dp), rows)
             traced += len(pos)
-            t_face = start + t_face
+            t_face += start
             found = np.flatnonzero((face >= 0) & (t_face < best.t[pos]))
-            pos, start, t_face, last = pos[found], start[found], t_face[found], last[found]
-            op, dp = gather(op, found), gather(dp, found)
-            inst, entering = face[found] // PROXY_FACES, entering[found]
+            if len(found) < len(pos):
+                pos, start, t_face, last = pos[found], start[found], t_face[found], last[found]
+                far = far[found]
+                op, dp, rows = gather(op, found), gather(dp, found), rows[found]
+                face, entering = face[found], entering[found]
+            inst = face // PROXY_FACES
             # Behind the origin only entry faces matter: a box left before the origin
             # cannot hold a hit past it. The exit face of the box just tested (over the
             # whole ray) needs no second test.
             test = np.flatnonzero(((t_face >= 0.0) | entering) & (inst != last))
             last[test] = inst[test]
             closer = self._test(gather(op, test), gather(dp, test), pos[test], inst[test],
-                                best)
-            hit = np.zeros(len(pos), bool)
-            hit[test[closer]] = True
+                                best, unique=True)
             start = t_face + step_past(op + t_face * dp, t_face)
-            # Past an isolated proxy (tested over the whole ray), resume where the ray
-            # leaves its bounding sphere: no other proxy reaches inside it.
-            isolated = np.zeros(len(pos), bool)
-            isolated[test] = self.isolated[inst[test]]
-            skip = np.flatnonzero(isolated)
-            if len(skip):
-                start[skip] = np.maximum(start[skip], bound_exit(
-                    self.centre, self.radius, gather(op, skip), gather(dp, skip),
-                    inst[skip]))
-            settled = hit if first_hit else hit & isolated
-            keep = np.flatnonzero(~settled & (start < best.t[pos]))
-            pos, start, last = pos[keep], start[keep], last[keep]
-            op, dp = gather(op, keep), gather(dp, keep)
+            settled = self._skip_isolated(op, dp, start, test, inst, closer, first_hit)
+            keep = start < np.minimum(best.t[pos], far)
+            keep = np.flatnonzero(keep if settled is None else keep & ~settled)
+            if len(keep) < len(pos):
+                pos, start, last, far = pos[keep], start[keep], last[keep], far[keep]
+                op, dp, rows = gather(op, keep), gather(dp, keep), rows[keep]
         return traced
 
+    def _skip_isolated(self, op, dp, start, test, inst, closer, first_hit):
+        """Past an isolated proxy (tested over the whole ray), resume (in `start`) where
+        the ray leaves its bounding sphere: no other proxy reaches inside it. Returns the
+        walking rays whose hit is final (a shadow ray's any hit, a hit in an isolated
+        proxy), or None when there are none."""
+        tested_isolated = self.isolated[inst[test]]
+        skip = test[tested_isolated]
+        if len(skip):
+            start[skip] = np.maximum(start[skip], bound_exit(
+                self.centre, self.radius, gather(op, skip), gather(dp, skip), inst[skip]))
+        final = test[closer] if first_hit else test[closer & tested_isolated]
+        if len(final) == 0:
+            return None
+        settled = np.zeros(len(start), bool)
+        settled[final] = True
+        return settled
+
     def _query(self, origins, directions):
-        """Nearest proxy face along each (3, P) ray, with no length limit: (face, t,
-        whether the ray enters the box there)."""
-        o = aos(origins)
-        dirs = aos(directions)
-        reach = np.full(len(o), T_INFINITY, np.float32)
+        """Nearest proxy face along each ray ((P, 3) float32 rows), with no length limit:
+        (face, t (float64), whether the ray enters the box there)."""
+        reach = np.full(len(origins), T_INFINITY, np.float32)
         if self.recorded is not None:
-            self.recorded.append(("INTERSECT", o, dirs, reach.copy(), self._scene))
-        out = self._scene.run(o, dirs, dists=reach, output=1)
-        entering = (out["Ng"] * dirs).sum(axis=1) < 0.0
+            self.recorded.append(("INTERSECT", origins, directions, reach.copy(), self._scene))
+        out = self._scene.run(origins, directions, dists=reach, output=1)
+        entering = (out["Ng"] * directions).sum(axis=1) < 0.0
         return out["primID"], out["tfar"].astype(np.float64), entering
 
-    def _test(self, o, d, rays, inst, best):
+    def _test(self, o, d, rays, inst, best, unique=False):
         """Trace rays `rays` ((3, P) world origins o and directions d, one per pair)
         against instances `inst` in object space from their origin to their best t; keep
-        the nearer hits in best. Returns the pairs' mask of hits that became the best."""
+        the nearer hits in best. Returns the pairs' mask of hits that became the best.
+        unique: no ray appears twice (the walk's tests), so no order among them is needed."""
         closer = np.zeros(len(rays), bool)
         if len(rays) == 0:
             return closer
         m = np.take(self.to_object, inst, axis=1)
         oo, dd = transform_rays(m, o, d)
-        proto = self.prototype[inst]
-        order = np.argsort(proto, kind="stable")
-        bounds = np.flatnonzero(np.diff(proto[order])) + 1
-        for group in np.split(order, bounds):  # one Embree call per distinct mesh
-            scene = self.scenes[proto[group[0]]][0]
-            limit = np.minimum(best.t[rays[group]], T_INFINITY).astype(np.float32)
-            og, dg = aos(gather(oo, group)), aos(gather(dd, group))
+        for group in self._by_prototype(inst):  # one Embree call per distinct mesh
+            if group is None:  # every pair tests the one prototype
+                group, og, dg, r = slice(None), aos(oo), aos(dd), rays
+            else:
+                og, dg, r = aos(gather(oo, group)), aos(gather(dd, group)), rays[group]
+            scene = self.scenes[self.prototype[inst[group][0]]][0]
+            limit = np.minimum(best.t[r], T_INFINITY).astype(np.float32)
             if self.recorded is not None:
                 self.recorded.append(("INTERSECT", og, dg, limit.copy(), scene))
             out = scene.run(og, dg, dists=limit, output=1)
             # d' = M^-1 d is not renormalised, so Embree's t is the world distance.
             t = out["tfar"].astype(np.float64)
-            win = np.flatnonzero((out["primID"] >= 0) & (t < best.t[rays[group]]))
-            # Two pairs of one ray in a group (containing tests) keep the nearer: apply in
-            # order of decreasing t, so the nearest is written last.
-            win = win[np.argsort(-t[win], kind="stable")]
-            r = rays[group[win]]
-            best.t[r] = t[win]
-            best.instance[r] = inst[group[win]]
-            best.prim[r] = self.row_offset[inst[group[win]]] + out["primID"][win]
-            best.u[r], best.v[r] = out["u"][win], out["v"][win]
-            closer[group[win]] = True
+            win = np.flatnonzero((out["primID"] >= 0) & (t < best.t[r]))
+            if not unique:
+                # Two pairs of one ray in a group (containing tests) keep the nearer:
+                # apply in order of decreasing t, so the nearest is written last.
+                win = win[np.argsort(-t[win], kind="stable")]
+            winner = r[win]
+            placed = inst[group][win]
+            best.t[winner] = t[win]
+            best.instance[winner] = placed
+            best.prim[winner] = self.row_offset[placed] + out["primID"][win]
+            best.u[winner], best.v[winner] = out["u"][win], out["v"][win]
+            closer[np.arange(len(rays))[group][win]] = True
         return closer
+
+    def _by_prototype(self, inst):
+        """Index groups of the pairs `inst` by prototype; [None] when the instance set has
+        one prototype (no sort, no gathers)."""
+        if len(self.scenes) == 1:
+            return [None]
+        proto = self.prototype[inst]
+        order = np.argsort(proto, kind="stable")
+        return np.split(order, np.flatnonzero(np.diff(proto[order])) + 1)
 
     def any_hit(self, origins, directions, t_max):
         """True where an instance lies along (N, 3) float32 rows within t_max (shadow
@@ -299,6 +350,39 @@ def inverse_transpose(inv_rows, normals):
         out[i] = inv_rows[i] * normals[0] + inv_rows[4 + i] * normals[1] \
             + inv_rows[8 + i] * normals[2]
     return out
+
+
+def union_box(world):
+    """(low, high) (3,) corners of the axis-aligned box round every proxy corner (I, 8, 3),
+    grown by a millionth of the scene's size: Embree meets the faces in float32."""
+    low, high = world.min(axis=(0, 1)), world.max(axis=(0, 1))
+    pad = 1e-6 * max(float(np.abs(low).max()), float(np.abs(high).max()), 1.0)
+    return low - pad, high + pad
+
+
+def slab_span(low, high, o, d):
+    """Ray parameters (near, far) where each (3, N) ray enters and leaves the box
+    [low, high] (the slab test; far < near: a miss). An axis the ray runs parallel to
+    bounds nothing with the origin inside its slab and misses with it outside."""
+    low, high = low[:, None], high[:, None]
+    moving = d != 0.0
+    step = np.where(moving, d, 1.0)
+    # Parallel: (-inf, inf) inside the slab, (inf, inf) outside (near = inf: a miss).
+    t0 = np.where(moving, (low - o) / step,
+                  np.where((o >= low) & (o <= high), -np.inf, np.inf))
+    t1 = np.where(moving, (high - o) / step, np.inf)
+    near = np.minimum(t0, t1).max(axis=0)
+    far = np.maximum(t0, t1).min(axis=0)
+    return near, np.where(near == np.inf, -np.inf, far)
+
+
+def proxy_faces(mirrored):
+    """(12 I, 3) triangles of the instances' proxies, wound so that Embree's Ng points out
+    of every box: a mirroring matrix reverses the winding of BOX_FACES, so its boxes take
+    them reversed (the walk reads entry and exit faces from Ng)."""
+    faces = np.where(np.asarray(mirrored, bool)[:, None, None], BOX_FACES[None, :, ::-1],
+                     BOX_FACES[None])
+    return (faces + 8 * np.arange(len(faces))[:, None, None]).reshape(-1, 3)
 
 
 def proxy_corners(prototypes, instances):

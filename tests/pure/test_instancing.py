@@ -255,3 +255,69 @@ def test_geometry_counts_say_prototypes_instances_and_triangles():
     flat = geometry_counts(flatten_instances(scene))
     assert flat["instances"] == 0
     assert flat["unique_triangles"] == 2 + counts["instanced_triangles"]
+
+
+@pytest.mark.parametrize("seed", [6, 7])
+def test_crowds_beyond_the_brute_force_origin_test_hit_what_their_flattened_twins_hit(seed):
+    """Past large_proxies' all_below (64) only the few large proxies are tested round the
+    origin: rays starting inside small proxies rely on the walk (its back-up for nearest
+    hits, its start at the origin for long shadow rays)."""
+    scene = random_instance_scene(seed, count=90)
+    assert len(InstanceSet(scene.prototypes, scene.instances).containing) < 10
+    assert_same_hits(scene, flatten_instances(scene), seed)
+
+
+def test_a_crowd_of_one_prototype_hits_what_its_flattened_twin_hits():
+    """One prototype takes the walk's path without grouping by prototype."""
+    scene = random_instance_scene(8, count=90)
+    inst = scene.instances
+    one = dataclasses.replace(scene, prototypes=scene.prototypes[:1], instances=Instances(
+        inst.object_to_world, np.zeros(len(inst), np.int32), object_id=inst.object_id,
+        material_map=inst.material_map, slot_materials=inst.slot_materials))
+    assert_same_hits(one, flatten_instances(one), 8)
+
+
+def test_triangle_corners_of_instanced_hits_are_the_flattened_corners():
+    """surface.triangle_corners (bump's and the ray differentials' surface offsets) reads
+    an instanced hit's corners from the PrototypeTable and places them by the matrix."""
+    from engine.tracer.surface import triangle_corners
+    scene = random_instance_scene(3)
+    flat = flatten_instances(scene)
+    o, d = random_rays(np.random.default_rng(3), 4000)
+    hits = [Accelerator(s).intersect(o, d, np.full(4000, 1e30)) for s in (scene, flat)]
+    rows = np.flatnonzero(hits[0].hit & (hits[0].instance >= 0))
+    assert len(rows) > 500
+    corners = [np.stack(triangle_corners(s, h.prim[rows], h.instance[rows]))
+               for s, h in zip((scene, flat), hits)]
+    # Mirrored instances' flattened triangles list their corners reversed: compare the
+    # sets of corners (each coordinate sorted over the three).
+    np.testing.assert_allclose(*(np.sort(c, axis=0) for c in corners), atol=1e-5)
+
+
+def test_slab_span_of_the_proxies_box():
+    from engine.tracer.instances import slab_span
+    low, high = np.zeros(3), np.ones(3)
+    o = np.array([[-1.0, 0.5, 0.5], [0.5, 0.5, 0.5], [0.5, 2.0, 0.5], [0.0, 0.5, 0.5]]).T
+    d = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]).T
+    near, far = slab_span(low, high, o, d)
+    np.testing.assert_allclose(near[:2], [1.0, -0.5])
+    np.testing.assert_allclose(far[:2], [2.0, 0.5])
+    assert far[2] < near[2]  # parallel to x outside the y slab: a miss
+    # On the x = 0 plane, parallel to it: x bounds nothing.
+    np.testing.assert_allclose([near[3], far[3]], [-0.5, 0.5])
+
+
+def test_rays_that_miss_the_box_round_every_proxy_query_no_proxy():
+    scene = random_instance_scene(6, count=90)
+    instances = InstanceSet(scene.prototypes, scene.instances)
+    low, high = instances.bounds
+    n = 1000
+    o = np.tile(((low + high) / 2.0)[:, None], n)
+    o[2] = high[2] + 1.0  # above every instance, looking up
+    d = np.zeros((3, n))
+    d[2] = 1.0
+    *_, traced = instances.nearest_hits(o, d, np.full(n, 1e30))
+    assert traced == 0
+    d[2] = -1.0  # looking down through them: walked
+    rows, *_, traced = instances.nearest_hits(o, d, np.full(n, 1e30))
+    assert traced >= n
