@@ -58,13 +58,38 @@ def export(name, scale):
 
 
 def pooled_render(tracer, data, pool):
-    """(wall seconds of run, this process's CPU seconds for build + run, workers' CPU)."""
-    cpu = time.process_time()
+    """(wall seconds of run, this process's CPU seconds for build + run, workers' CPU,
+    the pool's Timeline of the render, this process's CPU and wall seconds of the build:
+    scene keys, shared segments, the workers' load)."""
+    cpu, start = time.process_time(), time.perf_counter()
     renderer = tracer.pooled.PoolRenderer(data, pool)
+    build = (time.process_time() - cpu, time.perf_counter() - start)
     start = time.perf_counter()
     renderer.run()
     wall = time.perf_counter() - start
-    return wall, time.process_time() - cpu, renderer.worker_cpu_seconds, renderer
+    return (wall, time.process_time() - cpu, renderer.worker_cpu_seconds, pool.timeline,
+            build)
+
+
+def serial_measures(timeline, workers, build):
+    """The load-independent part of a 2-worker render: items and their worker CPU seconds,
+    this process's CPU per item, each worker's idle fraction (1 - its busy seconds over the
+    run's wall), each pass's tail (the seconds only the last worker still traces), and the
+    refinement choice (wall, a worker's CPU) between the passes."""
+    items, passes = timeline.items, timeline.passes
+    run = passes[-1].end - passes[0].start
+    busy = [sum(i.busy for i in items if i.worker == w) for w in range(workers)]
+    tails = []
+    for stage, p in enumerate(passes):
+        last = [max((i.written for i in items if i.stage == stage and i.worker == w),
+                    default=p.start) for w in range(workers)]
+        tails.append(p.end - min(last))
+    cpu = [i.cpu for i in items]
+    return {"items": [sum(i.stage == s for i in items) for s in range(len(passes))],
+            "item_cpu_mean": sum(cpu) / len(cpu), "item_cpu_max": max(cpu),
+            "main_cpu_per_item": sum(p.cpu for p in passes) / len(items),
+            "idle": [1.0 - b / run for b in busy], "tails": tails, "run": run,
+            "choice": (timeline.choice_wall, timeline.choice_cpu), "build": build}
 
 
 def thread_render(tracer, data, threads):
@@ -90,10 +115,11 @@ def bench_scene(name, pools, repeats, scale):
         for count in (1, 2):
             run = pooled_render(tracer, data, pools[count])
             if best[count] is None or run[0] < best[count][0]:
-                best[count] = run[:3]
+                best[count] = run
     row["threads"] = {t: min(thread_render(tracer, data, t) for _ in range(repeats))
                       for t in (1, 2)}
     row["workers"] = best
+    row["serial"] = serial_measures(best[2][3], 2, best[2][4])
     row["floor_1"] = metered_floor(data, 1)
     row["private_mib"] = [private_mib(pid) for pid in pools[2].pids]
     return row
@@ -121,6 +147,23 @@ def print_scene_rows(rows, idle_mib):
               f"{amdahl(serial, 8):.1f}x / {amdahl(serial, 16):.1f}x | "
               f"{max(r['private_mib']):.0f} ({idle_mib:.0f}) | {r['bvh_mib']:.0f} |",
               flush=True)
+
+
+def print_serial_head():
+    print("| scene | items (bands + refinements) | item CPU mean / max s | Blender CPU per item "
+          "ms | idle per worker | tail s (bands, refinements) | refinement choice s (wall / "
+          "worker CPU) | build s (CPU / wall) | run s |")
+    print("|---|---|---|---|---|---|---|---|---|", flush=True)
+
+
+def print_serial_row(name, m):
+    items = " + ".join(str(n) for n in m["items"])
+    idle = " / ".join(f"{f:.0%}" for f in m["idle"])
+    tails = ", ".join(f"{t:.3f}" for t in m["tails"])
+    print(f"| {name} | {items} | {m['item_cpu_mean']:.3f} / {m['item_cpu_max']:.3f} | "
+          f"{m['main_cpu_per_item'] * 1e3:.2f} | {idle} | {tails} | {m['choice'][0]:.3f} / "
+          f"{m['choice'][1]:.3f} | {m['build'][0]:.3f} / {m['build'][1]:.3f} | "
+          f"{m['run']:.3f} |", flush=True)
 
 
 def f12_showcase(scale):
@@ -230,8 +273,15 @@ def main():
     idle = max(private_mib(pid) for pid in pools[2].pids)
     print(f"\nBest of {repeats}, round robin; BVH built before timing (F12 after F12).\n")
     print_table_head()
+    rows = []
     for name in args.scenes.split(","):
-        print_scene_rows([bench_scene(name, pools, repeats, scale)], idle)
+        rows.append(bench_scene(name, pools, repeats, scale))
+        print_scene_rows(rows[-1:], idle)
+    print("\nWhere two workers wait (the best 2-worker run of each scene; CPU seconds do not "
+          "depend on the load, walls do):\n")
+    print_serial_head()
+    for row in rows:
+        print_serial_row(row["scene"], row["serial"])
     for pool in pools.values():
         pool.close()
     wall, cpu, worker_cpu = f12_showcase(scale)

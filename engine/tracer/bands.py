@@ -12,7 +12,7 @@ import os
 import time
 from collections import deque
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -50,6 +50,41 @@ def split_into_bands(region, chunk_rays):
     x0, y0, x1, y1 = region
     rows = max(1, int(chunk_rays) // max(1, x1 - x0))
     return [Band(x0, y, x1, min(y + rows, y1)) for y in range(y0, y1, rows)]
+
+
+def guided_bands(region, chunk_rays, workers):
+    """Bands of whole rows that shrink towards the end of the frame: each at most a full
+    band (about chunk_rays pixels) and at most the rows left over 2 x workers, but at least
+    an eighth of a full band (guided self-scheduling: Polychronopoulos and Kuck, IEEE
+    Trans. Computers 36(12), 1987). Handed out in order, the last items are small, so the
+    workers finish the pass together instead of one tracing the last full band alone."""
+    x0, y0, x1, y1 = region
+    full = max(1, int(chunk_rays) // max(1, x1 - x0))
+    smallest = max(1, full // 8)
+    bands, y = [], y0
+    while y < y1:
+        rows = min(full, max(smallest, -(-(y1 - y) // (2 * max(1, workers)))))
+        bands.append(Band(x0, y, x1, min(y + rows, y1)))
+        y += rows
+    return bands
+
+
+def guided_refinements(items, workers, smallest):
+    """The refinements (largest first) with each cut to at most the pixels left over
+    2 x workers, but at least `smallest` pixels: the same pixels in smaller items towards
+    the end of the pass (guided_bands' reason). A pixel's strata do not depend on the item
+    it is in, so the image is the same."""
+    remaining = sum(len(item.pixels) for item in items)
+    queue, out = deque(items), []
+    while queue:
+        item = queue.popleft()
+        cap = max(smallest, -(-remaining // (2 * max(1, workers))))
+        if len(item.pixels) > cap:
+            queue.appendleft(replace(item, pixels=item.pixels[cap:]))
+            item = replace(item, pixels=item.pixels[:cap])
+        out.append(item)
+        remaining -= len(item.pixels)
+    return out
 
 
 def thread_count(requested):
@@ -175,10 +210,7 @@ class BandRenderer:
                        if self.slices is not None and self.mode == "ADAPTIVE" else None)
         if self.mode == "ADAPTIVE" and self.film.object_id is None:
             self.film.allocate_first_pass()
-        # A band is about chunk_rays camera rays: under UNIFORM each pixel takes n x n.
-        per_pixel = self.n * self.n if self.mode == "UNIFORM" else 1
-        self.bands = split_into_bands(scene.camera.region,
-                                      max(1, settings.chunk_rays // per_pixel))
+        self.bands = split_into_bands(scene.camera.region, self.band_pixels)
         self.render_seconds = 0.0
         self.finished_bands = 0
         self.work_items = len(self.bands)
@@ -189,6 +221,13 @@ class BandRenderer:
         self.lens_pixels = self.film.pixel_count if self.lens and self.mode == "UNIFORM" else 0
         self.lens_mask = None  # which pixels those are, once refinement has chosen them
         self.cancelled = False
+
+    @property
+    def band_pixels(self):
+        """Pixels of a full band: about chunk_rays camera rays (n x n a pixel under
+        UNIFORM)."""
+        per_pixel = self.n * self.n if self.mode == "UNIFORM" else 1
+        return max(1, self.scene.settings.chunk_rays // per_pixel)
 
     def render_band(self, band):
         """First pass of a band: centre rays, or every stratum under UNIFORM."""

@@ -16,7 +16,15 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import astuple
 
 from .accel import RayStats
-from .bands import BandRenderer, Refinement, build_tracing, effective_mode, thread_count
+from .bands import (
+    BandRenderer,
+    Refinement,
+    build_tracing,
+    effective_mode,
+    guided_bands,
+    guided_refinements,
+    thread_count,
+)
 from .shared import SharedArrays, pack
 from .workers import WorkerLost
 
@@ -51,6 +59,9 @@ class PoolRenderer(BandRenderer):
         start = time.perf_counter()
         mode, n = effective_mode(scene.settings)
         super().__init__(scene, tracing=build_tracing(scene, mode, n, plan_only=True))
+        if pool.count > 1:  # one worker has no tail to share
+            self.bands = guided_bands(scene.camera.region, self.band_pixels, pool.count)
+            self.work_items = len(self.bands)
         self.pool = pool
         self.report = report if report is not None else print
         self.local = None  # the BandRenderer of this process's threads, after a fall back
@@ -85,12 +96,17 @@ class PoolRenderer(BandRenderer):
         if self.local is not None:
             return super().refinements()
         try:
-            items, self.refined_pixels, self.lens_pixels = self.pool.refinements()
+            items, self.refined_pixels, self.lens_pixels = self.pool.refinements(
+                [astuple(band) for band in self.bands])
         except WorkerLost as lost:
             self._fall_back(lost)
             return super().refinements()
-        return [Refinement(self.bands[n], pixels, lens, depth)
-                for n, pixels, lens, depth in items]
+        items = [Refinement(self.bands[n], pixels, lens, depth)
+                 for n, pixels, lens, depth in items]
+        if self.pool.count == 1:
+            return items
+        group = max(1, int(self.scene.settings.chunk_rays) // (self.n * self.n))
+        return guided_refinements(items, self.pool.count, max(1, group // 8))
 
     def _pass(self, items, on_band, should_stop):
         finished = self.finisher(items, on_band)
@@ -110,7 +126,7 @@ class PoolRenderer(BandRenderer):
 
     def _messages(self, items):
         if items is self.bands:
-            return lambda number: ("band", number)
+            return lambda number: ("band", number, astuple(items[number]))
 
         def refine(number):
             item = items[number]

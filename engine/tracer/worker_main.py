@@ -6,12 +6,12 @@ A worker imports only this tracer package (under the name the bootstrap gives it
 and embreex. It exits when its connection closes or its parent process goes away.
 
 Messages in (tuples): ("load", scene spec, scene key, tracing key, film spec);
-("band", number) and ("refine", number, band, pixels, lens, strata_depth); ("refinements",);
-("write", next
-item or None) / ("drop", next item or None), the answer to "traced"; ("stop",). Messages
-out: ("ready", build seconds, built, slices, cpu seconds at the start), ("refinements",
-items, refined pixels, lens pixels), ("traced",
-number), ("written", number, rays, cpu seconds), ("error", text).
+("band", number, band) and ("refine", number, band, pixels, lens, strata_depth), a band
+as (x0, y0, x1, y1); ("refinements", bands); ("write", next item or None) / ("drop", next
+item or None), the answer to "traced"; ("stop",). Messages out: ("ready", build seconds,
+built, slices, cpu seconds at the start), ("refinements", items, refined pixels, lens
+pixels, cpu seconds), ("traced", number), ("written", number,
+rays, cpu seconds, the item's cpu seconds, its busy wall seconds), ("error", text).
 """
 
 import os
@@ -72,20 +72,24 @@ class WorkerState:
         return ("ready", time.perf_counter() - start, built,
                 None if slices is None else (slices.count, slices.capped), cpu)
 
-    def refinements(self):
+    def refinements(self, bands):
         """The adaptive pass's items, chosen from the shared film here rather than in
-        Blender's process (edge detection is the scheduler's largest serial step), as
-        (band number, pixels, lens, strata_depth) and the renderer's pixel counts."""
+        Blender's process (edge detection is the scheduler's largest serial step), grouped
+        by the scheduler's bands, as (band number, pixels, lens, strata_depth) and the
+        renderer's pixel counts."""
+        cpu = time.process_time()
         renderer = self.renderer
+        renderer.bands = [Band(*band) for band in bands]
         number = {id(band): n for n, band in enumerate(renderer.bands)}
         items = [(number[id(i.band)], i.pixels, i.lens, i.strata_depth)
                  for i in renderer.refinements()]
-        return ("refinements", items, renderer.refined_pixels, renderer.lens_pixels)
+        return ("refinements", items, renderer.refined_pixels, renderer.lens_pixels,
+                time.process_time() - cpu)
 
     def trace(self, kind, number, *item):
         renderer = self.renderer
         if kind == "band":
-            return renderer.trace_band(renderer.bands[number])
+            return renderer.trace_band(Band(*item[0]))
         band, pixels, lens, strata_depth = item
         return renderer.trace_refinement(Refinement(Band(*band), pixels, lens, strata_depth))
 
@@ -103,7 +107,7 @@ def serve(conn):
             if message[0] == "load":
                 conn.send(state.load(*message[1:]))
             elif message[0] == "refinements":
-                conn.send(state.refinements())
+                conn.send(state.refinements(*message[1:]))
             else:
                 following = work(conn, state, message)
         except (EOFError, OSError):
@@ -119,13 +123,18 @@ def work(conn, state, message):
     """Trace one item, ask whether to write it (a cancelled render says drop), write it;
     return the next item the answer carried, or None."""
     kind, number, *item = message
+    cpu, start = time.process_time(), time.perf_counter()
     write = state.trace(kind, number, *item)
+    traced = time.perf_counter() - start
     conn.send(("traced", number))
     decision, following = conn.recv()
     if decision == "write":
+        start = time.perf_counter()
         write()
-        conn.send(("written", number, dict(state.renderer.accel.stats.rays),
-                   time.process_time()))
+        busy = traced + time.perf_counter() - start  # the round trip is not the item's
+        now = time.process_time()
+        conn.send(("written", number, dict(state.renderer.accel.stats.rays), now,
+                   now - cpu, busy))
     return following
 
 

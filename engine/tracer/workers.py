@@ -27,6 +27,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from multiprocessing.connection import Listener, wait
 from pathlib import Path
 
@@ -61,6 +62,18 @@ NOT_GEOMETRY = ("camera", "settings", "materials", "textures", "lights", "world_
                 "environment", "world_camera", "object_names")
 
 
+# A worker is one core's worth of work: the BLAS and OpenMP libraries numpy links start a
+# thread per core otherwise, and N workers x N spinning threads oversubscribe the cores.
+SINGLE_THREADED = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def worker_environment():
+    """This process's environment with the numeric libraries held to one thread."""
+    env = dict(os.environ)
+    env.update({name: "1" for name in SINGLE_THREADED})
+    return env
+
+
 class WorkerLost(RuntimeError):
     """A worker process died or failed during a render; `items` are what it had."""
 
@@ -83,12 +96,47 @@ def scene_keys(scene):
     return packed, key, pack(geometry).digest(memo)
 
 
+@dataclass
+class ItemTime:
+    """One item as the pool saw it: its pass (0 the first, 1 the refinements), the worker
+    (index in the pool), when this process sent it and heard it written (perf_counter), and
+    the worker's CPU and busy (trace + write, without the round trips) seconds for it."""
+
+    stage: int
+    worker: int
+    number: int
+    sent: float
+    written: float
+    cpu: float
+    busy: float
+
+
+@dataclass
+class PassTime:
+    """One dispatch: when it started and ended (perf_counter) and the CPU seconds of this
+    process's dispatching thread (sends, receives, finished(): the film's on_band)."""
+
+    start: float
+    end: float = 0.0
+    cpu: float = 0.0
+
+
+class Timeline:
+    """What a render's dispatches measured (scripts/bench_workers.py's serial-part table):
+    items, passes, and the refinement choice's wall and worker CPU seconds."""
+
+    def __init__(self):
+        self.items, self.passes = [], []
+        self.choice_wall = self.choice_cpu = 0.0
+
+
 class Worker:
-    def __init__(self, process, conn):
-        self.process, self.conn = process, conn
+    def __init__(self, index, process, conn):
+        self.index, self.process, self.conn = index, process, conn
         self.stale = False  # still tracing an item of a cancelled render
         self.rays = {}  # rays of the current render, as the worker last counted them
         self.cpu_start = self.cpu = 0.0
+        self.sent = self.following_sent = 0.0  # when its item, and the next, were sent
 
 
 def in_flight(busy):
@@ -140,7 +188,8 @@ class WorkerPool:
         try:
             for _ in range(self.count):
                 process = subprocess.Popen([sys.executable, "-c", BOOTSTRAP],
-                                           stdin=subprocess.PIPE, text=True, **detach)
+                                           stdin=subprocess.PIPE, text=True,
+                                           env=worker_environment(), **detach)
                 process.stdin.write(hello + "\n")
                 process.stdin.close()
                 processes.append(process)
@@ -150,11 +199,12 @@ class WorkerPool:
                 process.kill()
             self.listener.close()
             raise
-        self.workers = [Worker(p, conns[p.pid]) for p in processes]
+        self.workers = [Worker(i, p, conns[p.pid]) for i, p in enumerate(processes)]
         self.scene_key = None
         self.built = []
         self.films = []  # segments this process still maps (films; closed when unused)
         self.broken = False
+        self.timeline = Timeline()  # the latest render's
         self.start_seconds = time.perf_counter() - start
 
     @property
@@ -186,20 +236,25 @@ class WorkerPool:
                 share.unlink()
                 self.films = close_when_unused(self.films + [share.segment])
         self.scene_key = key
+        self.timeline = Timeline()
         self.built = [reply[2] for reply in replies]  # which workers built a BVH
         for w, reply in zip(self.workers, replies):
             w.rays, w.cpu, w.cpu_start = {}, 0.0, reply[4]
         return max(reply[1] for reply in replies)
 
-    def refinements(self):
+    def refinements(self, bands):
         """The adaptive pass's items as the first worker chooses them from the shared
-        film: ([(band number, pixels, lens, strata_depth)], refined, lens pixels)."""
-        worker = self.workers[0]
+        film, grouped by `bands` ((x0, y0, x1, y1) each): ([(band number, pixels, lens,
+        strata_depth)], refined, lens pixels)."""
+        worker, start = self.workers[0], time.perf_counter()
         try:
-            worker.conn.send(("refinements",))
+            worker.conn.send(("refinements", bands))
         except OSError as error:
             raise WorkerLost(f"a worker process stopped ({error})") from None
-        return self._receive(worker)[1:]
+        reply = self._receive(worker)
+        self.timeline.choice_wall = time.perf_counter() - start
+        self.timeline.choice_cpu = reply[4]
+        return reply[1:4]
 
     def _receive(self, worker, items=()):
         try:
@@ -226,12 +281,17 @@ class WorkerPool:
         what a worker is sent); finished(number) runs when a worker has written one.
         Returns True when should_stop() cut it short; raises WorkerLost."""
         idle, busy = list(self.workers), {}  # conn -> [worker, number, following, writing]
+        timing = PassTime(time.perf_counter())
+        self.timeline.passes.append(timing)
+        cpu = time.thread_time()
         try:
             return self._dispatch(items, message, finished, should_stop, idle, busy)
         except OSError as error:  # a send to a worker that is gone
             codes = [w.process.poll() for w in self.workers]
             raise WorkerLost(f"a worker process stopped (exit codes {codes}: {error})",
                              in_flight(busy)) from None
+        finally:
+            timing.end, timing.cpu = time.perf_counter(), time.thread_time() - cpu
 
     def _dispatch(self, items, message, finished, should_stop, idle, busy):
         while items or busy:
@@ -241,6 +301,7 @@ class WorkerPool:
             while items and idle:
                 worker, number = idle.pop(), items.popleft()
                 busy[worker.conn] = [worker, number, None, False]
+                worker.sent = time.perf_counter()
                 worker.conn.send(message(number))
             for conn in wait(list(busy), timeout=POLL):
                 entry = busy[conn]
@@ -249,8 +310,10 @@ class WorkerPool:
                     entry[2] = items.popleft() if items else None
                     entry[3] = True
                     conn.send(("write", None if entry[2] is None else message(entry[2])))
+                    entry[0].following_sent = time.perf_counter()
                     continue
                 self._written(entry[0], reply)
+                entry[0].sent = entry[0].following_sent
                 finished(entry[1])
                 if entry[2] is None:
                     idle.append(busy.pop(conn)[0])
@@ -260,6 +323,9 @@ class WorkerPool:
 
     def _written(self, worker, reply):
         worker.rays, worker.cpu = reply[2], reply[3] - worker.cpu_start
+        timeline = self.timeline
+        timeline.items.append(ItemTime(len(timeline.passes) - 1, worker.index, reply[1],
+                                       worker.sent, time.perf_counter(), reply[4], reply[5]))
 
     def _cancel(self, busy, finished):
         """Stop: a worker still tracing keeps at it (its item is dropped when the pool is

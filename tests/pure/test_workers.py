@@ -13,10 +13,10 @@ import time
 import numpy as np
 import pytest
 
-from engine.tracer.bands import render_scene
+from engine.tracer.bands import Band, Refinement, guided_bands, guided_refinements, render_scene
 from engine.tracer.pooled import PoolRenderer
 from engine.tracer.shared import SharedArrays, open_shared, pack
-from engine.tracer.workers import WorkerPool, shutdown_pool, worker_pool
+from engine.tracer.workers import SINGLE_THREADED, WorkerPool, shutdown_pool, worker_pool
 from tests.pure.test_motion_blur import moving_square_scene
 from tests.support import scenes_pure
 from tests.support.processes import run_python
@@ -193,3 +193,50 @@ def test_any_array_of_any_field_rides_in_shared_memory():
     segment.close()
     share.unlink()
     share.segment.close()
+
+
+def test_guided_bands_cover_the_frame_and_shrink_towards_its_end():
+    region = (3, 10, 643, 730)  # 640 wide: a full band of 6400 pixels is 10 rows
+    bands = guided_bands(region, 6400, 2)
+    rows = [b.y1 - b.y0 for b in bands]
+    assert bands[0].y0 == 10 and bands[-1].y1 == 730 and sum(rows) == 720
+    assert all(a.y1 == b.y0 for a, b in zip(bands, bands[1:]))
+    assert all((b.x0, b.x1) == (3, 643) for b in bands)
+    assert rows[0] == 10 and max(rows) == 10 and rows[-2] == 1 and min(rows) >= 1
+    assert rows == sorted(rows, reverse=True)
+    left = [730 - b.y0 for b in bands]
+    assert all(r <= max(1, -(-n // 4)) for r, n in zip(rows, left))  # <= left / (2 x 2)
+
+
+def test_guided_refinements_keep_every_pixel_in_smaller_items_at_the_end():
+    band = Band(0, 0, 8, 8)
+    items = [Refinement(band, np.arange(n, dtype=np.int64) + 100 * n, lens=bool(n % 2))
+             for n in (40, 30, 5)]
+    out = guided_refinements(items, 2, smallest=3)
+    assert np.array_equal(np.sort(np.concatenate([i.pixels for i in out])),
+                          np.sort(np.concatenate([i.pixels for i in items])))
+    # Each piece at most a quarter (2 workers) of the pixels left, at least 3 but for the
+    # rest of an item.
+    assert [len(i.pixels) for i in out] == [19, 14, 7, 9, 7, 5, 4, 3, 2, 3, 2]
+    assert {(i.pixels[0] // 100, i.lens) for i in out} == {(40, False), (30, False),
+                                                           (5, True)}
+
+
+def test_two_workers_hand_out_guided_bands_and_time_every_item():
+    pool = worker_pool(2)  # the session's (test_shutdown_stops_every_worker ended the fixture's)
+    renderer = pooled(adaptive_boxes(1500), pool)
+    rows = [b.y1 - b.y0 for b in renderer.bands]
+    assert rows[-1] < rows[0] and len(renderer.bands) > len(render_scene(
+        adaptive_boxes(1500)).bands)
+    timeline = pool.timeline
+    assert len(timeline.items) == renderer.work_items and len(timeline.passes) == 2
+    assert {i.worker for i in timeline.items} == {0, 1}
+    assert all(i.cpu > 0 and 0 < i.busy and i.sent <= i.written for i in timeline.items)
+    assert timeline.choice_wall > 0 and timeline.passes[0].cpu > 0
+
+
+def test_workers_run_their_numeric_libraries_on_one_thread():
+    for pid in worker_pool(2).pids:
+        with open(f"/proc/{pid}/environ", "rb") as environ:
+            names = dict(v.split(b"=", 1) for v in environ.read().split(b"\0") if b"=" in v)
+        assert all(names[name.encode()] == b"1" for name in SINGLE_THREADED)
