@@ -4,7 +4,7 @@ The export module fills it from a Blender depsgraph; tests fill it by hand. Ever
 world space. Rows of the film run bottom to top, as Blender's render passes do.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -645,6 +645,15 @@ class SceneData:
             self.object_visibility = np.asarray(self.object_visibility, np.uint8).reshape(-1)
         self.validate()
         self.validate_attributes()
+
+    def __getstate__(self):
+        """The fields alone. Caches derived from them live in __dict__ too
+        (surface.prototype_corners, uv_scale, attributes.prototype_corner_attributes): a
+        pickle for worker processes or a cluster (tracer/shared.py) neither carries nor
+        hashes them, the workers rebuild their own, and a copy whose fields then change
+        cannot keep a stale one."""
+        names = {f.name for f in fields(self)}
+        return {k: v for k, v in self.__dict__.items() if k in names}
 
     def validate(self):
         """Raise ValueError with a sentence that says what to fix."""

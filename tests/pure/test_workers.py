@@ -13,13 +13,22 @@ import time
 import numpy as np
 import pytest
 
+from engine.tracer.attributes import prototype_corner_attributes
 from engine.tracer.bands import Band, Refinement, guided_bands, guided_refinements, render_scene
 from engine.tracer.pooled import PoolRenderer
-from engine.tracer.shared import SharedArrays, open_shared, pack
-from engine.tracer.workers import SINGLE_THREADED, WorkerPool, shutdown_pool, worker_pool
+from engine.tracer.shared import SharedArrays, open_shared, pack, unpack
+from engine.tracer.surface import prototype_corners
+from engine.tracer.workers import (
+    SINGLE_THREADED,
+    WorkerPool,
+    scene_keys,
+    shutdown_pool,
+    worker_pool,
+)
 from tests.pure.test_motion_blur import moving_square_scene
 from tests.support import scenes_pure
 from tests.support.processes import run_python
+from tests.support.scenes_pure import random_instance_scene
 
 
 def film_arrays(film):
@@ -240,3 +249,22 @@ def test_workers_run_their_numeric_libraries_on_one_thread():
         with open(f"/proc/{pid}/environ", "rb") as environ:
             names = dict(v.split(b"=", 1) for v in environ.read().split(b"\0") if b"=" in v)
         assert all(names[name.encode()] == b"1" for name in SINGLE_THREADED)
+
+
+def test_caches_a_render_leaves_in_the_scene_do_not_ride_to_the_workers():
+    scene = random_instance_scene(1)
+    _, key, tracing_key = scene_keys(scene)
+    # What shading fills in scene.__dict__ at instanced hits (the main process's own
+    # renderer, or a fall back to threads, may have run them before the pool pickles it).
+    prototype_corners(scene)
+    prototype_corner_attributes(scene, "uv:UVMap")
+    caches = {k: v for k, v in vars(scene).items()
+              if k not in {f.name for f in dataclasses.fields(scene)}}
+    assert {"_prototype_corners", "_prototype_attributes"} <= set(caches)
+    cached = [id(a) for a in caches["_prototype_corners"]]
+    packed, key_after, tracing_after = scene_keys(scene)
+    assert (key_after, tracing_after) == (key, tracing_key)  # F12 again sends nothing
+    assert not set(cached) & {id(a) for a in packed.arrays}
+    back = unpack(packed)
+    assert not set(caches) & set(vars(back))
+    assert_same_film(pooled(scene, worker_pool(2)), render_scene(random_instance_scene(1)))
