@@ -12,6 +12,8 @@ scene.lumina.output == 'DEPTH' the Combined pass is the 8-bit depth map (tracer/
 docs/depth.md).
 """
 
+import time
+
 import numpy as np
 
 from .colour_management import output_colour_management
@@ -24,6 +26,9 @@ from .tracer.pooled import PoolRenderer
 from .tracer.workers import worker_pool
 
 SAMPLES_PASS = "Lumina Samples"
+# Seconds between two RenderResult writes of one band while its refinements arrive (the
+# eye needs no more; each write is Blender's CPU): ShownBands.
+REFRESH = 0.25
 
 
 def render_final(engine, depsgraph):
@@ -102,16 +107,19 @@ def trace_into_result(engine, depsgraph, renderer, report, encoder=None):
         passes.foreach_set("rect", result_pixels(film, pixels, encoder, passes))
         engine.end_result(result)
 
+    shown = ShownBands(write)
+
     def write_band(band):
         if encoder is not None:
             encoder.observe(film.depth[film.band(band.y0, band.y1)])
-        write(band)
+        shown.changed(band)
         engine.update_progress(renderer.progress)
         rays = renderer.accel.stats.total
         engine.update_stats("", f"Lumina | Band {renderer.finished_bands}/"
                                 f"{len(renderer.bands)} | {rays / 1e6:.2f} M rays")
 
     renderer.run(on_band=write_band, should_stop=engine.test_break)
+    shown.flush()
     if not renderer.done:
         # Stopped before any band finished: hand Blender an (empty) frame anyway; a
         # render result without pixels crashes its still writer.
@@ -129,6 +137,37 @@ def trace_into_result(engine, depsgraph, renderer, report, encoder=None):
                             f" in {seconds:.2f} s | {geometry_line(stats)}"
                             f" | stages: {stats['stages']}")
     return stats
+
+
+class ShownBands:
+    """The RenderResult writes of a render's bands: a band is written when it first
+    arrives, then at most every REFRESH seconds while refinements change it, and once more
+    at the end (flush) if it changed since. Each write copies every pass of the whole band
+    in Blender's process (the serial part of a render on workers): the adaptive pass's
+    refinements, several a band, wrote it again each."""
+
+    def __init__(self, write):
+        self.write = write
+        self.last = {}  # (y0, y1) -> perf_counter of the band's last write
+        self.dirty = {}  # (y0, y1) -> band changed since its last write
+        self.writes = 0
+
+    def changed(self, band):
+        now = time.perf_counter()
+        self.dirty[(band.y0, band.y1)] = band
+        for key, dirty in list(self.dirty.items()):
+            if now - self.last.get(key, -np.inf) >= REFRESH:
+                self._write(key, dirty, now)
+
+    def flush(self):
+        for key, band in list(self.dirty.items()):
+            self._write(key, band, time.perf_counter())
+
+    def _write(self, key, band, now):
+        self.write(band)
+        self.writes += 1
+        self.last[key] = now
+        del self.dirty[key]
 
 
 def render_stats(renderer, report, encoder=None):

@@ -68,3 +68,33 @@ def test_workers_that_cannot_start_are_reported_and_threads_render(tmp_path, mon
     printed = capfd.readouterr()
     assert "worker processes could not start" in printed.out + printed.err
     np.testing.assert_array_equal(image, reference)
+
+
+def test_a_band_is_written_again_at_most_every_refresh_and_once_at_the_end(monkeypatch):
+    final_render = load_addon().engine.final_render
+    monkeypatch.setattr(final_render, "REFRESH", 60.0)
+    band = load_addon().engine.tracer.bands.Band
+    written = []
+    shown = final_render.ShownBands(lambda b: written.append(b.y0))
+    a, b = band(0, 0, 8, 4), band(0, 4, 8, 8)
+    shown.changed(a)  # a first pass: shown at once
+    shown.changed(a)  # a refinement within REFRESH: held back
+    shown.changed(b)
+    shown.changed(a)
+    assert written == [0, 4]
+    shown.flush()
+    shown.flush()
+    assert written == [0, 4, 0] and shown.writes == 3
+
+
+def test_held_back_refinements_reach_the_render_result(tmp_path, monkeypatch):
+    ensure_lumina()
+    final_render = load_addon().engine.final_render
+    scene = build_showcase(96, 54)
+    scene.lumina.threads = 2
+    monkeypatch.setattr(final_render, "REFRESH", 0.0)  # every refinement written
+    every = render_linear(scene, tmp_path / "every.exr", "LUMINA")
+    assert stats()["refined_pixels"] > 0
+    monkeypatch.setattr(final_render, "REFRESH", 1e9)  # only the first pass, then flush
+    held = render_linear(scene, tmp_path / "held.exr", "LUMINA")
+    np.testing.assert_array_equal(held, every)
