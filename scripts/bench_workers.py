@@ -29,6 +29,8 @@ from tests.support.blender import register_addon
 # The scenes of this table (the 1080p and 4K showcases repeat the showcase, larger).
 TABLE_SCENES = ("showcase", "diffuse", "suzanne-1M", "spheres-10k", "deep-glass",
                 "suzanne-15k")
+# The scenes whose F12 CPU split is printed (issue 17's serial-part target).
+F12_SCENES = ("showcase", "diffuse")
 
 
 def private_mib(pid):
@@ -166,18 +168,44 @@ def print_serial_row(name, m):
           f"{m['run']:.3f} |", flush=True)
 
 
-def f12_showcase(scale):
-    """F12 of the showcase on the session's pool: wall time, Blender's CPU, workers'."""
+def f12_share(name, scale, repeats):
+    """F12 of a benchmark scene on the session's 2-worker pool (export and RenderResult
+    writes included, the pool and BVH warm), with each band's RenderResult written again
+    for every refinement (REFRESH 0, as before ShownBands) and as shipped, taken in turn:
+    {refresh: (wall s, Blender's CPU s, the workers' CPU s, export s)}, the run with the
+    smallest CPU share of each."""
     addon = register_addon()
-    from tests.support.scenes import build_showcase
-    scene = build_showcase(int(1280 * scale), int(720 * scale))
-    scene.lumina.threads = 2
+    final_render = importlib.import_module(f"{addon.__name__}.engine.final_render")
+    from tests.support.blender import latest_render_stats
+
+    spec = SCENES[name]
+    spec["build"](int(spec["size"][0] * scale), int(spec["size"][1] * scale))
+    bpy.context.scene.lumina.threads = 2
     bpy.ops.render.render()  # starts the pool, builds the BVH
-    cpu, start = time.process_time(), time.perf_counter()
-    bpy.ops.render.render()
-    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
-    pool = addon.engine.tracer.workers.worker_pool(2)
-    return wall, cpu, sum(w.cpu for w in pool.workers)
+    shipped, best = final_render.REFRESH, {}
+    try:
+        for _ in range(repeats):
+            for refresh in (0.0, shipped):
+                final_render.REFRESH = refresh
+                cpu, start = time.process_time(), time.perf_counter()
+                bpy.ops.render.render()
+                wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+                pool = addon.engine.tracer.workers.worker_pool(2)
+                run = (wall, cpu, sum(w.cpu for w in pool.workers),
+                       latest_render_stats()["export_seconds"])
+                if refresh not in best or run[1] / run[2] < best[refresh][1] / best[refresh][2]:
+                    best[refresh] = run
+    finally:
+        final_render.REFRESH = shipped
+    return best
+
+
+def print_f12(name, best):
+    for refresh, (wall, cpu, workers_cpu, export) in best.items():
+        how = "every refinement written" if refresh == 0 else f"REFRESH {refresh} s"
+        print(f"- F12 of {name}, 2 workers, {how}: {wall:.2f} s (export {export:.2f} s); "
+              f"Blender's CPU {cpu:.2f} s against the workers' {workers_cpu:.2f} s "
+              f"(**{cpu / max(workers_cpu, 1e-9):.1%}**)", flush=True)
 
 
 def bench_cluster(scale, repeats):
@@ -249,6 +277,17 @@ def print_cluster(c):
               f"included); from the second F12 the setup is only the BVH.")
 
 
+def print_f12_table(scale, repeats):
+    print(f"\nF12, best CPU share of {repeats}, the two ways taken in turn:")
+    for name in F12_SCENES:
+        print_f12(name, f12_share(name, scale, repeats))
+
+
+def print_load(when):
+    with open("/proc/loadavg") as load:
+        print(f"Load average {when}: {load.read().split()[:3]}", flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -256,10 +295,16 @@ def main():
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenes", default=",".join(TABLE_SCENES))
     parser.add_argument("--cluster-only", action="store_true", help="the Dask part alone")
+    parser.add_argument("--f12-only", action="store_true", help="the F12 CPU split alone")
     args = parser.parse_args()
     scale, repeats = (0.25, 1) if args.quick else (1.0, args.repeats)
     if args.cluster_only:
         print_cluster(cluster_in_subprocess(scale, repeats))
+        return
+    if args.f12_only:
+        print_load("before")
+        print_f12_table(scale, repeats)
+        print_load("after")
         return
     addon = register_addon()
     workers = addon.engine.tracer.workers
@@ -284,10 +329,7 @@ def main():
         print_serial_row(row["scene"], row["serial"])
     for pool in pools.values():
         pool.close()
-    wall, cpu, worker_cpu = f12_showcase(scale)
-    print(f"\nF12 of the showcase, 2 workers (export and RenderResult included): {wall:.2f} s;"
-          f" Blender's CPU {cpu:.2f} s against the workers' {worker_cpu:.2f} s "
-          f"({cpu / max(worker_cpu, 1e-9):.1%})")
+    print_f12_table(scale, repeats)
     print_cluster(cluster_in_subprocess(scale, repeats))
     with open("/proc/loadavg") as load:
         print(f"\nLoad average after: {load.read().split()[:3]}")

@@ -313,16 +313,20 @@ class BandRenderer:
                 self.film.add_stratum(pixels, samples.take(slice(s * m, (s + 1) * m)))
         return write
 
-    def refinements(self):
+    @property
+    def local_choice(self):
+        """Whether the refinements of a part of the frame can be chosen from that part alone
+        (edges: neighbours only); depth of field grows by the widest circle of the frame and
+        motion blur projects whole objects."""
+        return not self.lens and self.moving is None
+
+    def refinements(self, span=None):
         """Work items of the adaptive pass: the edge pixels of each band, in groups whose
-        n x n strata make about chunk_rays rays."""
+        n x n strata make about chunk_rays rays. span: (first, end) band numbers to choose
+        for alone (local_choice: worker processes share the choice), else every band."""
         film, settings = self.film, self.scene.settings
-        if self.mode == "ADAPTIVE":
-            edges = edge_pixels(film.width, film.height, film.rgb_sum, film.object_id,
-                                film.depth, film.normal, settings.adaptive_threshold,
-                                material=film.material, count=film.count)
-        else:
-            edges = np.zeros(film.pixel_count, bool)
+        bands = self.bands if span is None else self.bands[span[0]:span[1]]
+        edges = self.edges(bands)
         if self.moving is not None:
             shape = (film.height, film.width)
             edges |= dilate(self.moving.reshape(shape), 1).reshape(-1)
@@ -336,7 +340,7 @@ class BandRenderer:
             self.refined_pixels = int(edges.sum())
         group = max(1, int(settings.chunk_rays) // (self.n * self.n))
         items = []
-        for band in self.bands:
+        for band in bands:
             rows = film.band(band.y0, band.y1)
             for mask, lens, depth in self._refinement_groups(edges[rows], rows):
                 flagged = np.flatnonzero(mask) + rows.start
@@ -346,6 +350,26 @@ class BandRenderer:
         # otherwise run alone at the end).
         items.sort(key=lambda item: -len(item.pixels))
         return items
+
+    def edges(self, bands):
+        """The first pass's edge pixels in the rows of `bands` (consecutive), False
+        elsewhere. edge_pixels compares neighbours only, so reading one row more on each
+        side gives the whole frame's edges there."""
+        film = self.film
+        edges = np.zeros(film.pixel_count, bool)
+        if self.mode != "ADAPTIVE" or not bands:
+            return edges
+        w, oy = film.width, film.region[1]
+        lo, hi = bands[0].y0 - oy, bands[-1].y1 - oy
+        a, b = max(0, lo - 1), min(film.height, hi + 1)
+        part = slice(a * w, b * w)
+        found = edge_pixels(w, b - a, film.rgb_sum[:, part], film.object_id[part],
+                            film.depth[part], film.normal[:, part],
+                            self.scene.settings.adaptive_threshold,
+                            material=None if film.material is None else film.material[part],
+                            count=film.count[part])
+        edges[lo * w:hi * w] = found[(lo - a) * w:(hi - a) * w]
+        return edges
 
     def _refinement_groups(self, edge, rows):
         """(pixels of a band, lens, strata_depth) of each kind of refinement. In-focus edges

@@ -15,6 +15,8 @@ from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import astuple
 
+import numpy as np
+
 from .accel import RayStats
 from .bands import (
     BandRenderer,
@@ -27,6 +29,16 @@ from .bands import (
 )
 from .shared import SharedArrays, pack
 from .workers import WorkerLost
+
+
+def row_spans(bands, count):
+    """(first, end) band numbers cutting `bands` into `count` runs of about equal rows:
+    each worker chooses the refinements of one (BandRenderer.refinements' span)."""
+    rows = np.cumsum([band.y1 - band.y0 for band in bands])
+    ends = [int(np.searchsorted(rows, rows[-1] * (i + 1) / count)) + 1 for i in range(count)]
+    ends[-1] = len(bands)
+    starts = [0] + ends[:-1]
+    return [(a, max(a, b)) for a, b in zip(starts, ends)]
 
 
 class PooledRays:
@@ -95,14 +107,16 @@ class PoolRenderer(BandRenderer):
         same film: the same items); this process's own choice after a fall back."""
         if self.local is not None:
             return super().refinements()
+        spans = (row_spans(self.bands, self.pool.count) if self.local_choice else (None,))
         try:
             items, self.refined_pixels, self.lens_pixels = self.pool.refinements(
-                [astuple(band) for band in self.bands])
+                [astuple(band) for band in self.bands], spans)
         except WorkerLost as lost:
             self._fall_back(lost)
             return super().refinements()
         items = [Refinement(self.bands[n], pixels, lens, depth)
                  for n, pixels, lens, depth in items]
+        items.sort(key=lambda item: -len(item.pixels))  # largest first, over every span
         if self.pool.count == 1:
             return items
         group = max(1, int(self.scene.settings.chunk_rays) // (self.n * self.n))

@@ -7,11 +7,11 @@ and embreex. It exits when its connection closes or its parent process goes away
 
 Messages in (tuples): ("load", scene spec, scene key, tracing key, film spec);
 ("band", number, band) and ("refine", number, band, pixels, lens, strata_depth), a band
-as (x0, y0, x1, y1); ("refinements", bands); ("write", next item or None) / ("drop", next
-item or None), the answer to "traced"; ("stop",). Messages out: ("ready", build seconds,
-built, slices, cpu seconds at the start), ("refinements", items, refined pixels, lens
-pixels, cpu seconds), ("traced", number), ("written", number,
-rays, cpu seconds, the item's cpu seconds, its busy wall seconds), ("error", text).
+as (x0, y0, x1, y1); ("refinements", bands, span or None); ("write", next item or None) /
+("drop", next item or None), the answer to "traced"; ("stop",). Messages out: ("ready",
+build seconds, built, slices, cpu seconds at the start), ("refinements", items, refined
+pixels, lens pixels, cpu seconds), ("traced", number), ("written", number, rays, cpu
+seconds, the item's cpu seconds, its busy wall seconds), ("error", text).
 """
 
 import os
@@ -72,17 +72,17 @@ class WorkerState:
         return ("ready", time.perf_counter() - start, built,
                 None if slices is None else (slices.count, slices.capped), cpu)
 
-    def refinements(self, bands):
+    def refinements(self, bands, span=None):
         """The adaptive pass's items, chosen from the shared film here rather than in
         Blender's process (edge detection is the scheduler's largest serial step), grouped
-        by the scheduler's bands, as (band number, pixels, lens, strata_depth) and the
-        renderer's pixel counts."""
+        by the scheduler's bands (those of `span` alone: every worker chooses for its part),
+        as (band number, pixels, lens, strata_depth) and the renderer's pixel counts."""
         cpu = time.process_time()
         renderer = self.renderer
         renderer.bands = [Band(*band) for band in bands]
         number = {id(band): n for n, band in enumerate(renderer.bands)}
         items = [(number[id(i.band)], i.pixels, i.lens, i.strata_depth)
-                 for i in renderer.refinements()]
+                 for i in renderer.refinements(span)]
         return ("refinements", items, renderer.refined_pixels, renderer.lens_pixels,
                 time.process_time() - cpu)
 

@@ -123,11 +123,12 @@ class PassTime:
 
 class Timeline:
     """What a render's dispatches measured (scripts/bench_workers.py's serial-part table):
-    items, passes, and the refinement choice's wall and worker CPU seconds."""
+    items, passes, and the refinement choice's wall and workers' CPU seconds."""
 
     def __init__(self):
         self.items, self.passes = [], []
         self.choice_wall = self.choice_cpu = 0.0
+        self.choosers = 0  # how many workers shared the choice
 
 
 class Worker:
@@ -242,19 +243,24 @@ class WorkerPool:
             w.rays, w.cpu, w.cpu_start = {}, 0.0, reply[4]
         return max(reply[1] for reply in replies)
 
-    def refinements(self, bands):
-        """The adaptive pass's items as the first worker chooses them from the shared
-        film, grouped by `bands` ((x0, y0, x1, y1) each): ([(band number, pixels, lens,
-        strata_depth)], refined, lens pixels)."""
-        worker, start = self.workers[0], time.perf_counter()
+    def refinements(self, bands, spans=(None,)):
+        """The adaptive pass's items as the workers choose them from the shared film,
+        grouped by `bands` ((x0, y0, x1, y1) each), worker i for the bands of spans[i]
+        ((first, end) band numbers; None: every band): ([(band number, pixels, lens,
+        strata_depth)], refined, lens pixels), over every span."""
+        start, workers = time.perf_counter(), self.workers[:len(spans)]
         try:
-            worker.conn.send(("refinements", bands))
+            for worker, span in zip(workers, spans):
+                worker.conn.send(("refinements", bands, span))
         except OSError as error:
             raise WorkerLost(f"a worker process stopped ({error})") from None
-        reply = self._receive(worker)
+        replies = [self._receive(worker) for worker in workers]
         self.timeline.choice_wall = time.perf_counter() - start
-        self.timeline.choice_cpu = reply[4]
-        return reply[1:4]
+        self.timeline.choice_cpu = sum(reply[4] for reply in replies)
+        self.timeline.choosers = len(replies)
+        items = [item for reply in replies for item in reply[1]]
+        return (items, sum(reply[2] for reply in replies),
+                sum(reply[3] for reply in replies))
 
     def _receive(self, worker, items=()):
         try:

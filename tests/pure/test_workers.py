@@ -14,8 +14,15 @@ import numpy as np
 import pytest
 
 from engine.tracer.attributes import prototype_corner_attributes
-from engine.tracer.bands import Band, Refinement, guided_bands, guided_refinements, render_scene
-from engine.tracer.pooled import PoolRenderer
+from engine.tracer.bands import (
+    Band,
+    BandRenderer,
+    Refinement,
+    guided_bands,
+    guided_refinements,
+    render_scene,
+)
+from engine.tracer.pooled import PoolRenderer, row_spans
 from engine.tracer.shared import SharedArrays, open_shared, pack, unpack
 from engine.tracer.surface import prototype_corners
 from engine.tracer.workers import (
@@ -242,6 +249,7 @@ def test_two_workers_hand_out_guided_bands_and_time_every_item():
     assert {i.worker for i in timeline.items} == {0, 1}
     assert all(i.cpu > 0 and 0 < i.busy and i.sent <= i.written for i in timeline.items)
     assert timeline.choice_wall > 0 and timeline.passes[0].cpu > 0
+    assert timeline.choosers == 2  # each worker chose the refinements of half the rows
 
 
 def test_workers_run_their_numeric_libraries_on_one_thread():
@@ -268,3 +276,18 @@ def test_caches_a_render_leaves_in_the_scene_do_not_ride_to_the_workers():
     back = unpack(packed)
     assert not set(caches) & set(vars(back))
     assert_same_film(pooled(scene, worker_pool(2)), render_scene(random_instance_scene(1)))
+
+
+def test_refinements_chosen_part_by_part_are_the_whole_frames():
+    renderer = BandRenderer(adaptive_boxes(700))
+    for band in renderer.bands:
+        renderer.render_band(band)
+    whole = renderer.refinements()
+    refined = renderer.refined_pixels
+    spans = row_spans(renderer.bands, 3)
+    parts = [item for span in spans for item in renderer.refinements(span)]
+
+    def grouped(items):
+        return sorted((item.band.y0, tuple(item.pixels)) for item in items)
+    assert len(spans) == 3 and spans[0][0] == 0 and spans[-1][1] == len(renderer.bands)
+    assert grouped(parts) == grouped(whole) and refined > 0
