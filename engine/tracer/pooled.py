@@ -27,7 +27,7 @@ from .bands import (
     guided_refinements,
     thread_count,
 )
-from .shared import SharedArrays, pack
+from .shared import pack
 from .workers import WorkerLost
 
 
@@ -78,15 +78,13 @@ class PoolRenderer(BandRenderer):
         self.report = report if report is not None else print
         self.local = None  # the BandRenderer of this process's threads, after a fall back
         self.accel = PooledRays(pool)
-        share = SharedArrays(pack((self.film, self.moving)))
-        self.film, self.moving = share.views()
+        share, self.film, self.moving = pool.share_film(pack((self.film, self.moving)))
         try:
             pool.load(scene, share)
         except WorkerLost as lost:
             self._fall_back(lost)
         finally:
             share.unlink()  # the workers map it (or are gone): no name left behind
-            pool.films.append(share.segment)
         self.build_seconds = time.perf_counter() - start
 
     @property

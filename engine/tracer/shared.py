@@ -154,6 +154,11 @@ class SharedArrays:
         self.layout, size = array_layout(packed.arrays)
         self.segment = Segment(create=True, size=max(size, 1))
         self.name = self.segment.name
+        self.fill(packed)
+
+    def fill(self, packed):
+        """Copy packed's arrays (this segment's layout) into the segment; they and its
+        skeleton are what the segment holds now."""
         views = segment_views(self.segment.buf, self.layout, True)
         for view, array in zip(views, packed.arrays):
             view[...] = array
@@ -178,11 +183,12 @@ class SharedArrays:
         return unpack(self.skeleton, segment_views(self.segment.buf, self.layout, True))
 
 
-def open_shared(spec, writable=False):
-    """(segment, object) of a SharedArrays.spec(): the object's arrays view the segment,
-    read-only unless writable (a Film the workers write into)."""
+def open_shared(spec, writable=False, segment=None):
+    """(segment, object) of a SharedArrays.spec(): the object's arrays view the segment
+    (`segment`: one this process maps already), read-only unless writable (a Film the
+    workers write into)."""
     name, layout, skeleton, package = spec
-    segment = attach_segment(name)
+    segment = attach_segment(name) if segment is None else segment
     views = segment_views(segment.buf, layout, writable)
     return segment, unpack(Packed(skeleton, views, package))
 

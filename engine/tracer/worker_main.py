@@ -62,8 +62,7 @@ class WorkerState:
             self.tracing = None  # free the old BVH before building the next
             self.tracing = build_tracing(scene, mode, n)
             self.tracing_key = tracing_key
-        self.segments.append(self.film_segment)
-        self.film_segment, (film, moving) = open_shared(film_spec, writable=True)
+        film, moving = self.film(film_spec)
         self.renderer = BandRenderer(scene, tracing=self.tracing, film=film)
         self.renderer.moving = moving
         self.renderer.accel.stats.rays.clear()
@@ -71,6 +70,16 @@ class WorkerState:
         slices = self.tracing.slices
         return ("ready", time.perf_counter() - start, built,
                 None if slices is None else (slices.count, slices.capped), cpu)
+
+    def film(self, spec):
+        """The render's Film and mask from their segment: the one this worker maps when
+        the scheduler reused it (its name is gone once every worker mapped it)."""
+        segment = self.film_segment
+        if segment is not None and segment.name == spec[0]:
+            return open_shared(spec, writable=True, segment=segment)[1]
+        self.segments.append(segment)
+        self.film_segment, film = open_shared(spec, writable=True)
+        return film
 
     def refinements(self, bands, span=None):
         """The adaptive pass's items, chosen from the shared film here rather than in

@@ -27,11 +27,12 @@ import subprocess
 import sys
 import threading
 import time
+import weakref
 from dataclasses import dataclass
 from multiprocessing.connection import Listener, wait
 from pathlib import Path
 
-from .shared import SharedArrays, close_when_unused, pack
+from .shared import SharedArrays, array_layout, close_when_unused, pack
 
 TRACER_DIR = Path(__file__).resolve().parent
 # Seconds every worker gets to start and connect (a cold start under load is slow).
@@ -204,6 +205,9 @@ class WorkerPool:
         self.scene_key = None
         self.built = []
         self.films = []  # segments this process still maps (films; closed when unused)
+        # The latest render's film segment, and weak references to the arrays its Film
+        # viewed: share_film hands it to the next render once none is alive.
+        self.film_share, self.film_views = None, []
         self.broken = False
         self.timeline = Timeline()  # the latest render's
         self.start_seconds = time.perf_counter() - start
@@ -242,6 +246,25 @@ class WorkerPool:
         for w, reply in zip(self.workers, replies):
             w.rays, w.cpu, w.cpu_start = {}, 0.0, reply[4]
         return max(reply[1] for reply in replies)
+
+    def share_film(self, packed):
+        """(SharedArrays holding the packed film, its Film and mask as views): the latest
+        render's segment again when the layout is the same and nothing views its arrays
+        any longer (a Film kept past its render keeps its own segment), else a new one.
+        A fresh segment costs this process its page faults and a copy (0.06-0.17 s for a
+        1280x720 adaptive film); the workers keep their mapping of a reused one."""
+        last = self.film_share
+        if (last is not None and last.layout == array_layout(packed.arrays)[0]
+                and all(view() is None for view in self.film_views)):
+            last.fill(packed)
+            share = last
+        else:
+            if last is not None:
+                self.films.append(last.segment)
+            share = self.film_share = SharedArrays(packed)
+        film, moving = share.views()
+        self.film_views = [weakref.ref(a) for a in pack((film, moving)).arrays]
+        return share, film, moving
 
     def refinements(self, bands, spans=(None,)):
         """The adaptive pass's items as the workers choose them from the shared film,
@@ -359,6 +382,9 @@ class WorkerPool:
                 w.process.kill()
                 w.process.wait()
         self.listener.close()
+        if self.film_share is not None:
+            self.films.append(self.film_share.segment)
+            self.film_share = None
         self.films = close_when_unused(self.films)
 
 

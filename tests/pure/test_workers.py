@@ -291,3 +291,21 @@ def test_refinements_chosen_part_by_part_are_the_whole_frames():
         return sorted((item.band.y0, tuple(item.pixels)) for item in items)
     assert len(spans) == 3 and spans[0][0] == 0 and spans[-1][1] == len(renderer.bands)
     assert grouped(parts) == grouped(whole) and refined > 0
+
+
+def test_the_film_segment_is_reused_once_no_film_views_it():
+    pool = worker_pool(2)
+    kept = pooled(adaptive_boxes(), pool)
+    first = pool.film_share
+    reference = render_scene(adaptive_boxes())
+    moved = adaptive_boxes()
+    moved.camera.cam_to_world[:3, 3] += 0.1
+    second = pooled(moved, pool)  # `kept` still views the first segment: a new one
+    assert pool.film_share is not first
+    assert_same_film(kept, reference)
+    assert_same_film(second, render_scene(moved))
+    segment = pool.film_share
+    del kept, second
+    third = pooled(adaptive_boxes(), pool)  # nothing views the second: filled again
+    assert pool.film_share is segment
+    assert_same_film(third, reference)
