@@ -15,6 +15,7 @@ workers: its per-item overhead and the frame size from which a cluster pays off.
 """
 
 import argparse
+import contextlib
 import gc
 import importlib
 import json
@@ -87,7 +88,8 @@ def serial_measures(timeline, workers, build):
                     default=p.start) for w in range(workers)]
         tails.append(p.end - min(last))
     cpu = [i.cpu for i in items]
-    return {"items": [sum(i.stage == s for i in items) for s in range(len(passes))],
+    return {"scheduled": scheduled_speedup(timeline, workers),
+            "items": [sum(i.stage == s for i in items) for s in range(len(passes))],
             "item_cpu_mean": sum(cpu) / len(cpu), "item_cpu_max": max(cpu),
             "main_cpu_per_item": sum(p.cpu for p in passes) / len(items),
             "idle": [1.0 - b / run for b in busy], "tails": tails, "run": run,
@@ -122,6 +124,9 @@ def bench_scene(name, pools, repeats, scale):
                       for t in (1, 2)}
     row["workers"] = best
     row["serial"] = serial_measures(best[2][3], 2, best[2][4])
+    with uniform_items(tracer):
+        run = pooled_render(tracer, data, pools[2])
+    row["serial_uniform"] = serial_measures(run[3], 2, run[4])
     row["floor_1"] = metered_floor(data, 1)
     row["private_mib"] = [private_mib(pid) for pid in pools[2].pids]
     return row
@@ -131,11 +136,47 @@ def amdahl(serial, cores):
     return 1.0 / (serial + (1.0 - serial) / cores)
 
 
+def scheduled_speedup(timeline, workers):
+    """The 2 / 1 speed-up the items' CPU seconds allow, whatever the load: each pass's
+    items in the order they were sent, each to the worker free first, the passes one after
+    the other with the refinement choice between them (shared by its choosers), against
+    one worker tracing and choosing everything. No round trips, no memory contention."""
+    parallel = 0.0
+    for stage in range(len(timeline.passes)):
+        free = [0.0] * workers
+        for item in sorted((i for i in timeline.items if i.stage == stage),
+                           key=lambda i: i.sent):
+            free[free.index(min(free))] += item.cpu
+        parallel += max(free)
+    parallel += timeline.choice_cpu / max(1, timeline.choosers)
+    return (sum(i.cpu for i in timeline.items) + timeline.choice_cpu) / parallel
+
+
+@contextlib.contextmanager
+def uniform_items(tracer):
+    """The pool's bands and refinements as before guided scheduling: equal bands, the
+    refinements uncut (the A / B of the serial-part table)."""
+    pooled = tracer.pooled
+    guided = pooled.guided_bands, pooled.guided_refinements
+    pooled.guided_bands = lambda region, pixels, count: tracer.bands.split_into_bands(
+        region, pixels)
+    pooled.guided_refinements = lambda items, count, smallest: items
+    try:
+        yield
+    finally:
+        pooled.guided_bands, pooled.guided_refinements = guided
+
+
+def print_head(columns):
+    """A markdown table's head of `columns`."""
+    print("| " + " | ".join(columns) + " |")
+    print("|" + "---|" * len(columns), flush=True)
+
+
 def print_table_head():
-    print("| scene | pixels | 1 worker s | 2 workers s | 2 / 1 | threads 2 / 1 | 1 worker "
-          "render / floor | Blender CPU / workers' CPU (2) | Amdahl 8 / 16 cores | "
-          "worker private MiB (idle) | BVH MiB |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
+    print_head(("scene", "pixels", "1 worker s", "2 workers s", "2 / 1", "threads 2 / 1",
+                "1 worker render / floor", "Blender CPU / workers' CPU (2)",
+                "Amdahl 8 / 16 cores", "worker private MiB (idle)", "BVH MiB"))
 
 
 def print_scene_rows(rows, idle_mib):
@@ -152,17 +193,18 @@ def print_scene_rows(rows, idle_mib):
 
 
 def print_serial_head():
-    print("| scene | items (bands + refinements) | item CPU mean / max s | Blender CPU per item "
-          "ms | idle per worker | tail s (bands, refinements) | refinement choice s (wall / "
-          "worker CPU) | build s (CPU / wall) | run s |")
-    print("|---|---|---|---|---|---|---|---|---|", flush=True)
+    print_head(("scene", "scheduled 2 / 1 from CPU", "items (bands + refinements)",
+                "item CPU mean / max s",
+                "Blender CPU per item ms", "idle per worker", "tail s (bands, refinements)",
+                "refinement choice s (wall / workers' CPU)", "build s (CPU / wall)", "run s"))
 
 
 def print_serial_row(name, m):
     items = " + ".join(str(n) for n in m["items"])
     idle = " / ".join(f"{f:.0%}" for f in m["idle"])
     tails = ", ".join(f"{t:.3f}" for t in m["tails"])
-    print(f"| {name} | {items} | {m['item_cpu_mean']:.3f} / {m['item_cpu_max']:.3f} | "
+    print(f"| {name} | {m['scheduled']:.2f}x | {items} | {m['item_cpu_mean']:.3f} / "
+          f"{m['item_cpu_max']:.3f} | "
           f"{m['main_cpu_per_item'] * 1e3:.2f} | {idle} | {tails} | {m['choice'][0]:.3f} / "
           f"{m['choice'][1]:.3f} | {m['build'][0]:.3f} / {m['build'][1]:.3f} | "
           f"{m['run']:.3f} |", flush=True)
@@ -327,6 +369,7 @@ def main():
     print_serial_head()
     for row in rows:
         print_serial_row(row["scene"], row["serial"])
+        print_serial_row(row["scene"] + " (equal bands)", row["serial_uniform"])
     for pool in pools.values():
         pool.close()
     print_f12_table(scale, repeats)
