@@ -15,6 +15,7 @@ workers: its per-item overhead and the frame size from which a cluster pays off.
 """
 
 import argparse
+import contextlib
 import gc
 import importlib
 import json
@@ -29,6 +30,8 @@ from tests.support.blender import register_addon
 # The scenes of this table (the 1080p and 4K showcases repeat the showcase, larger).
 TABLE_SCENES = ("showcase", "diffuse", "suzanne-1M", "spheres-10k", "deep-glass",
                 "suzanne-15k")
+# The scenes whose F12 CPU split is printed (issue 17's serial-part target).
+F12_SCENES = ("showcase", "diffuse")
 
 
 def private_mib(pid):
@@ -58,13 +61,39 @@ def export(name, scale):
 
 
 def pooled_render(tracer, data, pool):
-    """(wall seconds of run, this process's CPU seconds for build + run, workers' CPU)."""
-    cpu = time.process_time()
+    """(wall seconds of run, this process's CPU seconds for build + run, workers' CPU,
+    the pool's Timeline of the render, this process's CPU and wall seconds of the build:
+    scene keys, shared segments, the workers' load)."""
+    cpu, start = time.process_time(), time.perf_counter()
     renderer = tracer.pooled.PoolRenderer(data, pool)
+    build = (time.process_time() - cpu, time.perf_counter() - start)
     start = time.perf_counter()
     renderer.run()
     wall = time.perf_counter() - start
-    return wall, time.process_time() - cpu, renderer.worker_cpu_seconds, renderer
+    return (wall, time.process_time() - cpu, renderer.worker_cpu_seconds, pool.timeline,
+            build)
+
+
+def serial_measures(timeline, workers, build):
+    """The load-independent part of a 2-worker render: items and their worker CPU seconds,
+    this process's CPU per item, each worker's idle fraction (1 - its busy seconds over the
+    run's wall), each pass's tail (the seconds only the last worker still traces), and the
+    refinement choice (wall, a worker's CPU) between the passes."""
+    items, passes = timeline.items, timeline.passes
+    run = passes[-1].end - passes[0].start
+    busy = [sum(i.busy for i in items if i.worker == w) for w in range(workers)]
+    tails = []
+    for stage, p in enumerate(passes):
+        last = [max((i.written for i in items if i.stage == stage and i.worker == w),
+                    default=p.start) for w in range(workers)]
+        tails.append(p.end - min(last))
+    cpu = [i.cpu for i in items]
+    return {"scheduled": scheduled_speedup(timeline, workers),
+            "items": [sum(i.stage == s for i in items) for s in range(len(passes))],
+            "item_cpu_mean": sum(cpu) / len(cpu), "item_cpu_max": max(cpu),
+            "main_cpu_per_item": sum(p.cpu for p in passes) / len(items),
+            "idle": [1.0 - b / run for b in busy], "tails": tails, "run": run,
+            "choice": (timeline.choice_wall, timeline.choice_cpu), "build": build}
 
 
 def thread_render(tracer, data, threads):
@@ -90,10 +119,14 @@ def bench_scene(name, pools, repeats, scale):
         for count in (1, 2):
             run = pooled_render(tracer, data, pools[count])
             if best[count] is None or run[0] < best[count][0]:
-                best[count] = run[:3]
+                best[count] = run
     row["threads"] = {t: min(thread_render(tracer, data, t) for _ in range(repeats))
                       for t in (1, 2)}
     row["workers"] = best
+    row["serial"] = serial_measures(best[2][3], 2, best[2][4])
+    with uniform_items(tracer):
+        run = pooled_render(tracer, data, pools[2])
+    row["serial_uniform"] = serial_measures(run[3], 2, run[4])
     row["floor_1"] = metered_floor(data, 1)
     row["private_mib"] = [private_mib(pid) for pid in pools[2].pids]
     return row
@@ -103,11 +136,47 @@ def amdahl(serial, cores):
     return 1.0 / (serial + (1.0 - serial) / cores)
 
 
+def scheduled_speedup(timeline, workers):
+    """The 2 / 1 speed-up the items' CPU seconds allow, whatever the load: each pass's
+    items in the order they were sent, each to the worker free first, the passes one after
+    the other with the refinement choice between them (shared by its choosers), against
+    one worker tracing and choosing everything. No round trips, no memory contention."""
+    parallel = 0.0
+    for stage in range(len(timeline.passes)):
+        free = [0.0] * workers
+        for item in sorted((i for i in timeline.items if i.stage == stage),
+                           key=lambda i: i.sent):
+            free[free.index(min(free))] += item.cpu
+        parallel += max(free)
+    parallel += timeline.choice_cpu / max(1, timeline.choosers)
+    return (sum(i.cpu for i in timeline.items) + timeline.choice_cpu) / parallel
+
+
+@contextlib.contextmanager
+def uniform_items(tracer):
+    """The pool's bands and refinements as before guided scheduling: equal bands, the
+    refinements uncut (the A / B of the serial-part table)."""
+    pooled = tracer.pooled
+    guided = pooled.guided_bands, pooled.guided_refinements
+    pooled.guided_bands = lambda region, pixels, count: tracer.bands.split_into_bands(
+        region, pixels)
+    pooled.guided_refinements = lambda items, count, smallest: items
+    try:
+        yield
+    finally:
+        pooled.guided_bands, pooled.guided_refinements = guided
+
+
+def print_head(columns):
+    """A markdown table's head of `columns`."""
+    print("| " + " | ".join(columns) + " |")
+    print("|" + "---|" * len(columns), flush=True)
+
+
 def print_table_head():
-    print("| scene | pixels | 1 worker s | 2 workers s | 2 / 1 | threads 2 / 1 | 1 worker "
-          "render / floor | Blender CPU / workers' CPU (2) | Amdahl 8 / 16 cores | "
-          "worker private MiB (idle) | BVH MiB |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
+    print_head(("scene", "pixels", "1 worker s", "2 workers s", "2 / 1", "threads 2 / 1",
+                "1 worker render / floor", "Blender CPU / workers' CPU (2)",
+                "Amdahl 8 / 16 cores", "worker private MiB (idle)", "BVH MiB"))
 
 
 def print_scene_rows(rows, idle_mib):
@@ -123,18 +192,62 @@ def print_scene_rows(rows, idle_mib):
               flush=True)
 
 
-def f12_showcase(scale):
-    """F12 of the showcase on the session's pool: wall time, Blender's CPU, workers'."""
+def print_serial_head():
+    print_head(("scene", "scheduled 2 / 1 from CPU", "items (bands + refinements)",
+                "item CPU mean / max s",
+                "Blender CPU per item ms", "idle per worker", "tail s (bands, refinements)",
+                "refinement choice s (wall / workers' CPU)", "build s (CPU / wall)", "run s"))
+
+
+def print_serial_row(name, m):
+    items = " + ".join(str(n) for n in m["items"])
+    idle = " / ".join(f"{f:.0%}" for f in m["idle"])
+    tails = ", ".join(f"{t:.3f}" for t in m["tails"])
+    print(f"| {name} | {m['scheduled']:.2f}x | {items} | {m['item_cpu_mean']:.3f} / "
+          f"{m['item_cpu_max']:.3f} | "
+          f"{m['main_cpu_per_item'] * 1e3:.2f} | {idle} | {tails} | {m['choice'][0]:.3f} / "
+          f"{m['choice'][1]:.3f} | {m['build'][0]:.3f} / {m['build'][1]:.3f} | "
+          f"{m['run']:.3f} |", flush=True)
+
+
+def f12_share(name, scale, repeats):
+    """F12 of a benchmark scene on the session's 2-worker pool (export and RenderResult
+    writes included, the pool and BVH warm), with each band's RenderResult written again
+    for every refinement (REFRESH 0, as before ShownBands) and as shipped, taken in turn:
+    {refresh: (wall s, Blender's CPU s, the workers' CPU s, export s)}, the run with the
+    smallest CPU share of each."""
     addon = register_addon()
-    from tests.support.scenes import build_showcase
-    scene = build_showcase(int(1280 * scale), int(720 * scale))
-    scene.lumina.threads = 2
+    final_render = importlib.import_module(f"{addon.__name__}.engine.final_render")
+    from tests.support.blender import latest_render_stats
+
+    spec = SCENES[name]
+    spec["build"](int(spec["size"][0] * scale), int(spec["size"][1] * scale))
+    bpy.context.scene.lumina.threads = 2
     bpy.ops.render.render()  # starts the pool, builds the BVH
-    cpu, start = time.process_time(), time.perf_counter()
-    bpy.ops.render.render()
-    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
-    pool = addon.engine.tracer.workers.worker_pool(2)
-    return wall, cpu, sum(w.cpu for w in pool.workers)
+    shipped, best = final_render.REFRESH, {}
+    try:
+        for _ in range(repeats):
+            for refresh in (0.0, shipped):
+                final_render.REFRESH = refresh
+                cpu, start = time.process_time(), time.perf_counter()
+                bpy.ops.render.render()
+                wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+                pool = addon.engine.tracer.workers.worker_pool(2)
+                run = (wall, cpu, sum(w.cpu for w in pool.workers),
+                       latest_render_stats()["export_seconds"])
+                if refresh not in best or run[1] / run[2] < best[refresh][1] / best[refresh][2]:
+                    best[refresh] = run
+    finally:
+        final_render.REFRESH = shipped
+    return best
+
+
+def print_f12(name, best):
+    for refresh, (wall, cpu, workers_cpu, export) in best.items():
+        how = "every refinement written" if refresh == 0 else f"REFRESH {refresh} s"
+        print(f"- F12 of {name}, 2 workers, {how}: {wall:.2f} s (export {export:.2f} s); "
+              f"Blender's CPU {cpu:.2f} s against the workers' {workers_cpu:.2f} s "
+              f"(**{cpu / max(workers_cpu, 1e-9):.1%}**)", flush=True)
 
 
 def bench_cluster(scale, repeats):
@@ -206,6 +319,17 @@ def print_cluster(c):
               f"included); from the second F12 the setup is only the BVH.")
 
 
+def print_f12_table(scale, repeats):
+    print(f"\nF12, best CPU share of {repeats}, the two ways taken in turn:")
+    for name in F12_SCENES:
+        print_f12(name, f12_share(name, scale, repeats))
+
+
+def print_load(when):
+    with open("/proc/loadavg") as load:
+        print(f"Load average {when}: {load.read().split()[:3]}", flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -213,10 +337,16 @@ def main():
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenes", default=",".join(TABLE_SCENES))
     parser.add_argument("--cluster-only", action="store_true", help="the Dask part alone")
+    parser.add_argument("--f12-only", action="store_true", help="the F12 CPU split alone")
     args = parser.parse_args()
     scale, repeats = (0.25, 1) if args.quick else (1.0, args.repeats)
     if args.cluster_only:
         print_cluster(cluster_in_subprocess(scale, repeats))
+        return
+    if args.f12_only:
+        print_load("before")
+        print_f12_table(scale, repeats)
+        print_load("after")
         return
     addon = register_addon()
     workers = addon.engine.tracer.workers
@@ -230,14 +360,19 @@ def main():
     idle = max(private_mib(pid) for pid in pools[2].pids)
     print(f"\nBest of {repeats}, round robin; BVH built before timing (F12 after F12).\n")
     print_table_head()
+    rows = []
     for name in args.scenes.split(","):
-        print_scene_rows([bench_scene(name, pools, repeats, scale)], idle)
+        rows.append(bench_scene(name, pools, repeats, scale))
+        print_scene_rows(rows[-1:], idle)
+    print("\nWhere two workers wait (the best 2-worker run of each scene; CPU seconds do not "
+          "depend on the load, walls do):\n")
+    print_serial_head()
+    for row in rows:
+        print_serial_row(row["scene"], row["serial"])
+        print_serial_row(row["scene"] + " (equal bands)", row["serial_uniform"])
     for pool in pools.values():
         pool.close()
-    wall, cpu, worker_cpu = f12_showcase(scale)
-    print(f"\nF12 of the showcase, 2 workers (export and RenderResult included): {wall:.2f} s;"
-          f" Blender's CPU {cpu:.2f} s against the workers' {worker_cpu:.2f} s "
-          f"({cpu / max(worker_cpu, 1e-9):.1%})")
+    print_f12_table(scale, repeats)
     print_cluster(cluster_in_subprocess(scale, repeats))
     with open("/proc/loadavg") as load:
         print(f"\nLoad average after: {load.read().split()[:3]}")

@@ -15,10 +15,30 @@ from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import astuple
 
+import numpy as np
+
 from .accel import RayStats
-from .bands import BandRenderer, Refinement, build_tracing, effective_mode, thread_count
-from .shared import SharedArrays, pack
+from .bands import (
+    BandRenderer,
+    Refinement,
+    build_tracing,
+    effective_mode,
+    guided_bands,
+    guided_refinements,
+    thread_count,
+)
+from .shared import pack
 from .workers import WorkerLost
+
+
+def row_spans(bands, count):
+    """(first, end) band numbers cutting `bands` into `count` runs of about equal rows:
+    each worker chooses the refinements of one (BandRenderer.refinements' span)."""
+    rows = np.cumsum([band.y1 - band.y0 for band in bands])
+    ends = [int(np.searchsorted(rows, rows[-1] * (i + 1) / count)) + 1 for i in range(count)]
+    ends[-1] = len(bands)
+    starts = [0] + ends[:-1]
+    return [(a, max(a, b)) for a, b in zip(starts, ends)]
 
 
 class PooledRays:
@@ -51,19 +71,20 @@ class PoolRenderer(BandRenderer):
         start = time.perf_counter()
         mode, n = effective_mode(scene.settings)
         super().__init__(scene, tracing=build_tracing(scene, mode, n, plan_only=True))
+        if pool.count > 1:  # one worker has no tail to share
+            self.bands = guided_bands(scene.camera.region, self.band_pixels, pool.count)
+            self.work_items = len(self.bands)
         self.pool = pool
         self.report = report if report is not None else print
         self.local = None  # the BandRenderer of this process's threads, after a fall back
         self.accel = PooledRays(pool)
-        share = SharedArrays(pack((self.film, self.moving)))
-        self.film, self.moving = share.views()
+        share, self.film, self.moving = pool.share_film(pack((self.film, self.moving)))
         try:
             pool.load(scene, share)
         except WorkerLost as lost:
             self._fall_back(lost)
         finally:
             share.unlink()  # the workers map it (or are gone): no name left behind
-            pool.films.append(share.segment)
         self.build_seconds = time.perf_counter() - start
 
     @property
@@ -84,13 +105,20 @@ class PoolRenderer(BandRenderer):
         same film: the same items); this process's own choice after a fall back."""
         if self.local is not None:
             return super().refinements()
+        spans = (row_spans(self.bands, self.pool.count) if self.local_choice else (None,))
         try:
-            items, self.refined_pixels, self.lens_pixels = self.pool.refinements()
+            items, self.refined_pixels, self.lens_pixels = self.pool.refinements(
+                [astuple(band) for band in self.bands], spans)
         except WorkerLost as lost:
             self._fall_back(lost)
             return super().refinements()
-        return [Refinement(self.bands[n], pixels, lens, depth)
-                for n, pixels, lens, depth in items]
+        items = [Refinement(self.bands[n], pixels, lens, depth)
+                 for n, pixels, lens, depth in items]
+        items.sort(key=lambda item: -len(item.pixels))  # largest first, over every span
+        if self.pool.count == 1:
+            return items
+        group = max(1, int(self.scene.settings.chunk_rays) // (self.n * self.n))
+        return guided_refinements(items, self.pool.count, max(1, group // 8))
 
     def _pass(self, items, on_band, should_stop):
         finished = self.finisher(items, on_band)
@@ -110,7 +138,7 @@ class PoolRenderer(BandRenderer):
 
     def _messages(self, items):
         if items is self.bands:
-            return lambda number: ("band", number)
+            return lambda number: ("band", number, astuple(items[number]))
 
         def refine(number):
             item = items[number]

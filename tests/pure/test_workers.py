@@ -13,13 +13,29 @@ import time
 import numpy as np
 import pytest
 
-from engine.tracer.bands import render_scene
-from engine.tracer.pooled import PoolRenderer
-from engine.tracer.shared import SharedArrays, open_shared, pack
-from engine.tracer.workers import WorkerPool, shutdown_pool, worker_pool
+from engine.tracer.attributes import prototype_corner_attributes
+from engine.tracer.bands import (
+    Band,
+    BandRenderer,
+    Refinement,
+    guided_bands,
+    guided_refinements,
+    render_scene,
+)
+from engine.tracer.pooled import PoolRenderer, row_spans
+from engine.tracer.shared import SharedArrays, open_shared, pack, unpack
+from engine.tracer.surface import prototype_corners
+from engine.tracer.workers import (
+    SINGLE_THREADED,
+    WorkerPool,
+    scene_keys,
+    shutdown_pool,
+    worker_pool,
+)
 from tests.pure.test_motion_blur import moving_square_scene
 from tests.support import scenes_pure
 from tests.support.processes import run_python
+from tests.support.scenes_pure import random_instance_scene
 
 
 def film_arrays(film):
@@ -193,3 +209,103 @@ def test_any_array_of_any_field_rides_in_shared_memory():
     segment.close()
     share.unlink()
     share.segment.close()
+
+
+def test_guided_bands_cover_the_frame_and_shrink_towards_its_end():
+    region = (3, 10, 643, 730)  # 640 wide: a full band of 6400 pixels is 10 rows
+    bands = guided_bands(region, 6400, 2)
+    rows = [b.y1 - b.y0 for b in bands]
+    assert bands[0].y0 == 10 and bands[-1].y1 == 730 and sum(rows) == 720
+    assert all(a.y1 == b.y0 for a, b in zip(bands, bands[1:]))
+    assert all((b.x0, b.x1) == (3, 643) for b in bands)
+    assert rows[0] == 10 and max(rows) == 10 and rows[-2] == 1 and min(rows) >= 1
+    assert rows == sorted(rows, reverse=True)
+    left = [730 - b.y0 for b in bands]
+    assert all(r <= max(1, -(-n // 4)) for r, n in zip(rows, left))  # <= left / (2 x 2)
+
+
+def test_guided_refinements_keep_every_pixel_in_smaller_items_at_the_end():
+    band = Band(0, 0, 8, 8)
+    items = [Refinement(band, np.arange(n, dtype=np.int64) + 100 * n, lens=bool(n % 2))
+             for n in (40, 30, 5)]
+    out = guided_refinements(items, 2, smallest=3)
+    assert np.array_equal(np.sort(np.concatenate([i.pixels for i in out])),
+                          np.sort(np.concatenate([i.pixels for i in items])))
+    # Each piece at most a quarter (2 workers) of the pixels left, at least 3 but for the
+    # rest of an item.
+    assert [len(i.pixels) for i in out] == [19, 14, 7, 9, 7, 5, 4, 3, 2, 3, 2]
+    assert {(i.pixels[0] // 100, i.lens) for i in out} == {(40, False), (30, False),
+                                                           (5, True)}
+
+
+def test_two_workers_hand_out_guided_bands_and_time_every_item():
+    pool = worker_pool(2)  # the session's (test_shutdown_stops_every_worker ended the fixture's)
+    renderer = pooled(adaptive_boxes(1500), pool)
+    rows = [b.y1 - b.y0 for b in renderer.bands]
+    assert rows[-1] < rows[0] and len(renderer.bands) > len(render_scene(
+        adaptive_boxes(1500)).bands)
+    timeline = pool.timeline
+    assert len(timeline.items) == renderer.work_items and len(timeline.passes) == 2
+    assert {i.worker for i in timeline.items} == {0, 1}
+    assert all(i.cpu > 0 and 0 < i.busy and i.sent <= i.written for i in timeline.items)
+    assert timeline.choice_wall > 0 and timeline.passes[0].cpu > 0
+    assert timeline.choosers == 2  # each worker chose the refinements of half the rows
+
+
+def test_workers_run_their_numeric_libraries_on_one_thread():
+    for pid in worker_pool(2).pids:
+        with open(f"/proc/{pid}/environ", "rb") as environ:
+            names = dict(v.split(b"=", 1) for v in environ.read().split(b"\0") if b"=" in v)
+        assert all(names[name.encode()] == b"1" for name in SINGLE_THREADED)
+
+
+def test_caches_a_render_leaves_in_the_scene_do_not_ride_to_the_workers():
+    scene = random_instance_scene(1)
+    _, key, tracing_key = scene_keys(scene)
+    # What shading fills in scene.__dict__ at instanced hits (the main process's own
+    # renderer, or a fall back to threads, may have run them before the pool pickles it).
+    prototype_corners(scene)
+    prototype_corner_attributes(scene, "uv:UVMap")
+    caches = {k: v for k, v in vars(scene).items()
+              if k not in {f.name for f in dataclasses.fields(scene)}}
+    assert {"_prototype_corners", "_prototype_attributes"} <= set(caches)
+    cached = [id(a) for a in caches["_prototype_corners"]]
+    packed, key_after, tracing_after = scene_keys(scene)
+    assert (key_after, tracing_after) == (key, tracing_key)  # F12 again sends nothing
+    assert not set(cached) & {id(a) for a in packed.arrays}
+    back = unpack(packed)
+    assert not set(caches) & set(vars(back))
+    assert_same_film(pooled(scene, worker_pool(2)), render_scene(random_instance_scene(1)))
+
+
+def test_refinements_chosen_part_by_part_are_the_whole_frames():
+    renderer = BandRenderer(adaptive_boxes(700))
+    for band in renderer.bands:
+        renderer.render_band(band)
+    whole = renderer.refinements()
+    refined = renderer.refined_pixels
+    spans = row_spans(renderer.bands, 3)
+    parts = [item for span in spans for item in renderer.refinements(span)]
+
+    def grouped(items):
+        return sorted((item.band.y0, tuple(item.pixels)) for item in items)
+    assert len(spans) == 3 and spans[0][0] == 0 and spans[-1][1] == len(renderer.bands)
+    assert grouped(parts) == grouped(whole) and refined > 0
+
+
+def test_the_film_segment_is_reused_once_no_film_views_it():
+    pool = worker_pool(2)
+    kept = pooled(adaptive_boxes(), pool)
+    first = pool.film_share
+    reference = render_scene(adaptive_boxes())
+    moved = adaptive_boxes()
+    moved.camera.cam_to_world[:3, 3] += 0.1
+    second = pooled(moved, pool)  # `kept` still views the first segment: a new one
+    assert pool.film_share is not first
+    assert_same_film(kept, reference)
+    assert_same_film(second, render_scene(moved))
+    segment = pool.film_share
+    del kept, second
+    third = pooled(adaptive_boxes(), pool)  # nothing views the second: filled again
+    assert pool.film_share is segment
+    assert_same_film(third, reference)
