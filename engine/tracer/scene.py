@@ -648,7 +648,7 @@ class SceneData:
 
     def __getstate__(self):
         """The fields alone. Caches derived from them live in __dict__ too
-        (surface.prototype_corners, uv_scale, attributes.prototype_corner_attributes): a
+        (instances.prototype_table, uv_scale, attributes.prototype_corner_attributes): a
         pickle for worker processes or a cluster (tracer/shared.py) neither carries nor
         hashes them, the workers rebuild their own, and a copy whose fields then change
         cannot keep a stale one."""

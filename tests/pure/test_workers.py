@@ -22,9 +22,9 @@ from engine.tracer.bands import (
     guided_refinements,
     render_scene,
 )
+from engine.tracer.instances import prototype_table
 from engine.tracer.pooled import PoolRenderer, row_spans
 from engine.tracer.shared import SharedArrays, open_shared, pack, unpack
-from engine.tracer.surface import prototype_corners
 from engine.tracer.workers import (
     SINGLE_THREADED,
     WorkerPool,
@@ -264,12 +264,12 @@ def test_caches_a_render_leaves_in_the_scene_do_not_ride_to_the_workers():
     _, key, tracing_key = scene_keys(scene)
     # What shading fills in scene.__dict__ at instanced hits (the main process's own
     # renderer, or a fall back to threads, may have run them before the pool pickles it).
-    prototype_corners(scene)
+    prototype_table(scene)
     prototype_corner_attributes(scene, "uv:UVMap")
     caches = {k: v for k, v in vars(scene).items()
               if k not in {f.name for f in dataclasses.fields(scene)}}
-    assert {"_prototype_corners", "_prototype_attributes"} <= set(caches)
-    cached = [id(a) for a in caches["_prototype_corners"]]
+    assert {"_prototype_table", "_prototype_attributes"} <= set(caches)
+    cached = [id(caches["_prototype_table"].corners)]
     packed, key_after, tracing_after = scene_keys(scene)
     assert (key_after, tracing_after) == (key, tracing_key)  # F12 again sends nothing
     assert not set(cached) & {id(a) for a in packed.arrays}
