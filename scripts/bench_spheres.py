@@ -8,7 +8,10 @@ Pure tracer, no Blender: the scenes are SceneData built here. `--check` also tra
 sample of camera rays by brute force (every ray against every sphere, float64) and counts
 the pixels whose nearest sphere differs from the accelerator's.
 
-    .venv/bin/python -m scripts.bench_spheres [--quick] [--threads 1 0] [--check]
+`--crossover` prints only the table that sets SphereSet.ALL_PAIRS_MAX: few spheres tested
+against every ray, or the proxy walk.
+
+    .venv/bin/python -m scripts.bench_spheres [--quick] [--threads 1 0] [--check] [--crossover]
 """
 
 import argparse
@@ -146,6 +149,43 @@ def brute_force_errors(data, accel, samples=20000, seed=0):
 
 
 
+def spread_spheres(count, radius=0.8):
+    """`count` spheres of one radius on the ground, in a near-square grid over the square."""
+    columns = int(np.ceil(np.sqrt(count)))
+    rows = int(np.ceil(count / columns))
+    xs = (np.arange(columns) + 0.5) * (2 * HALF / columns) - HALF
+    ys = (np.arange(rows) + 0.5) * (2 * HALF / rows) - HALF
+    x, y = np.meshgrid(xs, ys)
+    centres = np.stack([x.ravel(), y.ravel(), np.full(x.size, radius)], axis=1)[:count]
+    return centres, np.full(count, radius)
+
+
+def crossover(width, height, counts=(1, 2, 4, 6, 8, 12, 16, 24, 32)):
+    """One-thread render seconds of `count` spheres with every ray tested against every
+    sphere and with the proxy walk, alternated, best of REPEATS (docs/spheres.md's rule
+    for SphereSet.ALL_PAIRS_MAX)."""
+    from engine.tracer.spheres import SphereSet
+
+    default = SphereSet.ALL_PAIRS_MAX, SphereSet.ALL_PAIRS_OVERLAPPING
+    print(f"\nCrossover, {width}x{height}, one thread, spheres of radius 0.8 in a grid; "
+          f"best of {REPEATS}, alternated\n")
+    print("| spheres | all pairs s | proxy walk s | all pairs / walk |\n|---|---|---|---|")
+    try:
+        for count in counts:
+            data = scene(*spread_spheres(count), width, height, threads=1)
+            best = {}
+            for _ in range(REPEATS):
+                for name, limit in (("all pairs", 10 ** 6), ("walk", 0)):
+                    SphereSet.ALL_PAIRS_MAX = SphereSet.ALL_PAIRS_OVERLAPPING = limit
+                    renderer = BandRenderer(data)
+                    renderer.run()
+                    best[name] = min(best.get(name, np.inf), renderer.render_seconds)
+            print(f"| {count} | {best['all pairs']:.3f} | {best['walk']:.3f} | "
+                  f"{best['all pairs'] / best['walk']:.2f} |", flush=True)
+    finally:
+        SphereSet.ALL_PAIRS_MAX, SphereSet.ALL_PAIRS_OVERLAPPING = default
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -154,12 +194,17 @@ def main():
                         help="thread counts to run (0: all cores); default 1 and 0")
     parser.add_argument("--check", action="store_true",
                         help="count wrong camera hits against brute force (slow)")
+    parser.add_argument("--crossover", action="store_true",
+                        help="only the all-pairs / proxy-walk crossover table")
     args = parser.parse_args()
     global REPEATS
     width, height = (320, 180) if args.quick else (1280, 720)
     if args.quick:
         REPEATS = 1
     print(f"Machine: {machine_line()}")
+    if args.crossover:
+        crossover(width // 2, height // 2)
+        return
     small = small_spheres()
     coverage_small = sphere_coverage(scene(*small, 320, 180))
     radius = matching_big_radius(coverage_small)

@@ -92,8 +92,14 @@ class SphereSet:
     """The spheres of a scene and their Embree proxy scene."""
 
     PROXY_FACES = 20
+    # Up to ALL_PAIRS_MAX spheres every ray is tested against every sphere in one float64
+    # pass per sphere (no proxy queries), up to ALL_PAIRS_OVERLAPPING when some proxies
+    # overlap (the walk's slow case: nested glass); above, the proxy walk. Measured
+    # crossover: docs/spheres.md, "Few spheres: every ray against every sphere".
+    ALL_PAIRS_MAX = 4
+    ALL_PAIRS_OVERLAPPING = 8
 
-    def __init__(self, spheres, recorded=None):
+    def __init__(self, spheres, recorded=None, all_pairs_max=None):
         self.spheres = spheres
         self.recorded = recorded  # the Accelerator's list of rays for the benchmark's floor
         self.world_to_object = matrix_rows(spheres.world_to_object)
@@ -104,6 +110,10 @@ class SphereSet:
         world = inflate_for_float32(world, m[:, :3, 3])
         n = len(spheres)
         self.isolated = isolated_proxies(world)
+        if all_pairs_max is None:
+            all_pairs_max = (self.ALL_PAIRS_MAX if self.isolated.all()
+                             else max(self.ALL_PAIRS_MAX, self.ALL_PAIRS_OVERLAPPING))
+        self.all_pairs = n <= all_pairs_max
         self.centre, self.radius = proxy_bounds(world)
         # Only a proxy that overlaps another needs the brute-force origin test: a ray that
         # starts inside an isolated proxy meets that proxy's exit face first (nothing else
@@ -141,9 +151,12 @@ class SphereSet:
         is then some sphere within t_max, not the nearest).
 
         Only the rays whose first query meets a proxy are walked; the others cost the query
-        and nothing else (no per-ray state for the whole batch)."""
+        and nothing else (no per-ray state for the whole batch). A scene of few spheres
+        (all_pairs) tests every ray against every sphere instead."""
         n = origins.shape[1]
         t_max = np.broadcast_to(np.asarray(t_max, np.float64), (n,))
+        if self.all_pairs:
+            return self._all_pairs_hits(origins, directions, t_max)
         c_t = c_best = None
         queried = None  # None: every ray takes the first query
         if len(self.containing):
@@ -217,6 +230,43 @@ class SphereSet:
                 order = np.argsort(rows, kind="stable")
                 rows, t, sphere = rows[order], t[order], sphere[order]
         return rows, t, sphere, traced
+
+    def _all_pairs_hits(self, origins, directions, t_max):
+        """sphere_hits by testing each sphere against every ray (the loop is over the few
+        spheres): a cheap cull by the proxy's bounding sphere, then the exact test of the
+        rays that pass it, with the same float64 arithmetic per (ray, sphere) pair as the
+        walk (so the same t) and no proxy query; `traced` counts the pairs tested exactly
+        (the statistics' 'sphere proxy': the broad phase's work either way)."""
+        o = np.asarray(origins, np.float64)
+        d = np.asarray(directions, np.float64)
+        best_t = np.array(t_max)
+        best = np.full(o.shape[1], -1, np.int32)
+        inv_a = 1.0 / dot(d, d)
+        tested = 0
+        for s in range(len(self.spheres)):
+            rays = self._bound_candidates(o, d, inv_a, s)
+            tested += len(rays)
+            if len(rays) == 0:
+                continue
+            t = intersect_unit_spheres(gather(o, rays), gather(d, rays),
+                                       self.world_to_object[:, s:s + 1], 0.0, best_t[rays])
+            closer = t < best_t[rays]
+            best_t[rays[closer]] = t[closer]
+            best[rays[closer]] = s
+        rows = np.flatnonzero(best >= 0)
+        return rows, best_t[rows], best[rows], tested
+
+    def _bound_candidates(self, o, d, inv_a, s):
+        """Rays whose line passes within sphere s's proxy bound (grown by a relative 1e-6
+        against rounding) and that do not start past it: a conservative cull, the exact test
+        decides."""
+        cx, cy, cz = self.centre[s]
+        ox, oy, oz = cx - o[0], cy - o[1], cz - o[2]
+        b = ox * d[0] + oy * d[1] + oz * d[2]
+        c = ox * ox + oy * oy + oz * oz
+        r2 = (self.radius[s] * (1.0 + 1e-6)) ** 2
+        near_line = c - b * b * inv_a <= r2 + 1e-12 * c
+        return np.flatnonzero(near_line & ((b > 0.0) | (c <= r2)))
 
     def _bound_exit(self, o, d, sphere):
         """Ray parameter where each ray leaves its proxy's bounding sphere (0 where rounding

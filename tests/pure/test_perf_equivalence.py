@@ -136,7 +136,8 @@ def random_spheres(rng, count, spread):
 
 @pytest.mark.parametrize("seed, count, spread", [(0, 3, 4.0), (1, 8, 1.0), (2, 12, 0.3),
                                                  (3, 80, 3.0), (4, 1, 0.0), (5, 27, -1.5)])
-def test_sphere_walk_equals_brute_force(seed, count, spread):
+@pytest.mark.parametrize("broad_phase", ["proxy walk", "all pairs"])
+def test_sphere_walk_equals_brute_force(seed, count, spread, broad_phase):
     """The broad phase's shortcuts (origin containment only where proxies overlap, the walk
     resuming past a missed isolated proxy, state only for rays that met a proxy, shadow rays
     stopping at the first hit) find what testing every ray against every sphere finds, for
@@ -145,7 +146,8 @@ def test_sphere_walk_equals_brute_force(seed, count, spread):
 
     rng = np.random.default_rng(seed)
     spheres = random_spheres(rng, count, spread)
-    sphere_set = SphereSet(spheres)
+    sphere_set = SphereSet(spheres, all_pairs_max=0 if broad_phase == "proxy walk" else count)
+    assert sphere_set.all_pairs == (broad_phase == "all pairs")
     n = 3000
     centres = spheres.object_to_world[:, :3, 3]
     directions = rng.normal(size=(3, n))
@@ -196,3 +198,28 @@ def test_flat_corner_normals_equal_the_fancy_indexed_cross_product():
     expected = np.repeat(n[:, None, :], 3, axis=1).astype(np.float32)
     np.testing.assert_array_equal(flat_corner_normals(world, faces), expected)
     assert flat_corner_normals(world, faces[:0]).shape == (0, 3, 3)
+
+
+def test_few_spheres_take_the_all_pairs_pass_and_many_the_proxy_walk():
+    """SphereSet's rule (docs/spheres.md): up to ALL_PAIRS_MAX spheres, or up to
+    ALL_PAIRS_OVERLAPPING when proxies overlap, every ray meets every sphere; more walk the
+    proxies. The all-pairs pass counts the pairs it tests and makes no proxy query."""
+    from engine.tracer.scene import Spheres
+    from engine.tracer.spheres import SphereSet
+
+    def row_of(count, pitch):
+        return Spheres.from_list([dict(centre=(pitch * i, 0.0, 0.0), radius=1.0, material=0)
+                                  for i in range(count)])
+
+    apart, overlapping = 10.0, 1.0
+    assert SphereSet(row_of(SphereSet.ALL_PAIRS_MAX, apart)).all_pairs
+    assert not SphereSet(row_of(SphereSet.ALL_PAIRS_MAX + 1, apart)).all_pairs
+    assert SphereSet(row_of(SphereSet.ALL_PAIRS_OVERLAPPING, overlapping)).all_pairs
+    assert not SphereSet(row_of(SphereSet.ALL_PAIRS_OVERLAPPING + 1, overlapping)).all_pairs
+    few = SphereSet(row_of(3, apart))
+    origins = np.array([[-5.0, 0.0, 0.0], [-5.0, 0.0, 5.0]]).T
+    directions = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]).T
+    few.recorded = []
+    rows, t, sphere, traced = few.sphere_hits(origins, directions, np.full(2, np.inf))
+    assert list(rows) == [0] and t[0] == 4.0 and sphere[0] == 0
+    assert traced == 3 and few.recorded == []  # the first ray near all three, no query

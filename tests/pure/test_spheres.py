@@ -39,6 +39,18 @@ from tests.support.scenes_pure import look_at
 
 # --- building scenes ------------------------------------------------------------------------
 
+@pytest.fixture(autouse=True, params=["all pairs", "proxy walk"])
+def broad_phase(request, monkeypatch):
+    """Every test here runs on both broad phases: few spheres test every ray against every
+    sphere (SphereSet.ALL_PAIRS_MAX, ALL_PAIRS_OVERLAPPING), more take the proxy walk."""
+    from engine.tracer.spheres import SphereSet
+
+    limit = 10 ** 6 if request.param == "all pairs" else 0
+    monkeypatch.setattr(SphereSet, "ALL_PAIRS_MAX", limit)
+    monkeypatch.setattr(SphereSet, "ALL_PAIRS_OVERLAPPING", limit)
+    return request.param
+
+
 def perspective(eye, target, size, lens, sensor=36.0, clip=(0.1, 100.0), up=(0, 0, 1)):
     width, height = size
     plane_min, plane_max = view_plane(width, height, sensor, sensor, "AUTO", lens=lens)
@@ -938,7 +950,10 @@ def test_one_intersect_returns_the_nearest_of_either_kind():
             assert hits.t[i] == pytest.approx(distance, rel=1e-6), f"row {i}"
     rays = accel.stats.rays
     assert rays["camera"] == 5 and rays["reflection"] == 2 and rays["refraction"] == 4
-    assert rays["sphere proxy"] >= len(rows)
+    if accel.spheres.all_pairs:  # the rays that pass the bound cull, tested exactly
+        assert 0 < rays["sphere proxy"] < len(rows)
+    else:
+        assert rays["sphere proxy"] >= len(rows)
 
 
 def test_one_occluded_sees_both_kinds():
