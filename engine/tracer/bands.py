@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .accel import Accelerator
+from .allocator import retain_freed_memory
 from .camera import circle_of_confusion_pixels, region_pixel_centres
 from .film import Film, check_film_fits
 from .instances import flatten_instances
@@ -154,6 +155,7 @@ class BandRenderer:
             scene = flatten_instances(scene)
         self.scene = scene
         check_film_fits(*scene.camera.region_size)  # before the BVH is built
+        retain_freed_memory()  # numpy's temporaries reuse pages (tracer/allocator.py)
         settings = scene.settings
         self.mode, self.n = effective_mode(settings)
         # One sample per pixel cannot show a blur: then the render is the pinhole one.

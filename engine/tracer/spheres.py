@@ -237,8 +237,9 @@ class SphereSet:
         rays that pass it, with the same float64 arithmetic per (ray, sphere) pair as the
         walk (so the same t) and no proxy query; `traced` counts the pairs tested exactly
         (the statistics' 'sphere proxy': the broad phase's work either way)."""
-        o = np.asarray(origins, np.float64)
-        d = np.asarray(directions, np.float64)
+        # Contiguous float64 rows: shadow rays arrive as float32 (N, 3) rows transposed.
+        o = np.ascontiguousarray(origins, np.float64)
+        d = np.ascontiguousarray(directions, np.float64)
         best_t = np.array(t_max)
         best = np.full(o.shape[1], -1, np.int32)
         inv_a = 1.0 / dot(d, d)

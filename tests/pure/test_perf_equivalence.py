@@ -223,3 +223,20 @@ def test_few_spheres_take_the_all_pairs_pass_and_many_the_proxy_walk():
     rows, t, sphere, traced = few.sphere_hits(origins, directions, np.full(2, np.inf))
     assert list(rows) == [0] and t[0] == 4.0 and sphere[0] == 0
     assert traced == 3 and few.recorded == []  # the first ray near all three, no query
+
+
+def test_a_render_keeps_freed_memory_mapped(monkeypatch):
+    """BandRenderer raises glibc's trim and mmap thresholds once per process (allocator.py),
+    so numpy's 64k-ray temporaries reuse mapped pages instead of faulting fresh ones."""
+    import ctypes.util
+
+    from engine.tracer import allocator
+    from engine.tracer.bands import BandRenderer
+    from tests.support.scenes_pure import boxes_point_lights
+
+    monkeypatch.setattr(allocator, "_applied", None)
+    BandRenderer(boxes_point_lights())
+    glibc = "libc.so" in (ctypes.util.find_library("c") or "")
+    assert allocator._applied is glibc
+    monkeypatch.setattr(allocator, "_mallopt_all", lambda settings: 1 / 0)  # not called again
+    assert allocator.retain_freed_memory() is glibc
