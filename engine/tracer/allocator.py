@@ -21,7 +21,7 @@ M_MMAP_THRESHOLD = -3
 
 # Free memory a process keeps instead of returning it to the kernel, and the block size
 # from which glibc maps blocks of their own (its dynamic ceiling on 64-bit systems).
-RETAIN_BYTES = 256 * 1024 * 1024
+RETAIN_BYTES = 64 * 1024 * 1024
 MMAP_BYTES = 32 * 1024 * 1024
 TOP_PAD_BYTES = 16 * 1024 * 1024
 
