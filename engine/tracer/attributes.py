@@ -5,7 +5,10 @@ spheres' own (those of Blender's UV sphere primitive).
 Keys (SceneData.corner_attributes, docs/materials.md "Surface attributes"):
 "uv:<map>" (2 values), "color:<name>" (linear RGBA), "attribute:<name>" (xyz, alpha),
 "tangent:<map>" (world-space unit tangent, bitangent sign), "generated" and "object"
-(3 values). An empty name after the colon means the mesh's active render map / colour.
+(3 values), and "uvgradient:<map>" (the map's world-space Jacobian d(u, v)/dP, 6 values,
+derived at hits from the triangle's UV and world corners, never stored: the anisotropic
+texture footprint's, textures.ellipse_of_isotropic). An empty name after the colon means
+the mesh's active render map / colour.
 All vectors are (3, N) rows (engine/tracer/vec.py).
 """
 
@@ -15,7 +18,7 @@ from .vec import dot, normalize
 
 # Values per corner of each kind of key.
 ATTRIBUTE_WIDTHS = {"uv": 2, "color": 4, "attribute": 4, "tangent": 4, "generated": 3,
-                    "object": 3}
+                    "object": 3, "uvgradient": 6}
 
 
 def attribute_kind(key):
@@ -24,10 +27,11 @@ def attribute_kind(key):
     kind, colon, _ = key.partition(":")
     if kind in ("generated", "object") and not colon:
         return kind
-    if colon and kind in ("uv", "color", "attribute", "tangent"):
+    if colon and kind in ("uv", "color", "attribute", "tangent", "uvgradient"):
         return kind
     raise ValueError(f"surface attribute key '{key}' is not one of uv:<map>, color:<name>, "
-                     "attribute:<name>, tangent:<map>, generated or object")
+                     "attribute:<name>, tangent:<map>, uvgradient:<map>, generated or "
+                     "object")
 
 
 def attribute_width(key):
@@ -239,9 +243,15 @@ def triangle_attributes(scene, si, keys, rows, instanced, out):
     prim = si.prim if everything else si.prim[rows]
     b = si.b if everything else si.b[:, rows]
     for key in keys:
-        values = (prototype_corner_attributes(scene, key) if instanced
-                  else scene.corner_attributes.get(key))
+        kind = attribute_kind(key)
+        stored = "uv:" + key.partition(":")[2] if kind == "uvgradient" else key
+        values = (prototype_corner_attributes(scene, stored) if instanced
+                  else scene.corner_attributes.get(stored))
         if values is None:
+            continue
+        if kind == "uvgradient":
+            instance = si.instance[rows] if instanced else np.full(len(rows), -1, np.int32)
+            out[key][:, rows] = triangle_uv_gradients(scene, values, prim, instance)
             continue
         if instanced and attribute_kind(key) == "tangent":
             at = instance_tangents(scene.instances, si.instance[rows], values, prim, b)
@@ -251,6 +261,15 @@ def triangle_attributes(scene, si, keys, rows, instanced, out):
             ns = si.ns if everything else si.ns[:, rows]
             at = orthogonal_tangents(at[:3], at[3], ns)
         out[key][:, rows] = at
+
+
+def triangle_uv_gradients(scene, uvs, prim, instance):
+    """(6, N) world-space Jacobians of the UV map `uvs` (F, 3, 2) on triangles prim (of the
+    SceneData's faces, or where instance >= 0 of the prototypes' table, placed)."""
+    from .surface import triangle_corners  # flat and instanced corners in world space
+    from .textures import uv_gradients
+    return uv_gradients(np.take(corner_table(uvs), prim, axis=1),
+                        *triangle_corners(scene, prim, instance))
 
 
 def prototype_corner_attributes(scene, key):

@@ -12,6 +12,7 @@ import numpy as np
 
 from . import nodes
 from .nodes import f32
+from .textures import ellipse_of_isotropic
 
 F32 = np.float32
 
@@ -57,7 +58,7 @@ class HitInputs:
     wo: np.ndarray = None
     attributes: dict = field(default_factory=dict)
     textures: list = field(default_factory=list)
-    # (N,) ray-cone footprint for mip selection, or None (level 0).
+    # (N,) isotropic ray-cone footprint (textures.uv_footprint), or None (level 0).
     footprint: np.ndarray = None
     # (3, 3, N) object-to-world normal matrices (inverse transpose), for object-space
     # normal maps; None when no program asks for them.
@@ -141,12 +142,26 @@ def op_image(hits, params, vector):
     index, interpolation, extension, alpha_mode, alpha_linked = params
     texture = hits.textures[index]
     uv = np.ascontiguousarray(np.broadcast_to(f32(vector)[0:2], (2, hits.n)))
-    lod = None
-    if hits.footprint is not None and hasattr(texture, "level_of_detail"):
-        lod = texture.level_of_detail(hits.footprint)
     colour, alpha = texture.sample(uv, interpolation=interpolation, extension=extension,
-                                   alpha_mode=alpha_mode, lod=lod, alpha_linked=alpha_linked)
+                                   alpha_mode=alpha_mode, alpha_linked=alpha_linked,
+                                   **image_filter(texture, hits))
     return f32(colour), f32(alpha).reshape(1, -1)
+
+
+def image_filter(texture, hits):
+    """Texture.sample's filtering arguments at the hits: the anisotropic footprint ellipse
+    from the ray cone and the UV map's Jacobian (the "uvgradient:" attribute the compiler
+    adds to textured programs; docs/materials.md "The checker target": 0.19-0.28x the
+    bilinear RMSE, where isotropic levels reach 0.51x), isotropic levels for hits without
+    it, nothing (level 0, Cycles' lookup) without ray cones."""
+    if hits.footprint is None or not hasattr(texture, "level_of_detail"):
+        return {}
+    gradient = next((v for k, v in hits.attributes.items() if k.startswith("uvgradient:")),
+                    None)
+    if gradient is None or hits.ng is None or hits.wo is None:
+        return {"lod": texture.level_of_detail(hits.footprint)}
+    return {"footprint": ellipse_of_isotropic(hits.footprint, hits.wo, hits.ns, hits.ng,
+                                              gradient)}
 
 
 def op_normal_map(hits, params, strength, colour, tangent=None):

@@ -559,6 +559,30 @@ def jacobian_footprint(cone_width, directions, normals, jacobian):
     return np.hypot(minor[0], minor[1]), major
 
 
+def ellipse_of_isotropic(isotropic, wo, ns, ng, gradient):
+    """footprint_ellipse at hits that know their isotropic footprint (uv_footprint: |w| /
+    cos r, cos = |wo . ns|, r the triangle's sqrt(texture area / world area)) and their
+    texture Jacobian `gradient` (6, N) (the "uvgradient:" attribute, rows of J (2, 3)):
+    the cone's width |w| = isotropic cos / r, r = det(J J^T)^(1/4) since J J^T's
+    determinant is the squared area ratio. Zero (level 0) where r or the footprint is 0."""
+    j = np.asarray(gradient, np.float64).reshape(2, 3, -1)
+    g11, g12, g22 = (np.sum(j[a] * j[b], axis=0) for a, b in ((0, 0), (0, 1), (1, 1)))
+    r = np.sqrt(np.sqrt(np.maximum(g11 * g22 - g12 * g12, 0.0)))
+    cos = np.abs(np.sum(np.asarray(wo, np.float64) * np.asarray(ns, np.float64), axis=0))
+    width = np.asarray(isotropic, np.float64) * np.maximum(cos, MIN_CONE_COSINE)
+    width = np.divide(width, r, out=np.zeros_like(width), where=r > 0.0)
+    return jacobian_footprint(width, -np.asarray(wo, np.float64), ng, j)
+
+
+def uv_gradients(uv_rows, p0, p1, p2):
+    """(6, N) float32 texture Jacobians (texture_jacobians, rows of J) of triangles from
+    their corner UVs `uv_rows` (6, N) (u0 v0 u1 v1 u2 v2, corner_table's layout) and
+    world corners p0, p1, p2 (3, N)."""
+    uv = np.asarray(uv_rows, np.float64).reshape(3, 2, -1).transpose(2, 0, 1)
+    world = np.stack([p0, p1, p2]).astype(np.float64).transpose(2, 0, 1)
+    return texture_jacobians(uv, world).reshape(6, -1).astype(np.float32)
+
+
 def tangent_of(n):
     """A unit vector perpendicular to each unit normal (3, N)."""
     helper = np.where(np.abs(n[0]) < 0.9, np.array([[1.0], [0.0], [0.0]]),

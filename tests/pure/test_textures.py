@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from engine.tracer.accel import Accelerator
+from engine.tracer.attributes import hit_attributes
 from engine.tracer.camera import (
     camera_cones,
     pixel_size,
@@ -468,9 +469,36 @@ def test_cone_filtered_checker_plane_has_at_most_half_the_error_of_bilinear():
     assert len(plane.rows) > 1000 and plane.lod().max() > 8.0  # down to the 1 x 1 level
     errors = plane.errors()
     bilinear = errors["bilinear, level 0"]
-    # Measured: bilinear 0.383, isotropic cones 0.158 (0.41x), anisotropic 0.081 (0.21x).
+    # Measured: bilinear 0.383, isotropic cones 0.158 (0.41x), anisotropic 0.081 (0.21x),
+    # and the material program's Image Texture node exactly the anisotropic lookups.
     assert errors["ray cones, trilinear"] <= 0.5 * bilinear
     assert errors["ray cones, anisotropic"] <= 0.3 * bilinear
+    assert errors["material program"] <= 0.3 * bilinear
+
+
+def test_the_image_node_meets_the_checker_target_where_isotropic_cones_miss_it():
+    """128 x 96 pixels, the texture repeating every 64 units: isotropic ray cones give
+    0.51x the bilinear RMSE (the target is 0.5x), the material path 0.23x."""
+    plane = CheckerPlane(repeat=64.0, size=(128, 96))
+    errors = plane.errors()
+    bilinear = errors["bilinear, level 0"]
+    assert errors["ray cones, trilinear"] > 0.5 * bilinear  # what the node used to do
+    assert errors["material program"] <= 0.3 * bilinear
+
+
+def test_the_image_node_filters_with_the_uv_maps_jacobian_at_its_hits():
+    """The compiler adds the "uvgradient:" key to textured programs; the Jacobian
+    hit_attributes derives from the UV map's corners, with the cone width recovered from
+    the isotropic footprint, gives the ellipse footprint_ellipse gives from the corners."""
+    plane = CheckerPlane(repeat=8.0)
+    program = plane.scene.materials.programs[0]
+    assert "uvgradient:" in program.attributes
+    gradient = hit_attributes(plane.scene, plane.si, ["uvgradient:"])["uvgradient:"]
+    expected_jacobian = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]) / 8.0  # uv = xy / 8
+    np.testing.assert_allclose(gradient, np.repeat(expected_jacobian[:, None],
+                                                   len(plane.rows), axis=1), atol=1e-7)
+    expected = plane.texture.sample(plane.uv, footprint=plane.ellipse())[0][0]
+    np.testing.assert_allclose(plane.material_path(), expected, rtol=1e-5, atol=1e-6)
 
 
 def test_footprint_ellipse_is_round_head_on_and_long_when_oblique():
@@ -515,7 +543,7 @@ def test_the_adaptive_pass_refines_where_the_filtered_texture_has_contrast():
     width, height = plane.scene.camera.width, plane.scene.camera.height
     n, rows, si = len(plane.px), plane.rows, plane.si
     colour = np.zeros((3, n), np.float32)
-    colour[:, rows], _ = plane.texture.sample(plane.uv, footprint=plane.ellipse())
+    colour[:, rows] = plane.material_path()  # the Image Texture node's filtered checks
     object_id = np.full(n, -1, np.int32)
     object_id[rows] = 0
     depth = np.full(n, np.inf, np.float32)
