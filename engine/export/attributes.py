@@ -7,6 +7,8 @@ evaluated mesh with bulk foreach_get, gathered per loop triangle corner (never a
 over faces), as (T, 3, k) float32 aligned with read_mesh_triangles' faces.
 """
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from ..tracer.attributes import attribute_kind, attribute_width, uv_tangents
@@ -214,13 +216,15 @@ class CornerAttributeReader:
     """Reads the corner attributes of one evaluated mesh (read_mesh_triangles' arrays in
     `local`), warning once per render for what the mesh does not have."""
 
-    def __init__(self, mesh, local, report, name):
+    def __init__(self, mesh, local, report, name, scratch=None):
         self.mesh, self.local, self.report, self.name = mesh, local, report, name
+        self.scratch = scratch  # triangle_mesh_scratch: where tangents are computed
         self.count = len(local["faces"])
 
     def read(self, keys):
         out = {}
-        for key in sorted(keys):
+        # Tangents last: a disposable mesh may be rebuilt as triangles to compute them.
+        for key in sorted(keys, key=lambda k: (attribute_kind(k) == "tangent", k)):
             values = self.read_key(key)
             if values is None:
                 values = np.zeros((self.count, 3, attribute_width(key)), np.float32)
@@ -293,13 +297,17 @@ class CornerAttributeReader:
         return corner_gather(as_rgba(values), self.local, domain)
 
     def tangents(self, name):
-        """MikkTSpace through mesh.calc_tangents (what Cycles computes), per corner; where
-        Blender refuses (n-gons), per-triangle UV gradients (tracer uv_tangents)."""
+        """MikkTSpace over the mesh's triangles as Cycles computes it (triangle_tangents, in
+        a scratch mesh); without one, mesh.calc_tangents over the faces (quads differ from
+        Cycles), and where Blender refuses that (n-gons), per-triangle UV gradients."""
         layer_name = self.uv_name(name)
         if layer_name is None:
             self.missing(f"UV map '{name}'" if name else "UV map",
                          "the normal map has no tangents and zeros are used")
             return None
+        if self.scratch is not None:
+            with self.scratch() as mesh:
+                return triangle_tangents(mesh, self.local, self.uv(layer_name))
         mesh = self.mesh
         try:
             mesh.calc_tangents(uvmap=layer_name)
@@ -346,6 +354,58 @@ def generated_coordinates(positions, texspace_location, texspace_size):
     return (positions - location) * scale + 0.5
 
 
-def read_corner_attributes(mesh, local, keys, report, name):
-    """{key: (T, 3, k) float32} of an evaluated mesh for the keys its materials read."""
-    return CornerAttributeReader(mesh, local, report, name).read(keys)
+def read_corner_attributes(mesh, local, keys, report, name, owner=None, disposable=False):
+    """{key: (T, 3, k) float32} of an evaluated mesh for the keys its materials read.
+    Tangents are Cycles' (MikkTSpace over the triangles) when there is a mesh to build the
+    triangles in: `mesh` itself when `disposable` (a to_mesh() copy nothing reads after),
+    else a to_mesh() copy of the evaluated object `owner`."""
+    scratch = triangle_mesh_scratch(mesh, owner, disposable)
+    return CornerAttributeReader(mesh, local, report, name, scratch).read(keys)
+
+
+def triangle_mesh_scratch(mesh, owner, disposable):
+    """A context manager giving a Mesh that may be rebuilt (never one of bpy.data, which a
+    render thread must not change), or None when there is none."""
+    @contextmanager
+    def scratch():
+        if disposable:
+            yield mesh
+            return
+        try:
+            yield owner.to_mesh()
+        finally:
+            owner.to_mesh_clear()
+    return scratch if disposable or owner is not None else None
+
+
+SCRATCH_UV = "Lumina tangents"
+
+
+def triangle_tangents(scratch, local, uv):
+    """(T, 3, 4) MikkTSpace tangents and bitangent signs of read_mesh_triangles' triangles
+    as Cycles computes them (intern/cycles/scene/mesh.cpp mikk_compute_tangents: three
+    corners a face, the triangles' own UVs, and the normals Cycles shades with, corner or
+    vertex normals where smooth, the triangle's where flat): `scratch` is rebuilt as those
+    triangles, the normals set as free custom normals, and Blender's calc_tangents runs
+    on it (on faces of four or more corners it would run MikkTSpace on the faces)."""
+    positions, faces = local["positions"], local["faces"]
+    nt = len(faces)
+    scratch.clear_geometry()  # then as Mesh.from_pydata builds a mesh, with arrays
+    scratch.vertices.add(len(positions))
+    scratch.loops.add(3 * nt)
+    scratch.polygons.add(nt)
+    scratch.vertices.foreach_set("co", positions.astype(np.float32).ravel())
+    scratch.polygons.foreach_set("loop_start", np.arange(0, 3 * nt, 3, dtype=np.int32))
+    scratch.polygons.foreach_set("vertices", faces.astype(np.int32).ravel())
+    scratch.update(calc_edges=True)
+    normals = scratch.attributes.new("custom_normal", "FLOAT_VECTOR", "CORNER")
+    normals.data.foreach_set("vector", corner_normals_of(local).astype(np.float32).ravel())
+    layer = scratch.uv_layers.new(name=SCRATCH_UV)  # the last layer: no other moves it
+    layer.uv.foreach_set("vector", np.ascontiguousarray(uv, np.float32).ravel())
+    scratch.calc_tangents(uvmap=SCRATCH_UV)
+    tangent = np.empty(9 * nt, np.float32)
+    sign = np.empty(3 * nt, np.float32)
+    scratch.loops.foreach_get("tangent", tangent)
+    scratch.loops.foreach_get("bitangent_sign", sign)
+    scratch.free_tangents()
+    return np.concatenate([tangent.reshape(nt, 3, 3), sign.reshape(nt, 3, 1)], axis=2)

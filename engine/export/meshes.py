@@ -275,7 +275,8 @@ class MeshCollector:
         viewport's cache keeps them across exports instead)."""
         key = (id(local), keys)
         if key not in self._attribute_cache:
-            attributes = read_corner_attributes(mesh, local, keys, self.report, obj.name)
+            attributes = read_corner_attributes(mesh, local, keys, self.report, obj.name,
+                                                owner=obj, disposable=temporary)
             self._attribute_cache[key] = dict(local, attributes=attributes)
         return self._attribute_cache[key]
 

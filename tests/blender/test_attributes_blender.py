@@ -281,7 +281,9 @@ def test_tangents_are_blender_s_mikktspace_per_corner_in_world_space():
     assert report.warnings == []
 
 
-def test_n_gons_get_uv_gradient_tangents_with_a_warning():
+def test_n_gons_get_mikktspace_tangents_over_their_triangles():
+    """Cycles runs MikkTSpace on its triangles, n-gons' included; so does the export (a
+    scratch mesh of the triangles), with no warning."""
     scenes.reset_scene()
     bpy.ops.mesh.primitive_circle_add(vertices=8, fill_type="NGON")
     disk = bpy.context.active_object
@@ -293,7 +295,31 @@ def test_n_gons_get_uv_gradient_tangents_with_a_warning():
     np.testing.assert_allclose(tangents[..., :3], np.tile([1.0, 0, 0], tangents.shape[:2]
                                                           + (1,)), atol=1e-5)
     np.testing.assert_array_equal(tangents[..., 3], 1.0)
-    assert any("more than four corners" in w for w in report.warnings)
+    assert report.warnings == []
+
+
+def test_a_curve_s_tangents_are_those_of_the_same_mesh_object():
+    """A curve's mesh is a to_mesh() copy, rebuilt as triangles in place for its tangents;
+    a mesh object's triangles go to a copy of its own: both give the same tangents, and
+    the curve's UVs (read before the rebuild) are intact."""
+    scenes.reset_scene()
+    bpy.ops.curve.primitive_bezier_circle_add()
+    curve = bpy.context.active_object
+    curve.data.bevel_depth = 0.2
+    curve.data.materials.append(normal_mapped("Bumpy"))
+    feed_uv = curve.data.materials[0].node_tree
+    feed_uv.links.new(feed_uv.nodes.new("ShaderNodeTexCoord").outputs["UV"],
+                      feed_uv.nodes["Principled BSDF"].inputs["Base Color"])
+    camera_and_light()
+    from_curve, report = export()
+    assert report.warnings == []
+    bpy.ops.object.convert(target="MESH")
+    from_mesh, _ = export()
+    for key in ("tangent:", "uv:"):
+        np.testing.assert_allclose(from_curve.corner_attributes[key],
+                                   from_mesh.corner_attributes[key], atol=1e-6)
+    t = from_mesh.corner_attributes["tangent:"]
+    np.testing.assert_allclose(np.linalg.norm(t[..., :3], axis=-1), 1.0, atol=1e-5)
 
 
 def test_generated_and_object_coordinates_follow_the_texture_space():

@@ -58,11 +58,15 @@ def sphere_scene(engine, key, mesh="sphere"):
     if mesh == "sphere":
         ball = scenes.smooth_sphere("Ball", (0.0, 0.0, 0.0), 1.0, emission_of(key),
                                     segments=24, rings=12)
-    else:  # Suzanne's quads, subdivided once and applied (UVs of the primitive)
-        bpy.ops.mesh.primitive_monkey_add()
-        ball = bpy.context.active_object
-        ball.modifiers.new("Subdivision", "SUBSURF").levels = 1
-        bpy.ops.object.modifier_apply(modifier="Subdivision")
+    else:
+        if mesh == "suzanne":  # quads, subdivided once and applied (the primitive's UVs)
+            bpy.ops.mesh.primitive_monkey_add()
+            ball = bpy.context.active_object
+            ball.modifiers.new("Subdivision", "SUBSURF").levels = 1
+            bpy.ops.object.modifier_apply(modifier="Subdivision")
+        else:  # a cylinder with 12-cornered n-gon caps, turned to show one
+            bpy.ops.mesh.primitive_cylinder_add(vertices=12, end_fill_type="NGON")
+            ball = bpy.context.active_object
         bpy.ops.object.shade_smooth()
         ball.data.materials.append(emission_of(key))
     ball.rotation_euler = (0.4, -0.3, 0.9)
@@ -114,18 +118,23 @@ def test_attributes_at_hits_match_cycles(key, tmp_path):
     assert worst < 1e-4, (difference.mean(), p99, worst)
 
 
-def test_quad_mesh_tangents_against_cycles_triangles(tmp_path):
-    """Blender's calc_tangents (MikkTSpace over faces) against Cycles' MikkTSpace over its
-    triangles, on Suzanne's quads: the difference docs/materials.md records."""
+@pytest.mark.parametrize("mesh", ["suzanne", "ngons"])
+def test_quad_and_ngon_tangents_are_cycles_mikktspace_over_triangles(mesh, tmp_path):
+    """Lumina's tangents (MikkTSpace over the exported triangles, export/attributes.py
+    triangle_tangents) against Cycles' (MikkTSpace over its triangles) on Suzanne's quads
+    and a cylinder's n-gon caps. Blender's calc_tangents over the faces gave Suzanne a
+    median 0.37 and a max 27 degrees, the n-gons' UV-gradient fallback more."""
     ensure_lumina()
-    scene = sphere_scene("CYCLES", "tangent:", mesh="suzanne")
+    scene = sphere_scene("CYCLES", "tangent:", mesh=mesh)
     cycles = render_linear(scene, tmp_path / "cycles.exr", "CYCLES")[..., :3]
     lumina = lumina_values("tangent:")
     inside = erode(np.isfinite(lumina).all(axis=-1) & (cycles.max(axis=-1) > 0), 1)
     a, b = lumina[inside] * 2 - 1, cycles[inside] * 2 - 1
     cosine = (a * b).sum(-1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
     degrees = np.degrees(np.arccos(np.clip(cosine, -1, 1)))
-    print(f"ATTRIBUTES | tangent: on quads | pixels {inside.sum()} | median "
-          f"{np.median(degrees):.3f} deg | mean {degrees.mean():.3f} deg | p99 "
-          f"{np.percentile(degrees, 99):.2f} deg | max {degrees.max():.2f} deg")
-    assert np.median(degrees) < 1.0 and degrees.mean() < 2.0
+    print(f"ATTRIBUTES | tangent: on {mesh} | pixels {inside.sum()} | median "
+          f"{np.median(degrees):.4f} deg | mean {degrees.mean():.4f} deg | p99 "
+          f"{np.percentile(degrees, 99):.3f} deg | max {degrees.max():.3f} deg")
+    assert inside.sum() > 0.1 * SIZE * SIZE
+    # Measured: Suzanne median 0.000, max 0.02 degrees (float32 and interpolation).
+    assert np.median(degrees) < 0.01 and degrees.max() < 0.5
