@@ -264,21 +264,24 @@ class Texture:
         feed it): an oblique surface is not blurred along its short axis by its long one."""
         minor = np.nan_to_num(np.asarray(footprint[0], np.float64).reshape(-1))
         major = np.nan_to_num(np.asarray(footprint[1], np.float64).reshape(2, -1))
+        if len(minor) == 0:
+            return np.zeros((4, 0))
         length = np.hypot(major[0], major[1])
-        ratio = np.divide(length, minor, out=np.full_like(length, float(MAX_PROBES)),
-                          where=minor > 0.0)
+        # No width across: a line (MAX_PROBES along it) or, with no length either (no
+        # footprint: spheres, hits without the UV map), a point (one level-0 lookup).
+        ratio = np.divide(length, minor, where=minor > 0.0,
+                          out=np.where(length > 0.0, float(MAX_PROBES), 1.0))
         probes = np.clip(np.ceil(ratio), 1, MAX_PROBES).astype(np.int64)
         lod = self.level_of_detail(np.maximum(length / probes, minor))
-        out = np.empty((4, uv.shape[1]), np.float64)
-        for n in np.unique(probes):  # a loop over probe counts, at most MAX_PROBES
-            rows = np.flatnonzero(probes == n)
-            offsets = ((np.arange(n) + 0.5) / n - 0.5)[None, :, None]
-            at = (gather_columns(uv, rows)[:, None, :]
-                  + offsets * gather_columns(major, rows)[:, None, :]).reshape(2, -1)
-            at = at.astype(np.float32)
-            rgba = self.mip_rgba(at, np.tile(lod[rows], n), *lookup_args)
-            out[:, rows] = rgba.reshape(4, n, -1).mean(axis=1)
-        return out
+        # Every probe of every lookup in one batch: probe k of n at (k + 1/2) / n - 1/2 of
+        # the major axis; the sums of each lookup's run of probes, over n.
+        first = np.cumsum(probes) - probes
+        owner = np.repeat(np.arange(len(probes)), probes)
+        k = np.arange(len(owner)) - first[owner]
+        offset = (k + 0.5) / probes[owner] - 0.5
+        at = (gather_columns(uv, owner) + offset * gather_columns(major, owner))
+        rgba = self.mip_rgba(at.astype(np.float32), lod[owner], *lookup_args)
+        return np.add.reduceat(rgba, first, axis=1) / probes
 
     def trilinear_rgba(self, uv, lod, interpolation, extension, associate, opaque):
         """(4, N) RGBA blended between the two mip levels around each fractional `lod`

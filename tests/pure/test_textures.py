@@ -21,6 +21,7 @@ from engine.tracer.sampling import edge_pixels
 from engine.tracer.scene import Lights, Materials, Settings, Spheres
 from engine.tracer.textures import (
     LINEAR_TABLE,
+    MAX_PROBES,
     SRGB_TABLE,
     Texture,
     footprint_ellipse,
@@ -528,6 +529,26 @@ def test_anisotropic_lookups_average_probes_along_the_long_axis():
     expected = texture.sample(probes)[0].mean(axis=1)
     np.testing.assert_allclose(texture.sample(uv, footprint=long)[0][:, 0], expected,
                                rtol=1e-6)
+
+
+def test_a_footprint_of_no_size_is_one_lookup_and_a_line_is_many(monkeypatch):
+    """Hits without a footprint (spheres, no UV map: the ellipse is 0) cost one level-0
+    lookup, not MAX_PROBES identical ones (the showcase's spheres were 80 % of its lookups);
+    a footprint with length but no width still gets MAX_PROBES."""
+    texture = Texture.from_texels(np.random.default_rng(2).uniform(0, 1, (8, 8, 3))
+                                  .astype(np.float32))
+    looked_up = []
+    plain_lookup = texture.lookup_rgba
+    monkeypatch.setattr(texture, "lookup_rgba", lambda texels, uv, *args: (
+        looked_up.append(uv.shape[1]), plain_lookup(texels, uv, *args))[1])
+    uv = np.array([[0.3, 0.6], [0.6, 0.2]])
+    point = (np.zeros(2), np.zeros((2, 2)))
+    np.testing.assert_allclose(texture.sample(uv, footprint=point)[0], texture.sample(uv)[0],
+                               rtol=1e-6)
+    assert looked_up[0] == 2
+    looked_up.clear()
+    texture.sample(uv, footprint=(np.zeros(2), np.array([[0.5, 0.5], [0.0, 0.0]])))
+    assert sum(looked_up) >= 2 * MAX_PROBES
 
 
 def test_filtered_byte_lookups_blend_in_linear_space():
