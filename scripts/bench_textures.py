@@ -100,13 +100,14 @@ def checker_errors(size):
     print("RMSE (linear grey) against 16 x 16 supersampled level-0 bilinear lookups, pixels "
           "wholly on the ground; the ratio to bilinear's in brackets (target <= 0.5).\n")
     print("| texture repeats every | bilinear, level 0 | ray cones, trilinear | "
-          "ray cones, anisotropic |")
-    print("|---|---|---|---|")
+          "ray cones, anisotropic | the Image Texture node |")
+    print("|---|---|---|---|---|")
     for repeat in (4.0, 16.0, 64.0):
         errors = CheckerPlane(repeat=repeat, size=size).errors()
         base = errors["bilinear, level 0"]
         cells = [f"{base:.3f}"] + [f"{errors[k]:.3f} ({errors[k] / base:.2f})"
-                                   for k in ("ray cones, trilinear", "ray cones, anisotropic")]
+                                   for k in ("ray cones, trilinear", "ray cones, anisotropic",
+                                             "material program")]
         print(f"| {repeat:g} units (checks {repeat / 64:.3g}) | " + " | ".join(cells) + " |")
 
 

@@ -528,7 +528,10 @@ def uv_footprint(cone_width, cos_theta, uv_corners, world_corners):
 
 
 MIN_CONE_COSINE = 1e-6  # a grazing hit: the footprint is huge but finite (the top level)
-MAX_PROBES = 8  # anisotropic lookups along the footprint's long axis, at most
+# Anisotropic lookups along the footprint's long axis, at most (docs/materials.md "The
+# checker target": 4 give 0.24-0.27x bilinear's RMSE, 8 give 0.19-0.28x at ~3 % more time
+# on the textured showcase).
+MAX_PROBES = 4
 
 
 def footprint_ellipse(cone_width, directions, normals, uv_corners, world_corners):

@@ -2,6 +2,7 @@
 precision and Cycles' lookups (kernel/device/cpu/image.h, kernel/svm/image.h) for every
 interpolation, extension and alpha mode, against texel values worked out by hand."""
 
+import dataclasses
 import tracemalloc
 
 import numpy as np
@@ -9,6 +10,8 @@ import pytest
 
 from engine.tracer.accel import Accelerator
 from engine.tracer.attributes import hit_attributes
+from engine.tracer.instances import flatten_instances
+from engine.tracer.interaction import surface_interaction
 from engine.tracer.camera import (
     camera_cones,
     pixel_size,
@@ -38,6 +41,7 @@ from tests.support.scenes_pure import (
     orthographic_camera,
     perspective_camera,
     quad,
+    random_instance_scene,
 )
 from tests.support.textures import CheckerPlane
 
@@ -470,7 +474,7 @@ def test_cone_filtered_checker_plane_has_at_most_half_the_error_of_bilinear():
     assert len(plane.rows) > 1000 and plane.lod().max() > 8.0  # down to the 1 x 1 level
     errors = plane.errors()
     bilinear = errors["bilinear, level 0"]
-    # Measured: bilinear 0.383, isotropic cones 0.158 (0.41x), anisotropic 0.081 (0.21x),
+    # Measured: bilinear 0.383, isotropic cones 0.158 (0.41x), anisotropic 0.092 (0.24x),
     # and the material program's Image Texture node exactly the anisotropic lookups.
     assert errors["ray cones, trilinear"] <= 0.5 * bilinear
     assert errors["ray cones, anisotropic"] <= 0.3 * bilinear
@@ -479,7 +483,7 @@ def test_cone_filtered_checker_plane_has_at_most_half_the_error_of_bilinear():
 
 def test_the_image_node_meets_the_checker_target_where_isotropic_cones_miss_it():
     """128 x 96 pixels, the texture repeating every 64 units: isotropic ray cones give
-    0.51x the bilinear RMSE (the target is 0.5x), the material path 0.23x."""
+    0.51x the bilinear RMSE (the target is 0.5x), the material path 0.27x."""
     plane = CheckerPlane(repeat=64.0, size=(128, 96))
     errors = plane.errors()
     bilinear = errors["bilinear, level 0"]
@@ -612,3 +616,34 @@ def test_a_texture_travels_to_worker_processes_and_samples_the_same():
     np.testing.assert_array_equal(before[0], after[0])
     np.testing.assert_array_equal(before[1], after[1])
     assert copy._lock is not texture._lock
+
+
+def test_uv_gradients_at_instanced_hits_are_the_flattened_scenes():
+    """The "uvgradient:" Jacobian at a hit on an instance is its prototype triangle's UV map
+    over the triangle placed by the instance (mirrored and sheared ones included), as on
+    the flattened scene."""
+    scene = random_instance_scene(5)
+    rng = np.random.default_rng(8)
+    scene = dataclasses.replace(scene, prototypes=[dataclasses.replace(p, corner_attributes={
+        "uv:UVMap": rng.uniform(size=(len(p.faces), 3, 2)).astype(np.float32)})
+        for p in scene.prototypes])
+    flat = flatten_instances(scene)
+    origins = np.stack([rng.uniform(-3, 3, 4000), rng.uniform(-3, 3, 4000),
+                        np.full(4000, 2.0)])
+    directions = normalize(rng.normal(size=(3, 4000)) * [[0.3], [0.3], [1.0]]
+                           - [[0.0], [0.0], [2.0]])
+    gradients, instanced = [], np.zeros(4000, bool)
+    for s in (scene, flat):
+        accel = Accelerator(s)
+        hits = accel.intersect(origins, directions, np.full(4000, 1e30))
+        rows = np.flatnonzero(hits.hit)
+        si = surface_interaction(s, accel, hits, rows, origins, directions)
+        gradient = np.full((6, 4000), np.nan, np.float32)
+        gradient[:, rows] = hit_attributes(s, si, ["uvgradient:UVMap"])["uvgradient:UVMap"]
+        gradients.append(gradient)
+        if s is scene:
+            instanced[rows[si.instance >= 0]] = True
+    assert instanced.sum() > 400
+    a, b = gradients[0][:, instanced], gradients[1][:, instanced]
+    assert np.abs(a).max() > 0.1
+    np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-3 * np.abs(b).max())
