@@ -306,8 +306,9 @@ class CornerAttributeReader:
                          "the normal map has no tangents and zeros are used")
             return None
         if self.scratch is not None:
-            with self.scratch() as mesh:
-                return triangle_tangents(mesh, self.local, self.uv(layer_name))
+            with self.scratch() as scratch:
+                if scratch is not None:
+                    return triangle_tangents(scratch, self.local, self.uv(layer_name))
         mesh = self.mesh
         try:
             mesh.calc_tangents(uvmap=layer_name)
@@ -365,14 +366,20 @@ def read_corner_attributes(mesh, local, keys, report, name, owner=None, disposab
 
 def triangle_mesh_scratch(mesh, owner, disposable):
     """A context manager giving a Mesh that may be rebuilt (never one of bpy.data, which a
-    render thread must not change), or None when there is none."""
+    render thread must not change), None inside it where to_mesh() refuses; or None when
+    there can be none."""
     @contextmanager
     def scratch():
         if disposable:
             yield mesh
             return
         try:
-            yield owner.to_mesh()
+            copy = owner.to_mesh()
+        except RuntimeError:  # no mesh of this object: the faces are used, as without one
+            yield None
+            return
+        try:
+            yield copy
         finally:
             owner.to_mesh_clear()
     return scratch if disposable or owner is not None else None

@@ -253,11 +253,11 @@ def triangle_attributes(scene, si, keys, rows, instanced, out):
             instance = si.instance[rows] if instanced else np.full(len(rows), -1, np.int32)
             out[key][:, rows] = triangle_uv_gradients(scene, values, prim, instance)
             continue
-        if instanced and attribute_kind(key) == "tangent":
+        if instanced and kind == "tangent":
             at = instance_tangents(scene.instances, si.instance[rows], values, prim, b)
         else:
             at = interpolate_corners(values, prim, b)
-        if attribute_kind(key) == "tangent":
+        if kind == "tangent":
             ns = si.ns if everything else si.ns[:, rows]
             at = orthogonal_tangents(at[:3], at[3], ns)
         out[key][:, rows] = at

@@ -151,7 +151,7 @@ def op_image(hits, params, vector):
 def image_filter(texture, hits):
     """Texture.sample's filtering arguments at the hits: the anisotropic footprint ellipse
     from the ray cone and the UV map's Jacobian (the "uvgradient:" attribute the compiler
-    adds to textured programs; docs/materials.md "The checker target": 0.19-0.28x the
+    adds to textured programs; docs/materials.md "The checker target": 0.24-0.27x the
     bilinear RMSE, where isotropic levels reach 0.51x), isotropic levels for hits without
     it, nothing (level 0, Cycles' lookup) without ray cones."""
     if hits.footprint is None or not hasattr(texture, "level_of_detail"):

@@ -10,8 +10,6 @@ import pytest
 
 from engine.tracer.accel import Accelerator
 from engine.tracer.attributes import hit_attributes
-from engine.tracer.instances import flatten_instances
-from engine.tracer.interaction import surface_interaction
 from engine.tracer.camera import (
     camera_cones,
     pixel_size,
@@ -19,7 +17,9 @@ from engine.tracer.camera import (
     region_pixel_centres,
 )
 from engine.tracer.cones import cone_at_hits, surface_curvature
+from engine.tracer.instances import flatten_instances
 from engine.tracer.integrate import trace_camera_samples
+from engine.tracer.interaction import surface_interaction
 from engine.tracer.sampling import edge_pixels
 from engine.tracer.scene import Lights, Materials, Settings, Spheres
 from engine.tracer.textures import (
