@@ -264,21 +264,24 @@ class Texture:
         feed it): an oblique surface is not blurred along its short axis by its long one."""
         minor = np.nan_to_num(np.asarray(footprint[0], np.float64).reshape(-1))
         major = np.nan_to_num(np.asarray(footprint[1], np.float64).reshape(2, -1))
+        if len(minor) == 0:
+            return np.zeros((4, 0))
         length = np.hypot(major[0], major[1])
-        ratio = np.divide(length, minor, out=np.full_like(length, float(MAX_PROBES)),
-                          where=minor > 0.0)
+        # No width across: a line (MAX_PROBES along it) or, with no length either (no
+        # footprint: spheres, hits without the UV map), a point (one level-0 lookup).
+        ratio = np.divide(length, minor, where=minor > 0.0,
+                          out=np.where(length > 0.0, float(MAX_PROBES), 1.0))
         probes = np.clip(np.ceil(ratio), 1, MAX_PROBES).astype(np.int64)
         lod = self.level_of_detail(np.maximum(length / probes, minor))
-        out = np.empty((4, uv.shape[1]), np.float64)
-        for n in np.unique(probes):  # a loop over probe counts, at most MAX_PROBES
-            rows = np.flatnonzero(probes == n)
-            offsets = ((np.arange(n) + 0.5) / n - 0.5)[None, :, None]
-            at = (gather_columns(uv, rows)[:, None, :]
-                  + offsets * gather_columns(major, rows)[:, None, :]).reshape(2, -1)
-            at = at.astype(np.float32)
-            rgba = self.mip_rgba(at, np.tile(lod[rows], n), *lookup_args)
-            out[:, rows] = rgba.reshape(4, n, -1).mean(axis=1)
-        return out
+        # Every probe of every lookup in one batch: probe k of n at (k + 1/2) / n - 1/2 of
+        # the major axis; the sums of each lookup's run of probes, over n.
+        first = np.cumsum(probes) - probes
+        owner = np.repeat(np.arange(len(probes)), probes)
+        k = np.arange(len(owner)) - first[owner]
+        offset = (k + 0.5) / probes[owner] - 0.5
+        at = (gather_columns(uv, owner) + offset * gather_columns(major, owner))
+        rgba = self.mip_rgba(at.astype(np.float32), lod[owner], *lookup_args)
+        return np.add.reduceat(rgba, first, axis=1) / probes
 
     def trilinear_rgba(self, uv, lod, interpolation, extension, associate, opaque):
         """(4, N) RGBA blended between the two mip levels around each fractional `lod`
@@ -525,7 +528,10 @@ def uv_footprint(cone_width, cos_theta, uv_corners, world_corners):
 
 
 MIN_CONE_COSINE = 1e-6  # a grazing hit: the footprint is huge but finite (the top level)
-MAX_PROBES = 8  # anisotropic lookups along the footprint's long axis, at most
+# Anisotropic lookups along the footprint's long axis, at most (docs/materials.md "The
+# checker target": 4 give 0.24-0.27x bilinear's RMSE, 8 give 0.19-0.28x at ~3 % more time
+# on the textured showcase).
+MAX_PROBES = 4
 
 
 def footprint_ellipse(cone_width, directions, normals, uv_corners, world_corners):
@@ -557,6 +563,30 @@ def jacobian_footprint(cone_width, directions, normals, jacobian):
     major = np.einsum("ijn,jn->in", jacobian, along * (w * stretch))
     minor = np.einsum("ijn,jn->in", jacobian, across * w)
     return np.hypot(minor[0], minor[1]), major
+
+
+def ellipse_of_isotropic(isotropic, wo, ns, ng, gradient):
+    """footprint_ellipse at hits that know their isotropic footprint (uv_footprint: |w| /
+    cos r, cos = |wo . ns|, r the triangle's sqrt(texture area / world area)) and their
+    texture Jacobian `gradient` (6, N) (the "uvgradient:" attribute, rows of J (2, 3)):
+    the cone's width |w| = isotropic cos / r, r = det(J J^T)^(1/4) since J J^T's
+    determinant is the squared area ratio. Zero (level 0) where r or the footprint is 0."""
+    j = np.asarray(gradient, np.float64).reshape(2, 3, -1)
+    g11, g12, g22 = (np.sum(j[a] * j[b], axis=0) for a, b in ((0, 0), (0, 1), (1, 1)))
+    r = np.sqrt(np.sqrt(np.maximum(g11 * g22 - g12 * g12, 0.0)))
+    cos = np.abs(np.sum(np.asarray(wo, np.float64) * np.asarray(ns, np.float64), axis=0))
+    width = np.asarray(isotropic, np.float64) * np.maximum(cos, MIN_CONE_COSINE)
+    width = np.divide(width, r, out=np.zeros_like(width), where=r > 0.0)
+    return jacobian_footprint(width, -np.asarray(wo, np.float64), ng, j)
+
+
+def uv_gradients(uv_rows, p0, p1, p2):
+    """(6, N) float32 texture Jacobians (texture_jacobians, rows of J) of triangles from
+    their corner UVs `uv_rows` (6, N) (u0 v0 u1 v1 u2 v2, corner_table's layout) and
+    world corners p0, p1, p2 (3, N)."""
+    uv = np.asarray(uv_rows, np.float64).reshape(3, 2, -1).transpose(2, 0, 1)
+    world = np.stack([p0, p1, p2]).astype(np.float64).transpose(2, 0, 1)
+    return texture_jacobians(uv, world).reshape(6, -1).astype(np.float32)
 
 
 def tangent_of(n):

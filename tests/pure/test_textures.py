@@ -2,12 +2,14 @@
 precision and Cycles' lookups (kernel/device/cpu/image.h, kernel/svm/image.h) for every
 interpolation, extension and alpha mode, against texel values worked out by hand."""
 
+import dataclasses
 import tracemalloc
 
 import numpy as np
 import pytest
 
 from engine.tracer.accel import Accelerator
+from engine.tracer.attributes import hit_attributes
 from engine.tracer.camera import (
     camera_cones,
     pixel_size,
@@ -15,11 +17,14 @@ from engine.tracer.camera import (
     region_pixel_centres,
 )
 from engine.tracer.cones import cone_at_hits, surface_curvature
+from engine.tracer.instances import flatten_instances
 from engine.tracer.integrate import trace_camera_samples
+from engine.tracer.interaction import surface_interaction
 from engine.tracer.sampling import edge_pixels
 from engine.tracer.scene import Lights, Materials, Settings, Spheres
 from engine.tracer.textures import (
     LINEAR_TABLE,
+    MAX_PROBES,
     SRGB_TABLE,
     Texture,
     footprint_ellipse,
@@ -36,6 +41,7 @@ from tests.support.scenes_pure import (
     orthographic_camera,
     perspective_camera,
     quad,
+    random_instance_scene,
 )
 from tests.support.textures import CheckerPlane
 
@@ -468,9 +474,36 @@ def test_cone_filtered_checker_plane_has_at_most_half_the_error_of_bilinear():
     assert len(plane.rows) > 1000 and plane.lod().max() > 8.0  # down to the 1 x 1 level
     errors = plane.errors()
     bilinear = errors["bilinear, level 0"]
-    # Measured: bilinear 0.383, isotropic cones 0.158 (0.41x), anisotropic 0.081 (0.21x).
+    # Measured: bilinear 0.383, isotropic cones 0.158 (0.41x), anisotropic 0.092 (0.24x),
+    # and the material program's Image Texture node exactly the anisotropic lookups.
     assert errors["ray cones, trilinear"] <= 0.5 * bilinear
     assert errors["ray cones, anisotropic"] <= 0.3 * bilinear
+    assert errors["material program"] <= 0.3 * bilinear
+
+
+def test_the_image_node_meets_the_checker_target_where_isotropic_cones_miss_it():
+    """128 x 96 pixels, the texture repeating every 64 units: isotropic ray cones give
+    0.51x the bilinear RMSE (the target is 0.5x), the material path 0.27x."""
+    plane = CheckerPlane(repeat=64.0, size=(128, 96))
+    errors = plane.errors()
+    bilinear = errors["bilinear, level 0"]
+    assert errors["ray cones, trilinear"] > 0.5 * bilinear  # what the node used to do
+    assert errors["material program"] <= 0.3 * bilinear
+
+
+def test_the_image_node_filters_with_the_uv_maps_jacobian_at_its_hits():
+    """The compiler adds the "uvgradient:" key to textured programs; the Jacobian
+    hit_attributes derives from the UV map's corners, with the cone width recovered from
+    the isotropic footprint, gives the ellipse footprint_ellipse gives from the corners."""
+    plane = CheckerPlane(repeat=8.0)
+    program = plane.scene.materials.programs[0]
+    assert "uvgradient:" in program.attributes
+    gradient = hit_attributes(plane.scene, plane.si, ["uvgradient:"])["uvgradient:"]
+    expected_jacobian = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]) / 8.0  # uv = xy / 8
+    np.testing.assert_allclose(gradient, np.repeat(expected_jacobian[:, None],
+                                                   len(plane.rows), axis=1), atol=1e-7)
+    expected = plane.texture.sample(plane.uv, footprint=plane.ellipse())[0][0]
+    np.testing.assert_allclose(plane.material_path(), expected, rtol=1e-5, atol=1e-6)
 
 
 def test_footprint_ellipse_is_round_head_on_and_long_when_oblique():
@@ -502,6 +535,26 @@ def test_anisotropic_lookups_average_probes_along_the_long_axis():
                                rtol=1e-6)
 
 
+def test_a_footprint_of_no_size_is_one_lookup_and_a_line_is_many(monkeypatch):
+    """Hits without a footprint (spheres, no UV map: the ellipse is 0) cost one level-0
+    lookup, not MAX_PROBES identical ones (the showcase's spheres were 80 % of its lookups);
+    a footprint with length but no width still gets MAX_PROBES."""
+    texture = Texture.from_texels(np.random.default_rng(2).uniform(0, 1, (8, 8, 3))
+                                  .astype(np.float32))
+    looked_up = []
+    plain_lookup = texture.lookup_rgba
+    monkeypatch.setattr(texture, "lookup_rgba", lambda texels, uv, *args: (
+        looked_up.append(uv.shape[1]), plain_lookup(texels, uv, *args))[1])
+    uv = np.array([[0.3, 0.6], [0.6, 0.2]])
+    point = (np.zeros(2), np.zeros((2, 2)))
+    np.testing.assert_allclose(texture.sample(uv, footprint=point)[0], texture.sample(uv)[0],
+                               rtol=1e-6)
+    assert looked_up[0] == 2
+    looked_up.clear()
+    texture.sample(uv, footprint=(np.zeros(2), np.array([[0.5, 0.5], [0.0, 0.0]])))
+    assert sum(looked_up) >= 2 * MAX_PROBES
+
+
 def test_filtered_byte_lookups_blend_in_linear_space():
     texture = Texture.from_texels(np.array([[[0], [255]]], np.uint8), SRGB_TABLE)
     level1 = float(SRGB_TABLE[texture.levels()[1][0, 0, 0]])  # code 188: linear 0.5
@@ -515,7 +568,7 @@ def test_the_adaptive_pass_refines_where_the_filtered_texture_has_contrast():
     width, height = plane.scene.camera.width, plane.scene.camera.height
     n, rows, si = len(plane.px), plane.rows, plane.si
     colour = np.zeros((3, n), np.float32)
-    colour[:, rows], _ = plane.texture.sample(plane.uv, footprint=plane.ellipse())
+    colour[:, rows] = plane.material_path()  # the Image Texture node's filtered checks
     object_id = np.full(n, -1, np.int32)
     object_id[rows] = 0
     depth = np.full(n, np.inf, np.float32)
@@ -563,3 +616,34 @@ def test_a_texture_travels_to_worker_processes_and_samples_the_same():
     np.testing.assert_array_equal(before[0], after[0])
     np.testing.assert_array_equal(before[1], after[1])
     assert copy._lock is not texture._lock
+
+
+def test_uv_gradients_at_instanced_hits_are_the_flattened_scenes():
+    """The "uvgradient:" Jacobian at a hit on an instance is its prototype triangle's UV map
+    over the triangle placed by the instance (mirrored and sheared ones included), as on
+    the flattened scene."""
+    scene = random_instance_scene(5)
+    rng = np.random.default_rng(8)
+    scene = dataclasses.replace(scene, prototypes=[dataclasses.replace(p, corner_attributes={
+        "uv:UVMap": rng.uniform(size=(len(p.faces), 3, 2)).astype(np.float32)})
+        for p in scene.prototypes])
+    flat = flatten_instances(scene)
+    origins = np.stack([rng.uniform(-3, 3, 4000), rng.uniform(-3, 3, 4000),
+                        np.full(4000, 2.0)])
+    directions = normalize(rng.normal(size=(3, 4000)) * [[0.3], [0.3], [1.0]]
+                           - [[0.0], [0.0], [2.0]])
+    gradients, instanced = [], np.zeros(4000, bool)
+    for s in (scene, flat):
+        accel = Accelerator(s)
+        hits = accel.intersect(origins, directions, np.full(4000, 1e30))
+        rows = np.flatnonzero(hits.hit)
+        si = surface_interaction(s, accel, hits, rows, origins, directions)
+        gradient = np.full((6, 4000), np.nan, np.float32)
+        gradient[:, rows] = hit_attributes(s, si, ["uvgradient:UVMap"])["uvgradient:UVMap"]
+        gradients.append(gradient)
+        if s is scene:
+            instanced[rows[si.instance >= 0]] = True
+    assert instanced.sum() > 400
+    a, b = gradients[0][:, instanced], gradients[1][:, instanced]
+    assert np.abs(a).max() > 0.1
+    np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-3 * np.abs(b).max())
