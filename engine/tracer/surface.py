@@ -128,15 +128,34 @@ def uv_footprint_at(program, scene, sub, cone_width):
     the program reads (the active one unless it names another); 0 (mip level 0) on spheres
     and where the mesh has no such UV map."""
     key = min((k for k in program.attributes if k.startswith("uv:")), default="uv:")
-    ratio = uv_scale(scene, key)
     footprint = np.zeros(len(sub.t), np.float64)
     tri = np.flatnonzero(sub.prim >= 0)
-    if ratio is None or not len(tri):
+    if not len(tri):
         return footprint
+    instance = instance_of(sub, tri)
+    ratio = np.zeros(len(tri), np.float64)
+    flat, placed = np.flatnonzero(instance < 0), np.flatnonzero(instance >= 0)
+    scale = uv_scale(scene, key)
+    if scale is not None and len(flat):
+        ratio[flat] = scale[sub.prim[tri[flat]]]
+    if len(placed):
+        ratio[placed] = instanced_uv_scale(scene, key, sub.prim[tri[placed]], instance[placed])
     cos_theta = np.maximum(np.abs(dot(gather(sub.wo, tri), gather(sub.ns, tri))),
                            MIN_CONE_COSINE)
-    footprint[tri] = np.abs(cone_width[tri]) / cos_theta * ratio[sub.prim[tri]]
+    footprint[tri] = np.abs(cone_width[tri]) / cos_theta * ratio
     return footprint
+
+
+def instanced_uv_scale(scene, key, prim, instance):
+    """uv_scale of instanced hits: prototype-table rows `prim` placed by their instances
+    (an instance's matrix scales its world area, so there is no per-face table); 0 where
+    no prototype has the UV map."""
+    from .attributes import prototype_corner_attributes
+    uvs = prototype_corner_attributes(scene, key)
+    if uvs is None:
+        return np.zeros(len(prim), np.float64)
+    world = np.stack(triangle_corners(scene, prim, instance), axis=1).T  # (N, 3, 3)
+    return uv_footprint(np.ones(len(prim)), np.ones(len(prim)), uvs[prim], world)
 
 
 def uv_scale(scene, key):

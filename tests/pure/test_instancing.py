@@ -321,3 +321,32 @@ def test_rays_that_miss_the_box_round_every_proxy_query_no_proxy():
     d[2] = -1.0  # looking down through them: walked
     rows, *_, traced = instances.nearest_hits(o, d, np.full(n, 1e30))
     assert traced >= n
+
+
+def test_textured_instances_filter_as_their_flattened_twins():
+    # The ray cone's footprint of an instanced hit is scaled by its placed triangle's own
+    # UV / world area (there is no per-face table of the prototypes): a scene whose flat
+    # faces also carry the UV map once indexed that table with prototype rows and crashed.
+    from engine.tracer.attributes import validate_corner_attributes
+    from engine.tracer.scene import Materials
+    from tests.support.textures import checker_program, checker_texture
+
+    scene = random_instance_scene(5)
+    rng = np.random.default_rng(8)
+    program = checker_program(checker_texture())
+    materials = Materials.from_list([dict(name=f"m{i}", diffuse=(1, 1, 1), program=program)
+                                     for i in range(len(scene.materials))])
+    uvs = validate_corner_attributes(
+        {"uv:": 0.1 * rng.uniform(size=(len(scene.faces), 3, 2)).astype(np.float32)},
+        len(scene.faces))
+    prototypes = [dataclasses.replace(p, corner_attributes={
+        "uv:": 0.1 * rng.uniform(size=(len(p.faces), 3, 2)).astype(np.float32)})
+        for p in scene.prototypes]
+    scene = dataclasses.replace(scene, materials=materials, corner_attributes=uvs,
+                                prototypes=prototypes, textures=None)  # rays carry cones
+    instanced = render_scene(scene).film.rgba()
+    flat = render_scene(flatten_instances(scene)).film.rgba()
+    assert np.isfinite(instanced).all() and flat[..., :3].max() > 0.1
+    difference = np.abs(instanced - flat)
+    assert difference.max() <= PIXEL_TOLERANCE
+    assert (difference <= 1e-5).mean() >= QUIET_FRACTION
