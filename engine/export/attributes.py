@@ -93,9 +93,10 @@ def walk_inputs(pairs, reads, seen, groups):
 
 
 def upstream(node):
-    """(node, output name) of every valid, unmuted link into the node's inputs."""
+    """(node, output name) of every valid, unmuted link into the node's inputs.
+    (socket.links scans the whole tree's links: only linked sockets ask for them.)"""
     return [(link.from_node, link.from_socket.name) for socket in node.inputs
-            for link in socket.links
+            if socket.is_linked for link in socket.links
             if getattr(link, "is_valid", True) and not getattr(link, "is_muted", False)]
 
 

@@ -56,32 +56,24 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
     100 000 times in a scatter: each instance reads its object, data, instancer and matrix
     (as bytes) only; everything else is read once per distinct (object, data, instancer)
     (instance_plan) and the matrices are converted all at once (docs/instancing.md)."""
-    light_rows = []
-    plans, hidden_owners = {}, {}
+    light_rows, plans = [], {}
     # Runs of mesh instances, placed together (MeshCollector.place_all) before a sphere
     # takes the next object id and at the end, so the ids stay in walk order.
     entries, matrices, instance_keys = [], [], ([] if keys else None)
     for instance in depsgraph.object_instances:
-        obj = instance.object
-        parent = instance.parent if instance.is_instance else None
         if not instance.show_self:
             continue
-        # Instances render even where their source object is hidden (a geometry-nodes or
-        # collection source is usually hidden), as in Cycles: what hides them is their
-        # instancer's hide_render. (bpy structs hash and compare by address.)
-        owner = parent if parent is not None else obj
-        if honour_hide_render:
-            hidden = hidden_owners.get(owner)
-            if hidden is None:
-                hidden = hidden_owners[owner] = owner.original.hide_render
-            if hidden:
-                continue
-        if skip is not None and skip(obj):
-            continue
+        obj = instance.object
+        parent = instance.parent if instance.is_instance else None
+        # One dict lookup an instance: whether it is hidden or skipped is a property of
+        # its (object, instancer), so it is part of the plan. (bpy structs hash and
+        # compare by address.)
         plan_key = (obj, obj.data, parent)
         plan = plans.get(plan_key)
         if plan is None:
-            plan = plans[plan_key] = instance_plan(instance, obj, geometry)
+            plan = plans[plan_key] = (
+                instance_plan(instance, obj, geometry)
+                if shown(obj, parent, honour_hide_render, skip) else (None, None))
         kind, entry = plan
         if kind == "mesh":
             entries.append(entry)
@@ -98,6 +90,17 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
                 light_rows.append(row)
     place_run(geometry, entries, matrices, instance_keys)
     return light_rows
+
+
+def shown(obj, parent, honour_hide_render, skip):
+    """Whether the instances of obj (placed by parent, None for the object itself) render.
+    Instances render even where their source object is hidden (a geometry-nodes or
+    collection source is usually hidden), as in Cycles: what hides them is their
+    instancer's hide_render."""
+    owner = parent if parent is not None else obj
+    if honour_hide_render and owner.original.hide_render:
+        return False
+    return skip is None or not skip(obj)
 
 
 def place_run(geometry, entries, matrices, keys):
