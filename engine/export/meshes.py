@@ -5,6 +5,8 @@ faces), once per distinct evaluated mesh, and placed by each instance's world ma
 (tracer/geometry.py).
 """
 
+from operator import itemgetter
+
 import numpy as np
 
 from ..tracer.geometry import merge_corner_attributes, merge_instances, valid_triangles
@@ -184,11 +186,13 @@ class MeshCollector:
         """place() of many instances, in order: a few list operations per run of instances
         instead of six appends each (the walk hands its runs of mesh instances here)."""
         base = len(self.object_names)
-        self._placed.extend([e[4] for e in entries])
+        # map(itemgetter) takes a field of 100 000 entries in C (a list comprehension
+        # runs Python bytecode per entry).
+        self._placed.extend(map(itemgetter(4), entries))
         self._object_of.extend(range(base, base + len(entries)))
         self._matrices.extend(matrices)
-        self.object_names.extend([e[2] for e in entries])
-        self.object_visibility.extend([e[3] for e in entries])
+        self.object_names.extend(map(itemgetter(2), entries))
+        self.object_visibility.extend(map(itemgetter(3), entries))
         self.object_keys.extend(keys if keys is not None else [None] * len(entries))
 
     def matrices(self, rows=None):
