@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .spheres import matrix_rows, transform_rays
-from .vec import as_index, dot, gather, normalize, scatter
+from .vec import as_index, dot, gather, normalize
 
 FLOAT32_UNIT_ROUNDOFF = 2.0 ** -24
 
@@ -192,19 +192,21 @@ def surface_interaction(scene, accel, hits, rows, origins, directions):
 def merge_interactions(first, first_mask, second):
     """Rows of `first` where first_mask, of `second` elsewhere."""
     n = len(first_mask)
-    # Index arrays, not the mask: numpy's boolean assignment into rows of (3, N) arrays
-    # costs several times a take-style index assignment.
-    rows_a, rows_b = np.flatnonzero(first_mask), np.flatnonzero(~first_mask)
+    # Each field is the two halves side by side, gathered into place by one np.take with
+    # the merged order: 0.48 ms per (3, 65536) float32 field against 0.71 ms for the two
+    # row-by-row index assignments (scatter) it replaces.
+    order = np.empty(n, np.intp)
+    order[first_mask] = np.arange(len(first.material))
+    order[~first_mask] = np.arange(len(first.material), n)
     values = {}
     for f in fields(SurfaceInteraction):
         a, b = getattr(first, f.name), getattr(second, f.name)
         if a is None or b is None:  # a field set later (cone_width): not merged
             values[f.name] = None
             continue
-        out = np.empty(a.shape[:-1] + (n,), np.result_type(a.dtype, b.dtype))
-        scatter(out, rows_a, a)
-        scatter(out, rows_b, b)
-        values[f.name] = out
+        dtype = np.result_type(a.dtype, b.dtype)
+        both = np.concatenate([a, b], axis=-1, dtype=dtype)
+        values[f.name] = np.take(both, order, axis=-1)
     return SurfaceInteraction(**values)
 
 
@@ -226,22 +228,30 @@ def shading_normals(triangles, prim, b0, b1, b2, ng, corner_normals=None):
 def offset_ray_origin(p, p_error, n, w):
     """pbrt-v4 OffsetRayOrigin: move p along n, to w's side, past its error bound, then round
     away from the surface so the float32 origin Embree sees lies strictly outside the bound.
-    p, p_error, n, w are (3, N); returns float32 (3, N) origins."""
-    d = np.abs(n[0]) * p_error[0] + np.abs(n[1]) * p_error[1] + np.abs(n[2]) * p_error[2]
+    p, p_error, n, w are (3, N); returns float32 (3, N) origins. (In-place steps: the same
+    arithmetic in the same order as the expression form, so the same bits.)"""
+    a = np.abs(n)
+    d = a[0] * p_error[0]
+    d += a[1] * p_error[1]
+    d += a[2] * p_error[2]
     # Floor of one float32 ulp of the point's largest coordinate: rounding p to float32 alone
     # moves it by up to half of that.
-    biggest = np.maximum(np.maximum(np.abs(p[0]), np.abs(p[1])), np.abs(p[2]))
+    biggest = np.abs(p[0])
+    np.maximum(biggest, np.abs(p[1]), out=biggest)
+    np.maximum(biggest, np.abs(p[2]), out=biggest)
     # (At p = 0 the ulp is subnormal; the floor of the smallest normal float32 keeps the
     # offset alive where flush-to-zero is on.)
-    d = np.maximum(d, np.maximum(np.spacing(biggest.astype(np.float32)),
-                                 np.finfo(np.float32).tiny))
-    d = np.where(dot(w, n) < 0.0, -d, d)
+    floor = np.spacing(biggest.astype(np.float32))
+    np.maximum(floor, np.finfo(np.float32).tiny, out=floor)
+    np.maximum(d, floor, out=d)
+    np.negative(d, out=d, where=dot(w, n) < 0.0)
     offset = d * n
     # In float64 whatever p's type, then rounded once: the same origin for a hit whether
     # its batch holds float32 (triangle) or float64 (sphere) points.
-    po = (p.astype(np.float64) + offset).astype(np.float32)
+    po = np.add(p, offset, dtype=np.float64).astype(np.float32)
     # Round each component away from p, as pbrt-v4 does with NextFloatUp / NextFloatDown
-    # (one nextafter towards +inf, -inf, or po itself where the offset is zero).
-    toward = np.where(offset > 0, np.float32(np.inf),
-                      np.where(offset < 0, np.float32(-np.inf), po))
-    return np.nextafter(po, toward)
+    # (one nextafter towards +inf or -inf by the offset's sign; po itself where it is zero).
+    toward = np.copysign(np.float32(np.inf), offset, dtype=np.float32)
+    origins = np.nextafter(po, toward)
+    np.copyto(origins, po, where=offset == 0.0)
+    return origins
