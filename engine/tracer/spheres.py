@@ -78,20 +78,32 @@ def intersect_unit_spheres(origins, directions, world_to_object, t_min, t_max):
         world_to_object = matrix_rows(world_to_object)
     o, d = transform_rays(world_to_object, np.asarray(origins, np.float64),
                           np.asarray(directions, np.float64))
+    # In place where a temporary would be dropped: the expression form's operations and
+    # operands (IEEE + and * commute), so the same roots.
     a = dot(d, d)
     b = -dot(o, d)  # half of the usual b, sign flipped
-    closest = o + (b / a) * d
-    discriminant = 1.0 - dot(closest, closest)
-    c = dot(o, o) - 1.0
-    q = b + np.copysign(np.sqrt(a * np.maximum(discriminant, 0.0)), b)
+    closest = d * (b / a)
+    closest += o
+    discriminant = dot(closest, closest)
+    np.subtract(1.0, discriminant, out=discriminant)
+    c = dot(o, o)
+    c -= 1.0
+    q = np.maximum(discriminant, 0.0)
+    q *= a
+    np.sqrt(q, out=q)
+    np.copysign(q, b, out=q)
+    q += b
     with np.errstate(divide="ignore", invalid="ignore"):
-        t0 = c / q
+        t0 = np.divide(c, q, out=c)
         t1 = q / a
-    near, far = np.minimum(t0, t1), np.maximum(t0, t1)
+    near = np.minimum(t0, t1)
+    t = np.maximum(t0, t1, out=t1)  # the far root
     # NaN roots (q = 0: a ray through the centre's antipode, or a = 0) compare False and
     # become inf below, as a miss.
-    t = np.where(near > t_min, near, np.where(far > t_min, far, np.inf))
-    return np.where((discriminant >= 0.0) & (t < t_max), t, np.inf)
+    np.copyto(t, np.inf, where=~(t > t_min))
+    np.copyto(t, near, where=near > t_min)
+    np.copyto(t, np.inf, where=~((discriminant >= 0.0) & (t < t_max)))
+    return t
 
 
 class SphereSet:
