@@ -278,7 +278,8 @@ class LightAccumulator:
         # Only lights in front of the shading normal, with light to give, get a ray. (On a
         # smooth mesh a light may be behind a facet's plane yet in front of its shading
         # normal: the lifted shadow origin decides whether it is seen.)
-        lit = (dot(si.ns, to_light) > 0.0) & (scale > 0.0)
+        cos_light = dot(si.ns, to_light)
+        lit = (cos_light > 0.0) & (scale > 0.0)
         if origins is not None and self.glass is None:
             lit = trace_shadow_rays(self.accel, origins, to_light, dist, lit)
         elif origins is not None:
@@ -286,7 +287,7 @@ class LightAccumulator:
                                                             to_light, dist, lit)
             if transmittance is not None:  # the light's colour as the glass lets it through
                 colour = colour * transmittance
-        weight = np.maximum(dot(si.ns, to_light), np.float32(0.0)) * scale * lit
+        weight = np.maximum(cos_light, np.float32(0.0)) * scale * lit
         smooth = getattr(si, "smooth_normal", None)
         if smooth is None:
             self.diffuse += colour * weight
