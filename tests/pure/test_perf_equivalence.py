@@ -240,3 +240,151 @@ def test_a_render_keeps_freed_memory_mapped(monkeypatch):
     assert allocator._applied is glibc
     monkeypatch.setattr(allocator, "_mallopt_all", lambda settings: 1 / 0)  # not called again
     assert allocator.retain_freed_memory() is glibc
+
+
+# Issue 17 item 2, second pass: kernels rewritten in place (fewer temporaries) against
+# their expression forms as they were, on inputs that reach every branch: axis-aligned
+# normals (zero offset components), a dot of exactly -0.0, float64 sphere points, NaN,
+# rays through a sphere's centre, grazing and inside rays, per-ray t ranges.
+
+def offset_ray_origin_expression(p, p_error, n, w):
+    from engine.tracer.vec import dot
+    d = np.abs(n[0]) * p_error[0] + np.abs(n[1]) * p_error[1] + np.abs(n[2]) * p_error[2]
+    biggest = np.maximum(np.maximum(np.abs(p[0]), np.abs(p[1])), np.abs(p[2]))
+    d = np.maximum(d, np.maximum(np.spacing(biggest.astype(np.float32)),
+                                 np.finfo(np.float32).tiny))
+    d = np.where(dot(w, n) < 0.0, -d, d)
+    offset = d * n
+    po = (p.astype(np.float64) + offset).astype(np.float32)
+    toward = np.where(offset > 0, np.float32(np.inf),
+                      np.where(offset < 0, np.float32(-np.inf), po))
+    return np.nextafter(po, toward)
+
+
+@pytest.mark.parametrize("point_dtype", [np.float32, np.float64])
+def test_offset_ray_origin_in_place_equals_its_expression_form(point_dtype):
+    from engine.tracer.interaction import offset_ray_origin
+    rng = np.random.default_rng(17)
+    n_rays = 4000
+    p = (rng.normal(size=(3, n_rays)) * 10.0 ** rng.integers(-3, 4, n_rays)).astype(point_dtype)
+    p[:, :50] = 0.0  # the subnormal-ulp floor
+    p_error = (np.abs(p) * 1e-6).astype(np.float32)
+    n = rng.normal(size=(3, n_rays)).astype(np.float32)
+    n /= np.linalg.norm(n, axis=0)
+    n[:, 100:400] = np.array([0.0, 0.0, 1.0], np.float32)[:, None]  # zero components
+    n[:, 400:500] = np.array([-0.0, 1.0, 0.0], np.float32)[:, None]
+    w = rng.normal(size=(3, n_rays)).astype(np.float32)
+    w[:, 400:500] = np.array([1.0, 0.0, 0.0], np.float32)[:, None]  # dot(w, n) = -0.0
+    p[0, 600] = np.nan
+    got, want = offset_ray_origin(p, p_error, n, w), offset_ray_origin_expression(p, p_error, n, w)
+    assert got.dtype == want.dtype == np.float32
+    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+
+
+def intersect_unit_spheres_expression(origins, directions, world_to_object, t_min, t_max):
+    from engine.tracer.vec import dot
+    o = np.asarray(origins, np.float64)
+    d = np.asarray(directions, np.float64)
+    o_out, d_out = np.empty_like(o), np.empty_like(d)
+    rows = world_to_object
+    for i in range(3):
+        m0, m1, m2, m3 = rows[4 * i], rows[4 * i + 1], rows[4 * i + 2], rows[4 * i + 3]
+        d_out[i] = m0 * d[0] + m1 * d[1] + m2 * d[2]
+        o_out[i] = m0 * o[0] + m1 * o[1] + m2 * o[2] + m3
+    o, d = o_out, d_out
+    a = dot(d, d)
+    b = -dot(o, d)
+    closest = o + (b / a) * d
+    discriminant = 1.0 - dot(closest, closest)
+    c = dot(o, o) - 1.0
+    q = b + np.copysign(np.sqrt(a * np.maximum(discriminant, 0.0)), b)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0 = c / q
+        t1 = q / a
+    near, far = np.minimum(t0, t1), np.maximum(t0, t1)
+    t = np.where(near > t_min, near, np.where(far > t_min, far, np.inf))
+    return np.where((discriminant >= 0.0) & (t < t_max), t, np.inf)
+
+
+def test_sphere_roots_in_place_equal_their_expression_form():
+    rng = np.random.default_rng(5)
+    n_rays = 5000
+    linear = rng.normal(size=(n_rays, 3, 3)) + 3.0 * np.eye(3)
+    inverse = np.zeros((n_rays, 4, 4))
+    inverse[:, :3, :3] = np.linalg.inv(linear)
+    inverse[:, :3, 3] = rng.normal(size=(n_rays, 3))
+    inverse[:, 3, 3] = 1.0
+    rows = matrix_rows(inverse)
+    centre = np.linalg.solve(inverse[:, :3, :3], -inverse[:, :3, 3, None])[..., 0].T
+    o = centre + rng.normal(size=(3, n_rays)) * rng.choice([0.01, 1.0, 5.0], n_rays)
+    target = centre + rng.normal(size=(3, n_rays)) * 0.3
+    d = target - o
+    d[:, :200] = centre[:, :200] - o[:, :200]  # through the centre
+    d[:, 200:220] = 0.0  # a = 0: NaN roots, a miss
+    d /= np.maximum(np.linalg.norm(d, axis=0), 1e-300)
+    t_min = np.where(rng.random(n_rays) < 0.3, 1e-4, 0.0)
+    t_max = rng.choice([np.inf, 0.5, 3.0], n_rays)
+    for origins, directions in ((o, d), (o.astype(np.float32), d.astype(np.float32))):
+        with np.errstate(invalid="ignore", divide="ignore"):  # the a = 0 rays
+            check_sphere_roots(origins, directions, rows, t_min, t_max)
+
+
+def check_sphere_roots(origins, directions, rows, t_min, t_max):
+    got = intersect_unit_spheres(origins, directions, rows, t_min, t_max)
+    want = intersect_unit_spheres_expression(origins, directions, rows, t_min, t_max)
+    assert np.array_equal(got, want)
+    assert 0 < np.isfinite(got).sum() < len(got)  # hits and misses both tested
+    got_scalar = intersect_unit_spheres(origins, directions, rows, 0.0, np.inf)
+    assert np.array_equal(got_scalar, intersect_unit_spheres_expression(
+        origins, directions, rows, 0.0, np.inf))
+
+
+def test_bound_cull_in_place_equals_its_expression_form():
+    from types import SimpleNamespace
+
+    from engine.tracer.spheres import SphereSet
+    rng = np.random.default_rng(9)
+    spheres = SimpleNamespace(centre=rng.normal(size=(3, 3)) * 4.0,
+                              radius=np.array([0.5, 1.0, 2.0]))
+    n_rays = 20000
+    o = rng.normal(size=(3, n_rays)) * 4.0
+    d = rng.normal(size=(3, n_rays))
+    inv_a = 1.0 / (d * d).sum(axis=0)
+    for s in range(3):
+        cx, cy, cz = spheres.centre[s]
+        ox, oy, oz = cx - o[0], cy - o[1], cz - o[2]
+        b = ox * d[0] + oy * d[1] + oz * d[2]
+        c = ox * ox + oy * oy + oz * oz
+        r2 = (spheres.radius[s] * (1.0 + 1e-6)) ** 2
+        near_line = c - b * b * inv_a <= r2 + 1e-12 * c
+        want = np.flatnonzero(near_line & ((b > 0.0) | (c <= r2)))
+        got = SphereSet._bound_candidates(spheres, o, d, inv_a, s)
+        assert 0 < len(want) < n_rays
+        assert np.array_equal(got, want)
+
+
+def test_merged_interactions_equal_masked_assignment():
+    from dataclasses import fields
+
+    from engine.tracer.interaction import SurfaceInteraction, merge_interactions
+    rng = np.random.default_rng(3)
+
+    def interactions(count, point_dtype):
+        vec = lambda dtype=np.float32: rng.normal(size=(3, count)).astype(dtype)  # noqa: E731
+        return SurfaceInteraction(vec(point_dtype), vec(), vec(), vec(), vec(),
+                                  rng.integers(0, 9, count).astype(np.int32),
+                                  rng.integers(-5, 99, count).astype(np.int32),
+                                  rng.random(count).astype(np.float32),
+                                  front=rng.random(count) < 0.5, p_shadow=vec(),
+                                  b=rng.random((2, count)).astype(np.float32))
+    mask = rng.random(3000) < 0.7
+    first, second = interactions(mask.sum(), np.float32), interactions((~mask).sum(), np.float64)
+    merged = merge_interactions(first, mask, second)
+    for f in fields(SurfaceInteraction):
+        a, b, got = getattr(first, f.name), getattr(second, f.name), getattr(merged, f.name)
+        if a is None or b is None:
+            assert got is None
+            continue
+        want = np.empty(a.shape[:-1] + (len(mask),), np.result_type(a.dtype, b.dtype))
+        want[..., mask], want[..., ~mask] = a, b
+        assert got.dtype == want.dtype and np.array_equal(got, want), f.name
