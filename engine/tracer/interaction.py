@@ -241,17 +241,50 @@ def offset_ray_origin(p, p_error, n, w):
     np.maximum(biggest, np.abs(p[2]), out=biggest)
     # (At p = 0 the ulp is subnormal; the floor of the smallest normal float32 keeps the
     # offset alive where flush-to-zero is on.)
-    floor = np.spacing(biggest.astype(np.float32))
-    np.maximum(floor, np.finfo(np.float32).tiny, out=floor)
-    np.maximum(d, floor, out=d)
-    np.negative(d, out=d, where=dot(w, n) < 0.0)
+    np.maximum(d, float32_ulp_floor(biggest.astype(np.float32)), out=d)
+    # d > 0 here, so times -1 is -d exactly; arithmetic, because numpy's masked and
+    # np.where forms branch per element on a random mask (3-10x the cost).
+    sign = (dot(w, n) < 0.0).astype(d.dtype)
+    sign *= -2.0
+    sign += 1.0
+    d *= sign
     offset = d * n
     # In float64 whatever p's type, then rounded once: the same origin for a hit whether
     # its batch holds float32 (triangle) or float64 (sphere) points.
     po = np.add(p, offset, dtype=np.float64).astype(np.float32)
     # Round each component away from p, as pbrt-v4 does with NextFloatUp / NextFloatDown
-    # (one nextafter towards +inf or -inf by the offset's sign; po itself where it is zero).
-    toward = np.copysign(np.float32(np.inf), offset, dtype=np.float32)
-    origins = np.nextafter(po, toward)
-    np.copyto(origins, po, where=offset == 0.0)
-    return origins
+    # (po itself where the offset is zero).
+    return next_float_away(po, offset > 0.0, offset == 0.0)
+
+
+def float32_ulp_floor(x):
+    """max(np.spacing(x), smallest normal float32) for float32 x >= 0, from the exponent
+    bits: spacing is 2^(e - 23) for x in [2^e, 2^(e+1)) (IEEE 754 binary32), and below
+    2^-103 the floor decides. np.spacing costs ten float32 additions; NaN where x is not
+    finite, as spacing gives."""
+    exponent = (np.ascontiguousarray(x).view(np.uint32) & np.uint32(0x7F800000)).view(np.float32)
+    ulp = exponent * np.float32(2.0 ** -23)
+    np.maximum(ulp, np.finfo(np.float32).tiny, out=ulp)
+    ulp[~np.isfinite(x)] = np.nan
+    return ulp
+
+
+def next_float_away(po, up, stay):
+    """np.nextafter(po, +inf where up, -inf elsewhere), po itself where stay: a step of one
+    in the float32's bits (sign and magnitude: +1 grows the magnitude of either sign), from
+    +-0 to the smallest subnormal of the step's sign. np.nextafter costs sixty float32
+    additions; non-finite po (an overflowed point) takes it, rarely."""
+    po = np.ascontiguousarray(po, np.float32)
+    bits = po.view(np.int32)
+    step = np.multiply((po > 0.0) == up, np.int32(2), dtype=np.int32)  # +1 or -1, no branch
+    step -= 1
+    out = (bits + step).view(np.float32)
+    zero = po == 0.0
+    if zero.any():
+        out[zero] = np.where(up[zero], np.int32(1), np.int32(-2 ** 31 + 1)).view(np.float32)
+    odd = ~np.isfinite(po)
+    if odd.any():
+        out[odd] = np.nextafter(po[odd], np.where(up[odd], np.float32(np.inf),
+                                                   np.float32(-np.inf)))
+    np.copyto(out, po, where=stay)
+    return out

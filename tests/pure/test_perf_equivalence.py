@@ -278,7 +278,10 @@ def test_offset_ray_origin_in_place_equals_its_expression_form(point_dtype):
     p[0, 600] = np.nan
     got, want = offset_ray_origin(p, p_error, n, w), offset_ray_origin_expression(p, p_error, n, w)
     assert got.dtype == want.dtype == np.float32
-    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+    finite = np.isfinite(want)
+    assert np.array_equal(np.isfinite(got), finite)  # NaN where the point is NaN
+    assert np.array_equal(got[finite].view(np.uint32), want[finite].view(np.uint32))
+    assert np.array_equal(got, want, equal_nan=True)
 
 
 def intersect_unit_spheres_expression(origins, directions, world_to_object, t_min, t_max):
