@@ -173,12 +173,15 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit):
         return lit
     if live < COMPACT_BELOW * len(lit):
         rows = np.flatnonzero(lit)
-        blocked = accel.occluded(origins[rows], to_light[:, rows].T,
+        blocked = accel.occluded(np.take(origins, rows, axis=0), np.take(to_light, rows, axis=1).T,
                                  shadow_ray_t_max(dist[rows]), live=live)
         visible = lit.copy()
         visible[rows[blocked]] = False
         return visible
-    t_max = np.where(lit, shadow_ray_t_max(dist), -1.0)
+    # Inactive rays by a masked copy: np.where branches per element on this mask (about half
+    # the light samples are lit, in no order).
+    t_max = np.array(np.broadcast_to(shadow_ray_t_max(dist), lit.shape))
+    np.copyto(t_max, -1.0, where=~lit)
     return lit & ~accel.occluded(origins, to_light.T, t_max, live=live)
 
 
