@@ -261,11 +261,12 @@ def float32_ulp_floor(x):
     """max(np.spacing(x), smallest normal float32) for float32 x >= 0, from the exponent
     bits: spacing is 2^(e - 23) for x in [2^e, 2^(e+1)) (IEEE 754 binary32), and below
     2^-103 the floor decides. np.spacing costs ten float32 additions; NaN where x is not
-    finite, as spacing gives."""
+    finite and inf at the largest float32, as spacing gives."""
     exponent = (np.ascontiguousarray(x).view(np.uint32) & np.uint32(0x7F800000)).view(np.float32)
     ulp = exponent * np.float32(2.0 ** -23)
     np.maximum(ulp, np.finfo(np.float32).tiny, out=ulp)
     ulp[~np.isfinite(x)] = np.nan
+    ulp[x == np.finfo(np.float32).max] = np.inf  # spacing's step past the largest float
     return ulp
 
 

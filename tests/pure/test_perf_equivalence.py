@@ -391,3 +391,25 @@ def test_merged_interactions_equal_masked_assignment():
         want = np.empty(a.shape[:-1] + (len(mask),), np.result_type(a.dtype, b.dtype))
         want[..., mask], want[..., ~mask] = a, b
         assert got.dtype == want.dtype and np.array_equal(got, want), f.name
+
+
+def test_float32_bit_steps_equal_nextafter_and_spacing_at_every_exponent():
+    from engine.tracer.interaction import float32_ulp_floor, next_float_away
+    rng = np.random.default_rng(1)
+    # Every exponent, subnormals, zeros of both signs, the largest finite, inf, NaN.
+    x = np.ldexp(rng.uniform(1.0, 2.0, 4000), rng.integers(-152, 128, 4000)).astype(np.float32)
+    x[:20] = [0.0, -0.0, 1e-45, -1e-45, 1e-40, -1e-40, np.finfo(np.float32).max,
+              -np.finfo(np.float32).max, np.inf, -np.inf, np.nan, 1.0, -1.0, 2.0 ** -126,
+              -2.0 ** -126, 2.0 ** -103, 2.0 ** -104, 3e38, 1e-38, -3e38]
+    x = np.where(rng.random(len(x)) < 0.5, -x, x).astype(np.float32)
+    with np.errstate(over="ignore", invalid="ignore"):
+        magnitude = np.abs(x)
+        want = np.maximum(np.spacing(magnitude), np.finfo(np.float32).tiny)
+        assert np.array_equal(float32_ulp_floor(magnitude), want, equal_nan=True)
+        up = rng.random(len(x)) < 0.5
+        stay = rng.random(len(x)) < 0.1
+        toward = np.where(stay, x, np.where(up, np.float32(np.inf), np.float32(-np.inf)))
+        got, want = next_float_away(x, up, stay), np.nextafter(x, toward)
+    finite = np.isfinite(want)
+    assert np.array_equal(np.isfinite(got), finite)
+    assert np.array_equal(got[finite].view(np.uint32), want[finite].view(np.uint32))
