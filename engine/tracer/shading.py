@@ -173,12 +173,15 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit):
         return lit
     if live < COMPACT_BELOW * len(lit):
         rows = np.flatnonzero(lit)
-        blocked = accel.occluded(origins[rows], to_light[:, rows].T,
+        blocked = accel.occluded(np.take(origins, rows, axis=0), np.take(to_light, rows, axis=1).T,
                                  shadow_ray_t_max(dist[rows]), live=live)
         visible = lit.copy()
         visible[rows[blocked]] = False
         return visible
-    t_max = np.where(lit, shadow_ray_t_max(dist), -1.0)
+    # Inactive rays by a masked copy: np.where branches per element on this mask (about half
+    # the light samples are lit, in no order).
+    t_max = np.array(np.broadcast_to(shadow_ray_t_max(dist), lit.shape))
+    np.copyto(t_max, -1.0, where=~lit)
     return lit & ~accel.occluded(origins, to_light.T, t_max, live=live)
 
 
@@ -278,7 +281,8 @@ class LightAccumulator:
         # Only lights in front of the shading normal, with light to give, get a ray. (On a
         # smooth mesh a light may be behind a facet's plane yet in front of its shading
         # normal: the lifted shadow origin decides whether it is seen.)
-        lit = (dot(si.ns, to_light) > 0.0) & (scale > 0.0)
+        cos_light = dot(si.ns, to_light)
+        lit = (cos_light > 0.0) & (scale > 0.0)
         if origins is not None and self.glass is None:
             lit = trace_shadow_rays(self.accel, origins, to_light, dist, lit)
         elif origins is not None:
@@ -286,7 +290,7 @@ class LightAccumulator:
                                                             to_light, dist, lit)
             if transmittance is not None:  # the light's colour as the glass lets it through
                 colour = colour * transmittance
-        weight = np.maximum(dot(si.ns, to_light), np.float32(0.0)) * scale * lit
+        weight = np.maximum(cos_light, np.float32(0.0)) * scale * lit
         smooth = getattr(si, "smooth_normal", None)
         if smooth is None:
             self.diffuse += colour * weight

@@ -50,10 +50,16 @@ def transform_rays(rows, origins, directions):
     o, d = origins, directions
     o_out = np.empty((3, o.shape[1]), np.float64)
     d_out = np.empty((3, o.shape[1]), np.float64)
+    term = np.empty(o.shape[1], np.float64)
+    # Accumulated in place into the output rows: the sums of the expression form, in its
+    # order ((m0 x + m1 y) + m2 z) + m3, without its temporaries.
     for i in range(3):
         m0, m1, m2, m3 = rows[4 * i], rows[4 * i + 1], rows[4 * i + 2], rows[4 * i + 3]
-        d_out[i] = m0 * d[0] + m1 * d[1] + m2 * d[2]
-        o_out[i] = m0 * o[0] + m1 * o[1] + m2 * o[2] + m3
+        for out, v in ((d_out[i], d), (o_out[i], o)):
+            np.multiply(m0, v[0], out=out)
+            out += np.multiply(m1, v[1], out=term)
+            out += np.multiply(m2, v[2], out=term)
+        o_out[i] += m3
     return o_out, d_out
 
 
@@ -72,20 +78,32 @@ def intersect_unit_spheres(origins, directions, world_to_object, t_min, t_max):
         world_to_object = matrix_rows(world_to_object)
     o, d = transform_rays(world_to_object, np.asarray(origins, np.float64),
                           np.asarray(directions, np.float64))
+    # In place where a temporary would be dropped: the expression form's operations and
+    # operands (IEEE + and * commute), so the same roots.
     a = dot(d, d)
     b = -dot(o, d)  # half of the usual b, sign flipped
-    closest = o + (b / a) * d
-    discriminant = 1.0 - dot(closest, closest)
-    c = dot(o, o) - 1.0
-    q = b + np.copysign(np.sqrt(a * np.maximum(discriminant, 0.0)), b)
+    closest = d * (b / a)
+    closest += o
+    discriminant = dot(closest, closest)
+    np.subtract(1.0, discriminant, out=discriminant)
+    c = dot(o, o)
+    c -= 1.0
+    q = np.maximum(discriminant, 0.0)
+    q *= a
+    np.sqrt(q, out=q)
+    np.copysign(q, b, out=q)
+    q += b
     with np.errstate(divide="ignore", invalid="ignore"):
-        t0 = c / q
+        t0 = np.divide(c, q, out=c)
         t1 = q / a
-    near, far = np.minimum(t0, t1), np.maximum(t0, t1)
+    near = np.minimum(t0, t1)
+    t = np.maximum(t0, t1, out=t1)  # the far root
     # NaN roots (q = 0: a ray through the centre's antipode, or a = 0) compare False and
     # become inf below, as a miss.
-    t = np.where(near > t_min, near, np.where(far > t_min, far, np.inf))
-    return np.where((discriminant >= 0.0) & (t < t_max), t, np.inf)
+    np.copyto(t, np.inf, where=~(t > t_min))
+    np.copyto(t, near, where=near > t_min)
+    np.copyto(t, np.inf, where=~((discriminant >= 0.0) & (t < t_max)))
+    return t
 
 
 class SphereSet:
@@ -261,13 +279,27 @@ class SphereSet:
         """Rays whose line passes within sphere s's proxy bound (grown by a relative 1e-6
         against rounding) and that do not start past it: a conservative cull, the exact test
         decides."""
+        # In place, three buffers reused (0.47 against 0.58 ms per 65 536 rays as
+        # expressions): the same operations in the same order, so the same rays.
         cx, cy, cz = self.centre[s]
-        ox, oy, oz = cx - o[0], cy - o[1], cz - o[2]
-        b = ox * d[0] + oy * d[1] + oz * d[2]
-        c = ox * ox + oy * oy + oz * oz
+        ox, oy, oz = np.subtract(cx, o[0]), np.subtract(cy, o[1]), np.subtract(cz, o[2])
+        b = ox * d[0]
+        term = np.multiply(oy, d[1])
+        b += term
+        b += np.multiply(oz, d[2], out=term)
+        c = np.multiply(ox, ox, out=ox)
+        c += np.multiply(oy, oy, out=oy)
+        c += np.multiply(oz, oz, out=oz)
         r2 = (self.radius[s] * (1.0 + 1e-6)) ** 2
-        near_line = c - b * b * inv_a <= r2 + 1e-12 * c
-        return np.flatnonzero(near_line & ((b > 0.0) | (c <= r2)))
+        # The squared distance of the centre from the ray's line against the bound.
+        line_distance2 = np.multiply(b, b, out=term)
+        line_distance2 *= inv_a
+        np.subtract(c, line_distance2, out=line_distance2)
+        bound = np.multiply(c, 1e-12, out=oy)
+        bound += r2
+        near_line = line_distance2 <= bound
+        near_line &= (b > 0.0) | (c <= r2)
+        return np.flatnonzero(near_line)
 
     def _bound_exit(self, o, d, sphere):
         """Ray parameter where each ray leaves its proxy's bounding sphere (0 where rounding
