@@ -104,7 +104,7 @@ def interpolation_seconds(data, key, coherent, hits=1_000_000, repeats=3):
     ns = np.zeros((3, hits), np.float32)
     ns[2] = 1.0
     prim = rng.integers(0, len(data.faces), hits).astype(np.int32)
-    si = SimpleNamespace(prim=np.sort(prim) if coherent else prim, b=b, ns=ns)
+    si = SimpleNamespace(prim=np.sort(prim) if coherent else prim, b=b, ns=ns, instance=None)
     return best_of(lambda: hit_attributes(data, si, [key]), repeats)
 
 
