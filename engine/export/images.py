@@ -24,18 +24,10 @@ SRGB_SPACES = {"sRGB", "sRGB EOTF"}
 def image_texels(image, report, user):
     """(texels (H, W, 3) float32 rows from the bottom, srgb_after_lookup) of a Blender image,
     or None (with a warning naming `user`) when it has no pixels."""
-    width, height = (int(s) for s in image.size)
-    if width < 1 or height < 1 or image.channels < 1:
-        report.warn(f"{user}: image '{image.name}' has no pixels (a missing file?); Lumina "
-                    "renders it magenta, as Cycles does; check the image's file path")
+    if not held_pixels(image, report, user):
         return None
-    if getattr(image, "source", "FILE") in ("SEQUENCE", "MOVIE"):
-        report.warn(f"{user}: image '{image.name}' is a {image.source.lower()}; Lumina reads "
-                    "the frame Blender has loaded")
-    channels = int(image.channels)
-    pixels = np.empty(width * height * channels, np.float32)
-    image.pixels.foreach_get(pixels)
-    pixels = pixels.reshape(height, width, channels)
+    pixels = image_pixels(image)
+    channels = pixels.shape[2]
     rgb = pixels[..., :3] if channels >= 3 else np.repeat(pixels[..., :1], 3, axis=2)
     if image.is_float:
         return np.ascontiguousarray(rgb), False
@@ -236,20 +228,29 @@ class RecordingReport:
 
 def read_texture(image, report, user, pixels=None):
     """A Texture of the image's pixels (the frame Blender holds)."""
+    if not held_pixels(image, report, user):
+        return None
+    pixels = image_pixels(image) if pixels is None else pixels
+    return texture_of(image, pixels, bool(image.is_float), report, user)
+
+
+def held_pixels(image, report, user):
+    """Whether Blender holds the image's pixels; if not, a warning naming `user` (Cycles
+    renders an image it cannot read magenta). A sequence or movie read here gets a warning
+    too: these are the frame Blender has loaded, not the render's."""
     width, height = (int(s) for s in image.size)
     if width < 1 or height < 1 or image.channels < 1:
         report.warn(f"{user}: image '{image.name}' has no pixels (a missing file?); Lumina "
                     "renders it magenta, as Cycles does; check the image's file path")
-        return None
-    if image.source in ("MOVIE", "SEQUENCE"):
+        return False
+    if getattr(image, "source", "FILE") in ("MOVIE", "SEQUENCE"):
         report.warn(f"{user}: image '{image.name}' is a {image.source.lower()}; Lumina reads "
                     "the frame Blender has loaded, not the one of the render's frame")
     if len(image.pixels) != width * height * int(image.channels):
         report.warn(f"{user}: image '{image.name}' has no pixels loaded; Lumina renders it "
                     "magenta, as Cycles does for an image it cannot read")
-        return None
-    pixels = image_pixels(image) if pixels is None else pixels
-    return texture_of(image, pixels, bool(image.is_float), report, user)
+        return False
+    return True
 
 
 def read_frame_texture(image, sequence, report, user):
