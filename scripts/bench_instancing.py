@@ -340,8 +340,7 @@ def print_cycles(c):
     print(f"- Lumina NONE: {pixels:,} centre rays a frame in {c['lumina_none_render_s']:.2f} s "
           f"of render ({pixels / c['lumina_none_render_s'] / 1e6:.3f} M pixels/s, each with "
           f"its shadow rays); Cycles {c['cycles_samples']:,} samples "
-          f"({c['cycles_samples'] / c['cycles_16_s'] / 1e6:.3f} M samples/s). (The F12 "
-          "ray statistics of worker processes are not all the frame's rays.)")
+          f"({c['cycles_samples'] / c['cycles_16_s'] / 1e6:.3f} M samples/s).")
 
 
 def crossover(quick):
