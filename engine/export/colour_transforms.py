@@ -360,6 +360,46 @@ class PerceptualQuantizer(Transform):
         return PerceptualQuantizer(not self.inverted)
 
 
+class HybridLogGamma(Transform):
+    """ITU-R BT.2100 HLG encoding of display light in nits / 100, as OpenColorIO's
+    DISPLAY - CIE-XYZ-D65_to_REC.2100-HLG-1000nit builds it after its matrix to Rec.2020
+    (src/OpenColorIO/transforms/builtins/Displays.cpp): scaled to the 1000-nit display's
+    E_MAX = 3 signal, the inverse HLG OOTF (the Rec.2100 surround with gamma 1 / 1.2,
+    FixedFunctionOpCPU's Renderer_REC2100_Surround), then the OETF (BT.2100 Table 5, with
+    a = 0.17883277 and the signal scaled to E_MAX)."""
+
+    LW, E_MAX, A = 1000.0, 3.0, 0.17883277
+    GAMMA = 1.2  # 1.2 + 0.42 log10(Lw / 1000) at Lw = 1000 nits
+    MIN_LUM = 1e-4  # OCIO's floor on the luminance that scales the surround's gain
+    LUMA = np.array([0.2627, 0.6780, 0.0593])  # Rec.2100's luminance weights
+
+    def __init__(self, inverted=False):
+        self.inverted = inverted
+        self.b = (1.0 - 4.0 * self.A) * self.E_MAX / 12.0
+        self.c = np.log(12.0 / self.E_MAX) * self.A + 0.5 - self.A * np.log(4.0 * self.A)
+        self.scale = 100.0 * self.E_MAX ** self.GAMMA / self.LW
+
+    def surround(self, rgb, gamma, min_lum):
+        luminance = np.maximum(np.abs(rgb @ self.LUMA), min_lum)
+        return rgb * np.power(luminance, gamma - 1.0)[:, None]
+
+    def __call__(self, rgb):
+        g = 1.0 / self.GAMMA
+        if self.inverted:  # code -> nits / 100: the OETF, then the OOTF, inverted
+            x = np.asarray(rgb, np.float64)
+            e = np.where(x < 0.5, np.square(np.maximum(x, 0.0)),
+                         np.exp((x - self.c) / self.A) + self.b)
+            return self.surround(e, 1.0 / g, self.MIN_LUM ** g) / self.scale
+        e = self.surround(np.asarray(rgb, np.float64) * self.scale, g, self.MIN_LUM)
+        e = np.maximum(e, 0.0)
+        safe = np.maximum(e - self.b, 1e-30)  # the log branch only where e >= E_MAX / 12
+        return np.where(e < self.E_MAX / 12.0, np.sqrt(e),
+                        np.minimum(1.0, self.A * np.log(safe) + self.c))
+
+    def inverse(self):
+        return HybridLogGamma(not self.inverted)
+
+
 def builtin_transform(style):
     """The BuiltinTransforms of Blender's config that an input colour space uses."""
     if style == "UTILITY - ACES-AP0_to_CIE-XYZ-D65_BFD":
@@ -377,4 +417,7 @@ def builtin_transform(style):
     if style == "DISPLAY - CIE-XYZ-D65_to_REC.2100-PQ":
         return Group([Matrix(np.linalg.inv(rgb_to_xyz(REC2020, D65_WHITE))),
                       PerceptualQuantizer()])
+    if style == "DISPLAY - CIE-XYZ-D65_to_REC.2100-HLG-1000nit":
+        return Group([Matrix(np.linalg.inv(rgb_to_xyz(REC2020, D65_WHITE))),
+                      HybridLogGamma()])
     raise Unsupported(f"OpenColorIO's builtin transform '{style}'")

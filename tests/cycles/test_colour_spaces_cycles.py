@@ -22,11 +22,11 @@ PIXELS = 24
 CONVERTED = ["Linear Rec.2020", "ACEScg", "Filmic Log", "AgX Log", "Display P3",
              "ACES2065-1", "ACEScc", "ACEScct", "Rec.1886", "Rec.2020", "Linear CIE-XYZ E",
              "Linear CIE-XYZ D65", "Linear DCI-P3 D65", "Linear FilmLight E-Gamut",
-             "Filmic sRGB", "Rec.2100-PQ", "sRGB", "Non-Color", "Linear Rec.709"]
+             "Filmic sRGB", "Rec.2100-PQ", "Rec.2100-HLG", "sRGB", "Non-Color", "Linear Rec.709"]
 # Spaces whose conversion needs a transform Lumina does not evaluate (the inverse of a 3D
-# LUT, ACES output transforms, HLG): read as linear, with one warning each.
+# LUT, ACES output transforms): read as linear, with one warning each.
 UNCONVERTED = ["AgX Base sRGB", "Khronos PBR Neutral sRGB", "ACES 1.3 sRGB",
-               "ACES 2.0 sRGB", "Rec.2100-HLG"]
+               "ACES 2.0 sRGB"]
 
 
 def image_material(space):

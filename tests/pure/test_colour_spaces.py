@@ -142,6 +142,19 @@ def test_allocations_and_lut1d_inverse():
     np.testing.assert_allclose(lut.inverse()(rgb(0.065, 0.25, 1.0)), rgb(0.25, 0.5, 1.0))
 
 
+def test_hlg_decodes_reference_white_and_round_trips():
+    """BT.2100 HLG on a 1000-nit display: the 75 % signal is ITU-R BT.2408's reference
+    white, about 203 nits (2.03 in nits / 100) for a neutral grey; the OETF's two
+    branches meet at E_MAX / 12 (signal 0.5); the encoding inverts its decoding."""
+    hlg = ct.HybridLogGamma()
+    white = hlg.inverse()(rgb(0.75, 0.75, 0.75))
+    np.testing.assert_allclose(white, 2.03, rtol=5e-3)
+    knee = hlg.inverse()(rgb(0.5, 0.5, 0.5))
+    np.testing.assert_allclose(knee, hlg.inverse()(rgb(0.5, 0.5, 0.5) + 1e-12), rtol=1e-9)
+    codes = np.random.default_rng(2).uniform(0.0, 0.99, (500, 3))
+    np.testing.assert_allclose(hlg(hlg.inverse()(codes)), codes, atol=1e-9)
+
+
 def test_every_image_space_builds_or_names_what_it_lacks(config):
     """Each colour space an image can be set to converts to finite values, or raises
     Unsupported naming the transform (the warning's text), never anything else."""
@@ -156,8 +169,7 @@ def test_every_image_space_builds_or_names_what_it_lacks(config):
     # (Luminance Compensation Rec.2020 is one of the config's inactive_colorspaces: no image
     # can be set to it)
     assert set(unsupported) == {"AgX Base sRGB", "Khronos PBR Neutral sRGB", "ACES 1.3 sRGB",
-                                "ACES 2.0 sRGB", "Rec.2100-HLG",
-                                "Luminance Compensation Rec.2020"}, unsupported
+                                "ACES 2.0 sRGB", "Luminance Compensation Rec.2020"}, unsupported
     assert "3D LUT AgX_Base_sRGB.cube" in unsupported["AgX Base sRGB"]
     assert config.to_scene_linear("Linear ACEScg") is config.to_scene_linear("Linear ACEScg")
 
