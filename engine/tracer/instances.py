@@ -18,6 +18,7 @@ when the origin lies inside their bounding sphere, as the spheres' are.
 import numpy as np
 
 from .attributes import attribute_width
+from .box_neighbours import box_exit, inside, lone_boxes, padded_boxes, slab_span
 from .geometry import flat_corner_normals, merge_corner_attributes, merge_instances
 from .spheres import (
     bound_exit,
@@ -132,25 +133,46 @@ class InstanceSet:
         # small proxy, so every small proxy holding the origin is entered on the way.
         self.back_up = 2.0 * float(self.radius[small].max()) if small.any() else 0.0
         self.max_queries = 2 * len(instances) + 4  # a box meets a line in two faces
+        self._lone_boxes(prototypes, instances)
         self._scene, self._mesh = committed_scene(world.reshape(-1, 3),
                                                   proxy_faces(instances.mirrored))
+
+    def _lone_boxes(self, prototypes, instances):
+        """The instances whose boxes overlap no other's (box_neighbours.lone_boxes), and
+        per instance (3, I) the object-space box a ray leaves (padded by half of the pad:
+        it holds the proxy) and the padded box the walk's stretches must stay in. The pad
+        is 1e-5 of the scene's size, above Embree's float32 rounding of face points and
+        the walk's step past a face for rays in the scene (the walk checks the others)."""
+        pad = 1e-5 * scene_size(self.bounds)
+        low, high = prototype_bounds(prototypes)
+        low, high = low[instances.prototype], high[instances.prototype]
+        inv = instances.world_to_object
+        exit_low, exit_high = padded_boxes(low, high, inv, 0.5 * pad)
+        low, high = padded_boxes(low, high, inv, pad)
+        self.alone = lone_boxes(low, high, instances.object_to_world, inv)
+        self.exit_low, self.exit_high = np.ascontiguousarray(exit_low.T), np.ascontiguousarray(
+            exit_high.T)
+        self.pad_low, self.pad_high = np.ascontiguousarray(low.T), np.ascontiguousarray(high.T)
 
     def same_prototypes(self, prototypes):
         """Whether this set was built for these very Prototype objects."""
         return self.table.made_of(prototypes)
 
-    def nearest_hits(self, origins, directions, t_max, first_hit=False):
+    def nearest_hits(self, origins, directions, t_max, first_hit=False, blocked_only=False):
         """The rays of (3, N) origins and unit directions whose nearest instance hit lies
         within t_max (N,): their indices (ascending), t (float64), instance, prototype
         table row, barycentrics u and v, and the number of proxy rays traced. first_hit:
-        stop at any hit (shadow rays)."""
+        stop at any hit (shadow rays); blocked_only (with first_hit): only which rays are
+        blocked matters, so prototypes take Embree's cheaper occlusion query and the rows'
+        t, prim, u and v are not found."""
         n = origins.shape[1]
         o = np.asarray(origins, np.float64)
         d = np.asarray(directions, np.float64)
         best = Best(np.array(np.broadcast_to(np.asarray(t_max, np.float64), (n,))))
         rays, inst = containing_candidates(self.centre, self.radius, self.containing, o)
         if len(rays):
-            self._test(gather(o, rays), gather(d, rays), rays, inst, best)
+            self._test(gather(o, rays), gather(d, rays), rays, inst, best,
+                       blocked_only=blocked_only)
         pos = np.flatnonzero(best.instance < 0) if first_hit else np.arange(n)
         start = np.full(len(pos), -self.back_up)
         if first_hit:
@@ -163,12 +185,12 @@ class InstanceSet:
         near, far = slab_span(*self.bounds, gather(o, pos), gather(d, pos))
         live = np.flatnonzero((far >= np.maximum(near, 0.0)) & (near < best.t[pos]))
         pos, start, far = pos[live], start[live], far[live]
-        traced = self._walk(o, d, pos, start, far, best, first_hit)
+        traced = self._walk(o, d, pos, start, far, best, first_hit, blocked_only)
         rows = np.flatnonzero(best.instance >= 0)
         return (rows, best.t[rows], best.instance[rows], best.prim[rows], best.u[rows],
                 best.v[rows], traced)
 
-    def _walk(self, o, d, pos, start, far, best, first_hit):
+    def _walk(self, o, d, pos, start, far, best, first_hit, blocked_only):
         """Proxy faces along the rays `pos`, nearest first from `start` (ray parameters,
         negative: behind the origin) up to `far` (where each leaves the proxies' box), each
         face's instance tested; returns the proxy rays traced. The walking rays' state
@@ -196,16 +218,53 @@ class InstanceSet:
             # whole ray) needs no second test.
             test = np.flatnonzero(((t_face >= 0.0) | entering) & (inst != last))
             last[test] = inst[test]
-            closer = self._test(gather(op, test), gather(dp, test), pos[test], inst[test],
-                                best, unique=True)
+            closer, oo, dd = self._test(gather(op, test), gather(dp, test), pos[test],
+                                        inst[test], best, unique=True, blocked_only=blocked_only)
             start = t_face + step_past(op + t_face * dp, t_face)
             settled = self._skip_isolated(op, dp, start, test, inst, closer, first_hit)
+            done = self._leave_boxes(op, dp, best.t[pos], t_face, start, test[entering[test]],
+                                     inst, gather(oo, entering[test]),
+                                     gather(dd, entering[test]))
+            if len(done):
+                if settled is None:
+                    settled = np.zeros(len(pos), bool)
+                settled[done] = True
             keep = start < np.minimum(best.t[pos], far)
             keep = np.flatnonzero(keep if settled is None else keep & ~settled)
             if len(keep) < len(pos):
                 pos, start, last, far = pos[keep], start[keep], last[keep], far[keep]
                 op, dp, rows = gather(op, keep), gather(dp, keep), rows[keep]
         return traced
+
+    def _leave_boxes(self, op, dp, best_t, t_face, start, entered, inst, oo, dd):
+        """The walking rays `entered` have just entered a box (at t_face) and had its
+        instance tested over the whole ray; oo, dd: those rays in its object space. In a
+        box that overlaps no other (`alone`) no other proxy face lies on the ray's stretch
+        inside it: a hit there is final (returned: the rays done), and a ray that found
+        none resumes (in `start`) where it leaves the box, past its exit face, with no
+        query for that face. The stretch's ends are checked inside the padded box that
+        lone_boxes proved alone (a far origin's step past a face may not fit)."""
+        mine = np.flatnonzero(self.alone[inst[entered]])
+        rays, box = entered[mine], inst[entered[mine]]
+        oo, dd = gather(oo, mine), gather(dd, mine)
+        exit_t, meets = box_exit(np.take(self.exit_low, box, axis=1),
+                                 np.take(self.exit_high, box, axis=1), oo, dd)
+        hit_t = best_t[rays]
+        inside_hit = hit_t <= exit_t
+        o, d = gather(op, rays), gather(dp, rays)
+        with np.errstate(invalid="ignore"):
+            resume = exit_t + step_past(o + exit_t * d, exit_t)
+            end = np.where(inside_hit, hit_t, resume)
+            ok = meets & np.isfinite(end) & (exit_t >= t_face[rays])
+        low, high = np.take(self.pad_low, box, axis=1), np.take(self.pad_high, box, axis=1)
+        ask = np.flatnonzero(ok)
+        ok[ask] = inside(gather(low, ask), gather(high, ask), gather(oo, ask) + end[ask]
+                         * gather(dd, ask)) & inside(gather(low, ask), gather(high, ask),
+                                                     gather(oo, ask) + t_face[rays[ask]]
+                                                     * gather(dd, ask))
+        jump = np.flatnonzero(ok & ~inside_hit)
+        start[rays[jump]] = np.maximum(start[rays[jump]], resume[jump])
+        return rays[ok & inside_hit]
 
     def _skip_isolated(self, op, dp, start, test, inst, closer, first_hit):
         """Past an isolated proxy (tested over the whole ray), resume (in `start`) where
@@ -234,16 +293,18 @@ class InstanceSet:
         entering = (out["Ng"] * directions).sum(axis=1) < 0.0
         return out["primID"], out["tfar"].astype(np.float64), entering
 
-    def _test(self, o, d, rays, inst, best, unique=False):
+    def _test(self, o, d, rays, inst, best, unique=False, blocked_only=False):
         """Trace rays `rays` ((3, P) world origins o and directions d, one per pair)
         against instances `inst` in object space from their origin to their best t; keep
-        the nearer hits in best. Returns the pairs' mask of hits that became the best.
-        unique: no ray appears twice (the walk's tests), so no order among them is needed."""
+        the nearer hits in best. Returns the pairs' mask of hits that became the best, and
+        the pairs' rays in object space. unique: no ray appears twice (the walk's tests),
+        so no order among them is needed. blocked_only: any hit, by Embree's occlusion
+        query (best.instance only)."""
         closer = np.zeros(len(rays), bool)
-        if len(rays) == 0:
-            return closer
         m = np.take(self.to_object, inst, axis=1)
         oo, dd = transform_rays(m, o, d)
+        if len(rays) == 0:
+            return closer, oo, dd
         for group in self._by_prototype(inst):  # one Embree call per distinct mesh
             if group is None:  # every pair tests the one prototype
                 group, og, dg, r = slice(None), aos(oo), aos(dd), rays
@@ -251,24 +312,34 @@ class InstanceSet:
                 og, dg, r = aos(gather(oo, group)), aos(gather(dd, group)), rays[group]
             scene = self.scenes[self.prototype[inst[group][0]]][0]
             limit = np.minimum(best.t[r], T_INFINITY).astype(np.float32)
+            query = "OCCLUDED" if blocked_only else "INTERSECT"
             if self.recorded is not None:
-                self.recorded.append(("INTERSECT", og, dg, limit.copy(), scene))
-            out = scene.run(og, dg, dists=limit, output=1)
-            # d' = M^-1 d is not renormalised, so Embree's t is the world distance.
-            t = out["tfar"].astype(np.float64)
-            win = np.flatnonzero((out["primID"] >= 0) & (t < best.t[r]))
-            if not unique:
-                # Two pairs of one ray in a group (containing tests) keep the nearer:
-                # apply in order of decreasing t, so the nearest is written last.
-                win = win[np.argsort(-t[win], kind="stable")]
-            winner = r[win]
-            placed = inst[group][win]
-            best.t[winner] = t[win]
-            best.instance[winner] = placed
-            best.prim[winner] = self.row_offset[placed] + out["primID"][win]
-            best.u[winner], best.v[winner] = out["u"][win], out["v"][win]
+                self.recorded.append((query, og, dg, limit.copy(), scene))
+            if blocked_only:
+                win = np.flatnonzero(scene.run(og, dg, dists=limit, query=query) >= 0)
+                best.instance[r[win]] = inst[group][win]
+            else:
+                win = self._keep_nearer(scene.run(og, dg, dists=limit, output=1), r,
+                                        inst[group], best, unique)
             closer[np.arange(len(rays))[group][win]] = True
-        return closer
+        return closer, oo, dd
+
+    def _keep_nearer(self, out, rays, inst, best, unique):
+        """The pairs (rays, inst) whose Embree hits `out` lie nearer than their ray's best,
+        written into best; returns their positions."""
+        # d' = M^-1 d is not renormalised, so Embree's t is the world distance.
+        t = out["tfar"].astype(np.float64)
+        win = np.flatnonzero((out["primID"] >= 0) & (t < best.t[rays]))
+        if not unique:
+            # Two pairs of one ray in a group (containing tests) keep the nearer: apply in
+            # order of decreasing t, so the nearest is written last.
+            win = win[np.argsort(-t[win], kind="stable")]
+        winner, placed = rays[win], inst[win]
+        best.t[winner] = t[win]
+        best.instance[winner] = placed
+        best.prim[winner] = self.row_offset[placed] + out["primID"][win]
+        best.u[winner], best.v[winner] = out["u"][win], out["v"][win]
+        return win
 
     def _by_prototype(self, inst):
         """Index groups of the pairs `inst` by prototype; [None] when the instance set has
@@ -282,7 +353,8 @@ class InstanceSet:
     def any_hit(self, origins, directions, t_max):
         """True where an instance lies along (N, 3) float32 rows within t_max (shadow
         rays), and the number of proxy rays traced."""
-        rows, *_, traced = self.nearest_hits(origins.T, directions.T, t_max, first_hit=True)
+        rows, *_, traced = self.nearest_hits(origins.T, directions.T, t_max, first_hit=True,
+                                             blocked_only=True)
         blocked = np.zeros(len(origins), bool)
         blocked[rows] = True
         return blocked, traced
@@ -356,24 +428,21 @@ def union_box(world):
     """(low, high) (3,) corners of the axis-aligned box round every proxy corner (I, 8, 3),
     grown by a millionth of the scene's size: Embree meets the faces in float32."""
     low, high = world.min(axis=(0, 1)), world.max(axis=(0, 1))
-    pad = 1e-6 * max(float(np.abs(low).max()), float(np.abs(high).max()), 1.0)
+    pad = 1e-6 * scene_size((low, high))
     return low - pad, high + pad
 
 
-def slab_span(low, high, o, d):
-    """Ray parameters (near, far) where each (3, N) ray enters and leaves the box
-    [low, high] (the slab test; far < near: a miss). An axis the ray runs parallel to
-    bounds nothing with the origin inside its slab and misses with it outside."""
-    low, high = low[:, None], high[:, None]
-    moving = d != 0.0
-    step = np.where(moving, d, 1.0)
-    # Parallel: (-inf, inf) inside the slab, (inf, inf) outside (near = inf: a miss).
-    t0 = np.where(moving, (low - o) / step,
-                  np.where((o >= low) & (o <= high), -np.inf, np.inf))
-    t1 = np.where(moving, (high - o) / step, np.inf)
-    near = np.minimum(t0, t1).max(axis=0)
-    far = np.maximum(t0, t1).min(axis=0)
-    return near, np.where(near == np.inf, -np.inf, far)
+def scene_size(box):
+    """The largest coordinate magnitude of a (low, high) box, at least 1."""
+    low, high = box
+    return max(float(np.abs(low).max()), float(np.abs(high).max()), 1.0)
+
+
+def prototype_bounds(prototypes):
+    """(P, 3) float64 low and high corners of each prototype's object-space box."""
+    low = np.array([p.vertices.min(axis=0) for p in prototypes], np.float64)
+    high = np.array([p.vertices.max(axis=0) for p in prototypes], np.float64)
+    return low, high
 
 
 def proxy_faces(mirrored):
@@ -388,8 +457,7 @@ def proxy_faces(mirrored):
 def proxy_corners(prototypes, instances):
     """(I, 8, 3) float64 world corners of each instance's object-space bounding box,
     grown for float32 (spheres.inflate_for_float32)."""
-    low = np.array([p.vertices.min(axis=0) for p in prototypes], np.float64)
-    high = np.array([p.vertices.max(axis=0) for p in prototypes], np.float64)
+    low, high = prototype_bounds(prototypes)
     lo, hi = low[instances.prototype], high[instances.prototype]
     local = lo[:, None, :] + BOX_CORNERS[None] * (hi - lo)[:, None, :]
     m = instances.object_to_world

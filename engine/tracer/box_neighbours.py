@@ -1,0 +1,133 @@
+"""Which instance proxies overlap no other proxy, so the instance walk can leave such a box
+without asking Embree (docs/instancing.md, "Leaving a lone box without a query").
+
+A ray that enters proxy A lies inside A's box until it leaves it, and any other proxy face
+on that stretch belongs to a box overlapping A's. When no box overlaps A's, the walk needs
+no proxy query to confirm a hit found in A, nor to find A's own exit face. Each box is A's
+object-space bounding box padded (`padded_boxes`), so that its world image holds A's proxy
+with Embree's float32 rounding and the walk's step past a face to spare.
+
+Measured against pair tests of each ray against each overlapping box (world axis-aligned
+boxes, 3.3 a box in the benchmark's grid): a pair test costs about 0.1 us, a proxy query
+about 0.35 us with its bookkeeping, and with the pairs the walk got slower (0.78 against
+0.70 s CPU), so only lone boxes take the shortcut.
+"""
+
+import numpy as np
+
+from .spheres import matrix_rows, transform_rays
+
+# Above this many boxes sharing one x interval the sweep is not run (its cost grows with
+# it, and a scatter that dense has hardly a lone box): no box is called alone.
+SWEEP_MAX_RUN = 512
+
+
+def padded_boxes(object_low, object_high, world_to_object, pad):
+    """(low, high) (I, 3) object-space boxes of the instances grown by `pad` world units
+    (carried into each object space by its inverse matrix's largest row norm, times
+    sqrt(3) for a pad along any direction)."""
+    linear = world_to_object[:, :3, :3]
+    grow = pad * np.sqrt(3.0) * np.linalg.norm(linear, axis=2).max(axis=1)
+    return object_low - grow[:, None], object_high + grow[:, None]
+
+
+def box_corners(low, high):
+    """(I, 8, 3) corners of boxes (I, 3): corner c takes high on axis i where bit i of c."""
+    bits = np.array([[(c >> i) & 1 for i in range(3)] for c in range(8)], bool)
+    return np.where(bits[None], high[:, None, :], low[:, None, :])
+
+
+def lone_boxes(low, high, object_to_world, world_to_object):
+    """(I,) whether instance i's padded object box (low, high (I, 3)), placed by its matrix,
+    overlaps no other instance's. Candidates are the pairs whose world axis-aligned boxes
+    overlap (a sweep along x); a pair is apart when one box's corners, taken into the
+    other's object space, have an axis-aligned box outside it (a face of either box then
+    separates them; pairs apart only along an edge-edge axis count as overlapping)."""
+    n = len(low)
+    local = box_corners(low, high)
+    m = object_to_world
+    world = local @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
+    first, second = overlapping_pairs(world.min(axis=1), world.max(axis=1))
+    if first is None:
+        return np.zeros(n, bool)
+    touching = np.zeros(n, bool)
+    if len(first):
+        rows = matrix_rows(world_to_object)
+        overlap = (corners_reach(world[second], rows, first, low, high)
+                   & corners_reach(world[first], rows, second, low, high))
+        touching[first[overlap]] = True
+        touching[second[overlap]] = True
+    return ~touching
+
+
+def corners_reach(corners, rows, into, low, high):
+    """Whether the axis-aligned box of each pair's world corners (P, 8, 3), taken into the
+    object space of instance `into` (P,) (world-to-object rows, matrix_rows), meets that
+    instance's box (low, high (I, 3))."""
+    p = len(into)
+    o = corners.transpose(2, 0, 1).reshape(3, -1)  # (3, P * 8), pair-major
+    m = np.repeat(np.take(rows, into, axis=1), 8, axis=1)
+    local = transform_rays(m, o, np.zeros_like(o))[0].reshape(3, p, 8)
+    return ((local.min(axis=2) <= high[into].T) & (local.max(axis=2) >= low[into].T)).all(
+        axis=0)
+
+
+def overlapping_pairs(low, high, max_run=SWEEP_MAX_RUN):
+    """(first, second) indices of every pair of overlapping boxes (low, high (I, 3));
+    (None, None) when more than max_run boxes share one x interval. Sort and sweep along
+    x: only pairs whose x intervals overlap are compared, one whole-array test per
+    distance k in the sorted order."""
+    n = len(low)
+    order = np.argsort(low[:, 0], kind="stable")
+    lo, hi = low[order], high[order]
+    # Sorted by low x, the boxes i + 1 ... reach[i] - 1 start before box i ends in x.
+    reach = np.searchsorted(lo[:, 0], hi[:, 0], side="right")
+    longest = int((reach - np.arange(n)).max(initial=1))
+    if longest > max_run:
+        return None, None
+    firsts, seconds = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    for k in range(1, longest):
+        i = np.flatnonzero(np.arange(n) + k < reach)
+        j = i + k
+        touch = ((lo[j, 1:] <= hi[i, 1:]) & (hi[j, 1:] >= lo[i, 1:])).all(axis=1)
+        firsts.append(order[i[touch]])
+        seconds.append(order[j[touch]])
+    return np.concatenate(firsts), np.concatenate(seconds)
+
+
+def box_exit(low, high, o, d):
+    """Ray parameter where each (3, P) ray o + t d leaves its box [low, high] ((3, P)), and
+    whether it meets the box at all. An axis the ray runs parallel to bounds nothing
+    (0 * inf is NaN, which fmin and fmax pass over): the caller checks where the exit
+    lands."""
+    near = np.full(o.shape[1], -np.inf)
+    far = np.full(o.shape[1], np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / d
+        for k in range(3):
+            a = (low[k] - o[k]) * inv[k]
+            b = (high[k] - o[k]) * inv[k]
+            np.fmax(near, np.fmin(a, b), out=near)
+            np.fmin(far, np.fmax(a, b), out=far)
+    return far, far >= near
+
+
+def inside(low, high, points):
+    """Whether each (3, P) point lies in its box [low, high] ((3, P))."""
+    return ((points >= low) & (points <= high)).all(axis=0)
+
+
+def slab_span(low, high, o, d):
+    """Ray parameters (near, far) where each (3, N) ray enters and leaves the box
+    [low, high] ((3,)) (the slab test; far < near: a miss). An axis the ray runs
+    parallel to bounds nothing with the origin inside its slab and misses with it outside."""
+    low, high = low[:, None], high[:, None]
+    moving = d != 0.0
+    step = np.where(moving, d, 1.0)
+    # Parallel: (-inf, inf) inside the slab, (inf, inf) outside (near = inf: a miss).
+    t0 = np.where(moving, (low - o) / step,
+                  np.where((o >= low) & (o <= high), -np.inf, np.inf))
+    t1 = np.where(moving, (high - o) / step, np.inf)
+    near = np.minimum(t0, t1).max(axis=0)
+    far = np.maximum(t0, t1).min(axis=0)
+    return near, np.where(near == np.inf, -np.inf, far)
