@@ -22,13 +22,16 @@ from .spheres import matrix_rows, transform_rays
 SWEEP_MAX_RUN = 512
 
 
-def padded_boxes(object_low, object_high, world_to_object, pad):
-    """(low, high) (I, 3) object-space boxes of the instances grown by `pad` world units
-    (carried into each object space by its inverse matrix's largest row norm, times
-    sqrt(3) for a pad along any direction)."""
+def padded_boxes(low, high, prototype, world_to_object, pad):
+    """(low, high) (P, 3) prototype object-space boxes (low, high (P, 3)) grown by `pad`
+    world units in every instance's object space (its inverse matrix's largest row norm,
+    times sqrt(3) for a pad along any direction; the largest over the prototype's
+    instances, so one box a prototype serves all its instances)."""
     linear = world_to_object[:, :3, :3]
-    grow = pad * np.sqrt(3.0) * np.linalg.norm(linear, axis=2).max(axis=1)
-    return object_low - grow[:, None], object_high + grow[:, None]
+    grow = np.zeros(len(low))
+    np.maximum.at(grow, prototype, pad * np.sqrt(3.0) * np.linalg.norm(linear, axis=2).max(
+        axis=1))
+    return low - grow[:, None], high + grow[:, None]
 
 
 def box_corners(low, high):
@@ -37,39 +40,48 @@ def box_corners(low, high):
     return np.where(bits[None], high[:, None, :], low[:, None, :])
 
 
-def lone_boxes(low, high, object_to_world, world_to_object):
-    """(I,) whether instance i's padded object box (low, high (I, 3)), placed by its matrix,
-    overlaps no other instance's. Candidates are the pairs whose world axis-aligned boxes
-    overlap (a sweep along x); a pair is apart when one box's corners, taken into the
-    other's object space, have an axis-aligned box outside it (a face of either box then
-    separates them; pairs apart only along an edge-edge axis count as overlapping)."""
+def intrusions(low, high, object_to_world, world_to_object):
+    """(low, high) (I, 3): in instance i's object space, the axis-aligned box holding every
+    other instance's padded box where it reaches into i's (low, high (I, 3): the padded
+    object boxes, placed by their matrices); empty (low > high) for a box that overlaps no
+    other. Candidates are the pairs whose world axis-aligned boxes overlap (a sweep along
+    x); a pair is apart when one box's corners, taken into the other's object space, have
+    an axis-aligned box outside it (a face of either box then separates them); otherwise
+    each box's corners taken into the other's space, clipped to it, bound the intrusion.
+    Too dense to sweep: every box's intrusion is the whole box."""
     n = len(low)
     local = box_corners(low, high)
     m = object_to_world
     world = local @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
     first, second = overlapping_pairs(world.min(axis=1), world.max(axis=1))
     if first is None:
-        return np.zeros(n, bool)
-    touching = np.zeros(n, bool)
-    if len(first):
-        rows = matrix_rows(world_to_object)
-        overlap = (corners_reach(world[second], rows, first, low, high)
-                   & corners_reach(world[first], rows, second, low, high))
-        touching[first[overlap]] = True
-        touching[second[overlap]] = True
-    return ~touching
+        return low.copy(), high.copy()
+    in_low, in_high = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
+    rows = matrix_rows(world_to_object)
+    into_first = reach_into(world[second], rows, first, low, high)
+    into_second = reach_into(world[first], rows, second, low, high)
+    overlap = nonempty(*into_first) & nonempty(*into_second)
+    for box, (lo, hi) in ((first, into_first), (second, into_second)):
+        np.minimum.at(in_low, box[overlap], lo[overlap])
+        np.maximum.at(in_high, box[overlap], hi[overlap])
+    return in_low, in_high
 
 
-def corners_reach(corners, rows, into, low, high):
-    """Whether the axis-aligned box of each pair's world corners (P, 8, 3), taken into the
-    object space of instance `into` (P,) (world-to-object rows, matrix_rows), meets that
-    instance's box (low, high (I, 3))."""
+def nonempty(low, high):
+    """Whether each box (P, 3) holds a point."""
+    return (low <= high).all(axis=1)
+
+
+def reach_into(corners, rows, into, low, high):
+    """The axis-aligned box (P, 3) low and high of each pair's world corners (P, 8, 3)
+    taken into the object space of instance `into` (P,) (world-to-object rows,
+    matrix_rows), clipped to that instance's box (low, high (I, 3)): empty where apart."""
     p = len(into)
     o = corners.transpose(2, 0, 1).reshape(3, -1)  # (3, P * 8), pair-major
     m = np.repeat(np.take(rows, into, axis=1), 8, axis=1)
     local = transform_rays(m, o, np.zeros_like(o))[0].reshape(3, p, 8)
-    return ((local.min(axis=2) <= high[into].T) & (local.max(axis=2) >= low[into].T)).all(
-        axis=0)
+    return (np.maximum(local.min(axis=2).T, low[into]),
+            np.minimum(local.max(axis=2).T, high[into]))
 
 
 def overlapping_pairs(low, high, max_run=SWEEP_MAX_RUN):
@@ -95,11 +107,11 @@ def overlapping_pairs(low, high, max_run=SWEEP_MAX_RUN):
     return np.concatenate(firsts), np.concatenate(seconds)
 
 
-def box_exit(low, high, o, d):
-    """Ray parameter where each (3, P) ray o + t d leaves its box [low, high] ((3, P)), and
-    whether it meets the box at all. An axis the ray runs parallel to bounds nothing
-    (0 * inf is NaN, which fmin and fmax pass over): the caller checks where the exit
-    lands."""
+def box_span(low, high, o, d):
+    """Ray parameters (near, far) where each (3, P) ray o + t d enters and leaves its box
+    [low, high] ((3, P) or (3, 1)); far < near: a miss. An axis the ray runs parallel to
+    bounds nothing (0 * inf is NaN, which fmin and fmax pass over): the caller checks
+    where the span lies."""
     near = np.full(o.shape[1], -np.inf)
     far = np.full(o.shape[1], np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -109,12 +121,23 @@ def box_exit(low, high, o, d):
             b = (high[k] - o[k]) * inv[k]
             np.fmax(near, np.fmin(a, b), out=near)
             np.fmin(far, np.fmax(a, b), out=far)
-    return far, far >= near
+    return near, far
 
 
-def inside(low, high, points):
-    """Whether each (3, P) point lies in its box [low, high] ((3, P))."""
-    return ((points >= low) & (points <= high)).all(axis=0)
+def segment_meets(low, high, o, d, t0, t1):
+    """Whether the stretch [t0, t1] of each (3, P) ray o + t d meets its box [low, high]
+    ((3, P); an empty box, low > high, is met by none). NaN (an axis the ray runs
+    parallel to, its origin on a face: 0 * inf) propagates through minimum and maximum
+    and counts as met: the answer errs on the side of a query."""
+    near, far = t0.copy(), t1.copy()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / d
+        for k in range(3):
+            a = (low[k] - o[k]) * inv[k]
+            b = (high[k] - o[k]) * inv[k]
+            near = np.maximum(near, np.minimum(a, b))
+            far = np.minimum(far, np.maximum(a, b))
+    return ~(near > far) & (low <= high).all(axis=0)
 
 
 def slab_span(low, high, o, d):

@@ -18,7 +18,13 @@ when the origin lies inside their bounding sphere, as the spheres' are.
 import numpy as np
 
 from .attributes import attribute_width
-from .box_neighbours import box_exit, inside, lone_boxes, padded_boxes, slab_span
+from .box_neighbours import (
+    box_span,
+    intrusions,
+    padded_boxes,
+    segment_meets,
+    slab_span,
+)
 from .geometry import flat_corner_normals, merge_corner_attributes, merge_instances
 from .spheres import (
     bound_exit,
@@ -138,21 +144,23 @@ class InstanceSet:
                                                   proxy_faces(instances.mirrored))
 
     def _lone_boxes(self, prototypes, instances):
-        """The instances whose boxes overlap no other's (box_neighbours.lone_boxes), and
-        per instance (3, I) the object-space box a ray leaves (padded by half of the pad:
-        it holds the proxy) and the padded box the walk's stretches must stay in. The pad
-        is 1e-5 of the scene's size, above Embree's float32 rounding of face points and
-        the walk's step past a face for rays in the scene (the walk checks the others)."""
+        """The instances whose boxes overlap no other's (`alone`), the (3, I) object-space
+        box where the others reach into each (box_neighbours.intrusions), and per
+        prototype (3, P) the object-space box a ray leaves (padded by half of the pad: it
+        holds the proxy) and the padded box the walk's stretches must stay in. The pad is
+        1e-5 of the scene's size, above Embree's float32 rounding of face points and the
+        walk's step past a face for rays in the scene (the walk checks the others)."""
         pad = 1e-5 * scene_size(self.bounds)
         low, high = prototype_bounds(prototypes)
-        low, high = low[instances.prototype], high[instances.prototype]
-        inv = instances.world_to_object
-        exit_low, exit_high = padded_boxes(low, high, inv, 0.5 * pad)
-        low, high = padded_boxes(low, high, inv, pad)
-        self.alone = lone_boxes(low, high, instances.object_to_world, inv)
-        self.exit_low, self.exit_high = np.ascontiguousarray(exit_low.T), np.ascontiguousarray(
-            exit_high.T)
-        self.pad_low, self.pad_high = np.ascontiguousarray(low.T), np.ascontiguousarray(high.T)
+        inv, proto = instances.world_to_object, instances.prototype
+        exit_low, exit_high = padded_boxes(low, high, proto, inv, 0.5 * pad)
+        low, high = padded_boxes(low, high, proto, inv, pad)
+        in_low, in_high = intrusions(low[proto], high[proto], instances.object_to_world, inv)
+        self.alone = (in_low > in_high).any(axis=1)
+        self.intrusion = rows_of(in_low), rows_of(in_high)
+        self.exit_box, self.pad_box = (rows_of(exit_low), rows_of(exit_high)), (
+            rows_of(low), rows_of(high))
+        self.pad = pad
 
     def same_prototypes(self, prototypes):
         """Whether this set was built for these very Prototype objects."""
@@ -199,6 +207,7 @@ class InstanceSet:
         last = np.full(len(pos), -1, np.int64)  # the instance each ray tested last
         op, dp = gather(o, pos), gather(d, pos)
         rows = aos(dp)
+        magnitude = np.abs(op).max(axis=0)  # for the step past a box's exit
         traced = 0
         for _ in range(self.max_queries):
             if len(pos) == 0:
@@ -209,22 +218,24 @@ class InstanceSet:
             found = np.flatnonzero((face >= 0) & (t_face < best.t[pos]))
             if len(found) < len(pos):
                 pos, start, t_face, last = pos[found], start[found], t_face[found], last[found]
-                far = far[found]
+                far, magnitude = far[found], magnitude[found]
                 op, dp, rows = gather(op, found), gather(dp, found), rows[found]
                 face, entering = face[found], entering[found]
             inst = face // PROXY_FACES
             # Behind the origin only entry faces matter: a box left before the origin
             # cannot hold a hit past it. The exit face of the box just tested (over the
-            # whole ray) needs no second test.
-            test = np.flatnonzero(((t_face >= 0.0) | entering) & (inst != last))
+            # whole ray) needs no second test. Entered boxes first (_leave_boxes).
+            tested = ((t_face >= 0.0) | entering) & (inst != last)
+            entered = np.flatnonzero(tested & entering)
+            test = np.concatenate([entered, np.flatnonzero(tested & ~entering)])
             last[test] = inst[test]
             closer, oo, dd = self._test(gather(op, test), gather(dp, test), pos[test],
                                         inst[test], best, unique=True, blocked_only=blocked_only)
             start = t_face + step_past(op + t_face * dp, t_face)
             settled = self._skip_isolated(op, dp, start, test, inst, closer, first_hit)
-            done = self._leave_boxes(op, dp, best.t[pos], t_face, start, test[entering[test]],
-                                     inst, gather(oo, entering[test]),
-                                     gather(dd, entering[test]))
+            k = len(entered)
+            done = self._leave_boxes(best.t[pos], t_face, start, entered, inst, oo[:, :k],
+                                     dd[:, :k], magnitude)
             if len(done):
                 if settled is None:
                     settled = np.zeros(len(pos), bool)
@@ -233,38 +244,54 @@ class InstanceSet:
             keep = np.flatnonzero(keep if settled is None else keep & ~settled)
             if len(keep) < len(pos):
                 pos, start, last, far = pos[keep], start[keep], last[keep], far[keep]
+                magnitude = magnitude[keep]
                 op, dp, rows = gather(op, keep), gather(dp, keep), rows[keep]
         return traced
 
-    def _leave_boxes(self, op, dp, best_t, t_face, start, entered, inst, oo, dd):
-        """The walking rays `entered` have just entered a box (at t_face) and had its
-        instance tested over the whole ray; oo, dd: those rays in its object space. In a
-        box that overlaps no other (`alone`) no other proxy face lies on the ray's stretch
-        inside it: a hit there is final (returned: the rays done), and a ray that found
-        none resumes (in `start`) where it leaves the box, past its exit face, with no
-        query for that face. The stretch's ends are checked inside the padded box that
-        lone_boxes proved alone (a far origin's step past a face may not fit)."""
-        mine = np.flatnonzero(self.alone[inst[entered]])
-        rays, box = entered[mine], inst[entered[mine]]
-        oo, dd = gather(oo, mine), gather(dd, mine)
-        exit_t, meets = box_exit(np.take(self.exit_low, box, axis=1),
-                                 np.take(self.exit_high, box, axis=1), oo, dd)
-        hit_t = best_t[rays]
+    def _leave_boxes(self, best_t, t_face, start, entered, inst, oo, dd, magnitude):
+        """The walking rays `entered` have just entered a box (at t_face, `start` just
+        past it) and had its instance tested over the whole ray; oo, dd: those rays in
+        its object space; magnitude: each walking ray's largest origin coordinate. Where
+        the ray's stretch inside the box, up to its best hit or to where it leaves the
+        box, meets no other proxy (the box is `alone`, or the stretch misses where others
+        reach in), no other proxy face lies on it: a hit there is final (returned: the
+        rays done), and a ray that found none resumes (in `start`) where it leaves the
+        box, past its exit face, with no query for that face.
+
+        The stretch runs from a step before t_face to the hit or a step past the exit of
+        the box grown by half the pad (`exit_box`); it lies in the padded box the
+        intrusions were found for when t_face lies in the exit box's span and both steps
+        are under half the pad (a far origin's step may not be: no shortcut there)."""
+        rays, box = entered, inst[entered]
+        near, exit_t = box_span(*self._prototype_rows(self.exit_box, self.prototype[box]),
+                                oo, dd)
+        hit_t, enter = best_t[rays], t_face[rays]
         inside_hit = hit_t <= exit_t
-        o, d = gather(op, rays), gather(dp, rays)
-        with np.errstate(invalid="ignore"):
-            resume = exit_t + step_past(o + exit_t * d, exit_t)
-            end = np.where(inside_hit, hit_t, resume)
-            ok = meets & np.isfinite(end) & (exit_t >= t_face[rays])
-        low, high = np.take(self.pad_low, box, axis=1), np.take(self.pad_high, box, axis=1)
-        ask = np.flatnonzero(ok)
-        ok[ask] = inside(gather(low, ask), gather(high, ask), gather(oo, ask) + end[ask]
-                         * gather(dd, ask)) & inside(gather(low, ask), gather(high, ask),
-                                                     gather(oo, ask) + t_face[rays[ask]]
-                                                     * gather(dd, ask))
+        # step_past at the exit point, whose coordinates are at most |o| + t.
+        resume = exit_t + step_past(np.broadcast_to(magnitude[rays] + np.abs(exit_t),
+                                                    (1, len(rays))), exit_t)
+        half = 0.5 * self.pad
+        with np.errstate(invalid="ignore"):  # NaN spans compare False: no shortcut
+            ok = (enter >= near) & (enter <= exit_t) & (resume - exit_t <= half) \
+                & (start[rays] - enter <= half)
+        crowded = np.flatnonzero(ok & ~self.alone[box])
+        if len(crowded):
+            end = np.where(inside_hit, hit_t, resume)[crowded]
+            begin = 2.0 * enter[crowded] - start[rays[crowded]]  # a step before
+            ok[crowded] = ~segment_meets(
+                *(np.take(rows, box[crowded], axis=1) for rows in self.intrusion),
+                gather(oo, crowded), gather(dd, crowded), begin, end)
         jump = np.flatnonzero(ok & ~inside_hit)
         start[rays[jump]] = np.maximum(start[rays[jump]], resume[jump])
         return rays[ok & inside_hit]
+
+    @staticmethod
+    def _prototype_rows(box, proto):
+        """A (low, high) pair of (3, P) per-prototype rows for pairs of prototypes
+        `proto`: the one column itself (broadcast) when there is one prototype."""
+        if box[0].shape[1] == 1:
+            return box
+        return tuple(np.take(rows, proto, axis=1) for rows in box)
 
     def _skip_isolated(self, op, dp, start, test, inst, closer, first_hit):
         """Past an isolated proxy (tested over the whole ray), resume (in `start`) where
@@ -430,6 +457,11 @@ def union_box(world):
     low, high = world.min(axis=(0, 1)), world.max(axis=(0, 1))
     pad = 1e-6 * scene_size((low, high))
     return low - pad, high + pad
+
+
+def rows_of(a):
+    """(N, 3) as contiguous (3, N) rows (a batch gathers columns with one np.take)."""
+    return np.ascontiguousarray(a.T)
 
 
 def scene_size(box):

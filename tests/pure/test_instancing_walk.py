@@ -9,7 +9,7 @@ import pytest
 
 from engine.tracer import instances as instances_module
 from engine.tracer.accel import Accelerator
-from engine.tracer.box_neighbours import lone_boxes
+from engine.tracer.box_neighbours import intrusions
 from engine.tracer.instances import InstanceSet, flatten_instances
 from engine.tracer.scene import Instances
 from tests.pure.test_instancing import assert_same_hits, random_rays
@@ -37,11 +37,17 @@ def grid_instance_scene(seed, side=9, spacing=0.8):
                                object_names=["ground"] + [f"grid{i}" for i in range(n)])
 
 
-def unit_box_instances(matrices):
-    """Padded unit boxes [0, 1]^3 placed by `matrices`, as lone_boxes takes them."""
+def unit_box_intrusions(matrices):
+    """box_neighbours.intrusions of unit boxes [0, 1]^3 placed by `matrices`."""
     n = len(matrices)
     m = np.array(matrices, np.float64)
-    return (np.zeros((n, 3)), np.ones((n, 3)), m, np.linalg.inv(m))
+    return intrusions(np.zeros((n, 3)), np.ones((n, 3)), m, np.linalg.inv(m))
+
+
+def lone_boxes(matrices):
+    """Whether each unit box placed by `matrices` overlaps no other (an empty intrusion)."""
+    low, high = unit_box_intrusions(matrices)
+    return (low > high).any(axis=1)
 
 
 def turned(angle, x, y):
@@ -57,20 +63,19 @@ def test_lone_boxes_tell_boxes_apart_whose_axis_aligned_bounds_overlap():
     """Two boxes turned 45 degrees side by side: their world axis-aligned boxes overlap
     (each 1.41 wide, 1.2 apart in x and y) but the boxes, facing each other along the
     diagonal 1.7 apart, do not; 0.85 apart (0.6 in x and y) they do."""
-    apart = lone_boxes(*unit_box_instances([turned(np.pi / 4, 0.0, 0.0),
-                                            turned(np.pi / 4, 1.2, 1.2),
-                                            turned(0.0, 10.0, 0.0)]))
+    apart = lone_boxes([turned(np.pi / 4, 0.0, 0.0), turned(np.pi / 4, 1.2, 1.2),
+                        turned(0.0, 10.0, 0.0)])
     np.testing.assert_array_equal(apart, [True, True, True])
-    close = lone_boxes(*unit_box_instances([turned(np.pi / 4, 0.0, 0.0),
-                                            turned(np.pi / 4, 0.6, 0.6),
-                                            turned(0.0, 10.0, 0.0)]))
+    close = lone_boxes([turned(np.pi / 4, 0.0, 0.0), turned(np.pi / 4, 0.6, 0.6),
+                        turned(0.0, 10.0, 0.0)])
     np.testing.assert_array_equal(close, [False, False, True])
-    # A box inside another overlaps it.
+    # A box inside another overlaps it, and reaches into it just where it lies.
     inner = np.eye(4)
     inner[:3, :3] *= 0.2
     inner[:3, 3] = 0.4
-    np.testing.assert_array_equal(lone_boxes(*unit_box_instances([np.eye(4), inner])),
-                                  [False, False])
+    low, high = unit_box_intrusions([np.eye(4), inner])
+    np.testing.assert_allclose([low[0], high[0]], [[0.4] * 3, [0.6] * 3])
+    np.testing.assert_allclose([low[1], high[1]], [[0.0] * 3, [1.0] * 3])
 
 
 def test_the_grid_scene_has_lone_and_overlapping_boxes():
@@ -79,40 +84,51 @@ def test_the_grid_scene_has_lone_and_overlapping_boxes():
     assert 0.3 < alone.mean() < 0.9
 
 
-@pytest.mark.parametrize("seed", [11, 12])
-def test_grids_of_lone_and_overlapping_instances_hit_what_their_flattened_twins_hit(seed):
-    scene = grid_instance_scene(seed)
+@pytest.mark.parametrize("seed, spacing", [(11, 0.8), (12, 0.6)])
+def test_grids_of_lone_and_overlapping_instances_hit_what_their_flattened_twins_hit(
+        seed, spacing):
+    scene = grid_instance_scene(seed, spacing=spacing)
     assert_same_hits(scene, flatten_instances(scene), seed)
 
 
-def proxy_queries(scene, rays, alone=None):
-    """Proxy rays traced for nearest hits of `rays`, with the set's lone boxes replaced by
-    `alone` when given."""
+def proxy_queries(scene, rays, crowded=False):
+    """Proxy rays traced for nearest hits of `rays`; crowded: as if every box overlapped
+    others everywhere (its intrusion the whole box), so the walk takes no shortcut."""
     accel = Accelerator(scene)
-    if alone is not None:
-        accel.instances.alone = alone
+    walk = accel.instances
+    if crowded:
+        walk.alone[:] = False
+        walk.intrusion = tuple(np.take(rows, walk.prototype, axis=1) for rows in walk.pad_box)
     o, d = rays
     accel.intersect(o, d, np.full(o.shape[1], 1e30))
     return accel.stats.rays["instance proxy"]
 
 
-def test_lone_boxes_are_left_without_a_query():
-    scene = grid_instance_scene(11)
-    rng = np.random.default_rng(3)
-    o, d = random_rays(rng, 20000)
-    o[2] = 4.0  # from above, looking down: rays enter the boxes from outside
+def rays_from_above(seed, n=20000):
+    """Random rays from above the grid, looking down: they enter the boxes from outside."""
+    o, d = random_rays(np.random.default_rng(seed), n)
+    o[2] = 4.0
     d[2] = -np.abs(d[2]) - 0.5
-    rays = o, (d / np.linalg.norm(d, axis=0)).astype(np.float32)
-    with_shortcut = proxy_queries(scene, rays)
-    without = proxy_queries(scene, rays, alone=np.zeros(len(scene.instances), bool))
-    assert with_shortcut < 0.95 * without
+    return o, (d / np.linalg.norm(d, axis=0)).astype(np.float32)
+
+
+@pytest.mark.parametrize("spacing", [0.8, 0.6])
+def test_boxes_are_left_without_a_query_where_nothing_reaches_in(spacing):
+    """Lone boxes (spacing 0.8: most) and the stretches of overlapping ones that miss
+    their neighbours' intrusion (0.6: no box alone) save proxy queries."""
+    scene = grid_instance_scene(11, spacing=spacing)
+    rays = rays_from_above(3)
+    assert proxy_queries(scene, rays) < 0.95 * proxy_queries(scene, rays, crowded=True)
 
 
 def test_calling_overlapping_boxes_alone_is_caught(monkeypatch):
     """The shortcut taken in every box (overlapping ones too) must fail the comparison."""
     scene = grid_instance_scene(11, spacing=0.45)
     assert_same_hits(scene, flatten_instances(scene), 11)  # passes as built
-    monkeypatch.setattr(instances_module, "lone_boxes",
-                        lambda low, *_: np.ones(len(low), bool))
+
+    def nothing_reaches_in(low, *_):
+        return np.full_like(low, np.inf), np.full_like(low, -np.inf)
+
+    monkeypatch.setattr(instances_module, "intrusions", nothing_reaches_in)
     with pytest.raises(AssertionError):
         assert_same_hits(scene, flatten_instances(scene), 11)
