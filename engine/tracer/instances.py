@@ -13,6 +13,10 @@ nearer hit found in another instance. So the walk starts behind the origin, by t
 proxy diameter among the small proxies (entry faces behind the origin are tested, exit
 faces there skipped), and the few large proxies (a ground among bushes) are tested up front
 when the origin lies inside their bounding sphere, as the spheres' are.
+
+A ray that enters a box which no other box reaches into (or whose stretch through the box
+misses where others reach in: box_neighbours.py) leaves it without a query: a hit there is
+final, and a miss resumes past the box's exit.
 """
 
 import numpy as np
@@ -234,8 +238,9 @@ class InstanceSet:
             start = t_face + step_past(op + t_face * dp, t_face)
             settled = self._skip_isolated(op, dp, start, test, inst, closer, first_hit)
             k = len(entered)
+            # A shadow ray's hit is final already; the others' hits and misses may leave.
             done = self._leave_boxes(best.t[pos], t_face, start, entered, inst, oo[:, :k],
-                                     dd[:, :k], magnitude)
+                                     dd[:, :k], magnitude, closer[:k], first_hit)
             if len(done):
                 if settled is None:
                     settled = np.zeros(len(pos), bool)
@@ -248,21 +253,42 @@ class InstanceSet:
                 op, dp, rows = gather(op, keep), gather(dp, keep), rows[keep]
         return traced
 
-    def _leave_boxes(self, best_t, t_face, start, entered, inst, oo, dd, magnitude):
+    def _leave_boxes(self, best_t, t_face, start, entered, inst, oo, dd, magnitude, hit,
+                     first_hit):
         """The walking rays `entered` have just entered a box (at t_face, `start` just
-        past it) and had its instance tested over the whole ray; oo, dd: those rays in
-        its object space; magnitude: each walking ray's largest origin coordinate. Where
-        the ray's stretch inside the box, up to its best hit or to where it leaves the
-        box, meets no other proxy (the box is `alone`, or the stretch misses where others
-        reach in), no other proxy face lies on it: a hit there is final (returned: the
-        rays done), and a ray that found none resumes (in `start`) where it leaves the
-        box, past its exit face, with no query for that face.
+        past it) and had its instance tested over the whole ray (`hit`: a hit there became
+        their best); oo, dd: those rays in its object space; magnitude: each walking ray's
+        largest origin coordinate. Where the ray's stretch inside the box, up to its best
+        hit or to where it leaves the box, meets no other proxy (the box is `alone`, or
+        the stretch misses where others reach in), no other proxy face lies on it: a hit
+        there is final (returned: the rays done), and a ray that found none resumes (in
+        `start`) where it leaves the box, past its exit face, with no query for that face.
+        A hit in the box lies in it (its mesh does), so hits need no exit."""
+        box = inst[entered]
+        won = np.flatnonzero(hit) if not first_hit else np.zeros(0, np.int64)
+        done = [entered[won[self.alone[box[won]]]]]
+        crowded = won[~self.alone[box[won]]]
+        if len(crowded):
+            rays = entered[crowded]
+            clear = ~segment_meets(*(np.take(rows, box[crowded], axis=1)
+                                     for rows in self.intrusion),
+                                   gather(oo, crowded), gather(dd, crowded), t_face[rays],
+                                   best_t[rays])
+            done.append(rays[clear])
+        missed = np.flatnonzero(~hit)
+        if len(missed):
+            done.append(self._leave_missed(best_t, t_face, start, entered[missed],
+                                           box[missed], gather(oo, missed),
+                                           gather(dd, missed), magnitude))
+        return np.concatenate(done)
 
-        The stretch runs from a step before t_face to the hit or a step past the exit of
-        the box grown by half the pad (`exit_box`); it lies in the padded box the
-        intrusions were found for when t_face lies in the exit box's span and both steps
-        are under half the pad (a far origin's step may not be: no shortcut there)."""
-        rays, box = entered, inst[entered]
+    def _leave_missed(self, best_t, t_face, start, rays, box, oo, dd, magnitude):
+        """_leave_boxes for rays whose test in the box found nothing nearer: the stretch
+        runs from t_face to their best hit (found earlier, when it lies in the box) or to
+        a step past the exit of the box grown by half the pad (`exit_box`); it lies in the
+        padded box the intrusions were found for when t_face lies in the exit box's span
+        and the step is under half the pad (a far origin's step may not be: no shortcut
+        there). Returns the rays done; moves the others' `start` past the exit."""
         near, exit_t = box_span(*self._prototype_rows(self.exit_box, self.prototype[box]),
                                 oo, dd)
         hit_t, enter = best_t[rays], t_face[rays]
@@ -270,17 +296,14 @@ class InstanceSet:
         # step_past at the exit point, whose coordinates are at most |o| + t.
         resume = exit_t + step_past(np.broadcast_to(magnitude[rays] + np.abs(exit_t),
                                                     (1, len(rays))), exit_t)
-        half = 0.5 * self.pad
         with np.errstate(invalid="ignore"):  # NaN spans compare False: no shortcut
-            ok = (enter >= near) & (enter <= exit_t) & (resume - exit_t <= half) \
-                & (start[rays] - enter <= half)
+            ok = (enter >= near) & (enter <= exit_t) & (resume - exit_t <= 0.5 * self.pad)
         crowded = np.flatnonzero(ok & ~self.alone[box])
         if len(crowded):
             end = np.where(inside_hit, hit_t, resume)[crowded]
-            begin = 2.0 * enter[crowded] - start[rays[crowded]]  # a step before
             ok[crowded] = ~segment_meets(
                 *(np.take(rows, box[crowded], axis=1) for rows in self.intrusion),
-                gather(oo, crowded), gather(dd, crowded), begin, end)
+                gather(oo, crowded), gather(dd, crowded), enter[crowded], end)
         jump = np.flatnonzero(ok & ~inside_hit)
         start[rays[jump]] = np.maximum(start[rays[jump]], resume[jump])
         return rays[ok & inside_hit]
