@@ -19,7 +19,11 @@ from .spheres import matrix_rows, transform_rays
 
 # Above this many boxes sharing one x interval the sweep is not run (its cost grows with
 # it, and a scatter that dense has hardly a lone box): no box is called alone.
-SWEEP_MAX_RUN = 512
+SWEEP_MAX_RUN = 128
+# Above this many candidate pairs a box (a grid crowd has about 3) the boxes are too
+# crowded for shortcuts to pay: no box is called alone.
+MAX_PAIRS_PER_BOX = 16
+PAIR_CHUNK = 1 << 16
 
 
 def padded_boxes(low, high, prototype, world_to_object, pad):
@@ -40,6 +44,22 @@ def box_corners(low, high):
     return np.where(bits[None], high[:, None, :], low[:, None, :])
 
 
+def placed_corners(low, high, object_to_world):
+    """(P, 8, 3) world corners of object boxes (low, high (P, 3)) under their matrices."""
+    m = object_to_world
+    return box_corners(low, high) @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
+
+
+def world_boxes(low, high, object_to_world):
+    """(low, high) (I, 3) world axis-aligned boxes of object boxes under their matrices:
+    the centre placed, the half size through the matrix's absolute values (exact for a
+    parallelepiped, and no (I, 8, 3) corners for a scatter of 100 000)."""
+    linear = object_to_world[:, :3, :3]
+    centre = (linear * (0.5 * (low + high))[:, None, :]).sum(axis=2) + object_to_world[:, :3, 3]
+    half = (np.abs(linear) * (0.5 * (high - low))[:, None, :]).sum(axis=2)
+    return centre - half, centre + half
+
+
 def intrusions(low, high, object_to_world, world_to_object):
     """(low, high) (I, 3): in instance i's object space, the axis-aligned box holding every
     other instance's padded box where it reaches into i's (low, high (I, 3): the padded
@@ -48,22 +68,25 @@ def intrusions(low, high, object_to_world, world_to_object):
     x); a pair is apart when one box's corners, taken into the other's object space, have
     an axis-aligned box outside it (a face of either box then separates them); otherwise
     each box's corners taken into the other's space, clipped to it, bound the intrusion.
-    Too dense to sweep: every box's intrusion is the whole box."""
+    Too dense to sweep, or more than MAX_PAIRS_PER_BOX candidates a box: every box's
+    intrusion is the whole box (no shortcuts; a scatter that dense has hardly a lone box).
+    The pairs are taken PAIR_CHUNK at a time (their corners are 24 floats each)."""
     n = len(low)
-    local = box_corners(low, high)
-    m = object_to_world
-    world = local @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
-    first, second = overlapping_pairs(world.min(axis=1), world.max(axis=1))
-    if first is None:
+    first, second = overlapping_pairs(*world_boxes(low, high, object_to_world))
+    if first is None or len(first) > MAX_PAIRS_PER_BOX * n:
         return low.copy(), high.copy()
     in_low, in_high = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
     rows = matrix_rows(world_to_object)
-    into_first = reach_into(world[second], rows, first, low, high)
-    into_second = reach_into(world[first], rows, second, low, high)
-    overlap = nonempty(*into_first) & nonempty(*into_second)
-    for box, (lo, hi) in ((first, into_first), (second, into_second)):
-        np.minimum.at(in_low, box[overlap], lo[overlap])
-        np.maximum.at(in_high, box[overlap], hi[overlap])
+    for s in range(0, len(first), PAIR_CHUNK):
+        a, b = first[s:s + PAIR_CHUNK], second[s:s + PAIR_CHUNK]
+        into_a = reach_into(placed_corners(low[b], high[b], object_to_world[b]), rows, a,
+                            low, high)
+        into_b = reach_into(placed_corners(low[a], high[a], object_to_world[a]), rows, b,
+                            low, high)
+        overlap = nonempty(*into_a) & nonempty(*into_b)
+        for box, (lo, hi) in ((a, into_a), (b, into_b)):
+            np.minimum.at(in_low, box[overlap], lo[overlap])
+            np.maximum.at(in_high, box[overlap], hi[overlap])
     return in_low, in_high
 
 
@@ -91,19 +114,23 @@ def overlapping_pairs(low, high, max_run=SWEEP_MAX_RUN):
     distance k in the sorted order."""
     n = len(low)
     order = np.argsort(low[:, 0], kind="stable")
-    lo, hi = low[order], high[order]
     # Sorted by low x, the boxes i + 1 ... reach[i] - 1 start before box i ends in x.
-    reach = np.searchsorted(lo[:, 0], hi[:, 0], side="right")
+    reach = np.searchsorted(low[order, 0], high[order, 0], side="right")
     longest = int((reach - np.arange(n)).max(initial=1))
     if longest > max_run:
         return None, None
+    lo, hi = low[order], high[order]
     firsts, seconds = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    ly, lz, hy, hz = (np.ascontiguousarray(a) for a in (lo[:, 1], lo[:, 2], hi[:, 1],
+                                                         hi[:, 2]))
     for k in range(1, longest):
-        i = np.flatnonzero(np.arange(n) + k < reach)
-        j = i + k
-        touch = ((lo[j, 1:] <= hi[i, 1:]) & (hi[j, 1:] >= lo[i, 1:])).all(axis=1)
-        firsts.append(order[i[touch]])
-        seconds.append(order[j[touch]])
+        # Box i against box i + k, for every i whose x interval reaches that far.
+        m = n - k
+        touch = (np.arange(m) + k < reach[:m]) & (ly[k:] <= hy[:m]) & (hy[k:] >= ly[:m]) \
+            & (lz[k:] <= hz[:m]) & (hz[k:] >= lz[:m])
+        i = np.flatnonzero(touch)
+        firsts.append(order[i])
+        seconds.append(order[i + k])
     return np.concatenate(firsts), np.concatenate(seconds)
 
 

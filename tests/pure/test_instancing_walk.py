@@ -132,3 +132,16 @@ def test_calling_overlapping_boxes_alone_is_caught(monkeypatch):
     monkeypatch.setattr(instances_module, "intrusions", nothing_reaches_in)
     with pytest.raises(AssertionError):
         assert_same_hits(scene, flatten_instances(scene), 11)
+
+
+def test_a_scatter_too_dense_to_sweep_takes_no_shortcut():
+    """More boxes than SWEEP_MAX_RUN sharing an x interval: every intrusion is the whole
+    box (no lone box), found without comparing pairs."""
+    from engine.tracer.box_neighbours import SWEEP_MAX_RUN
+    n = 2 * SWEEP_MAX_RUN
+    matrices = [turned(0.0, 0.001 * i, 3.0 * i) for i in range(n)]  # a column along y
+    low, high = unit_box_intrusions(matrices)
+    np.testing.assert_array_equal(low, 0.0)
+    np.testing.assert_array_equal(high, 1.0)
+    # The same column spread along x is swept: every box alone.
+    assert lone_boxes([turned(0.0, 3.0 * i, 0.0) for i in range(n)]).all()
