@@ -1,16 +1,19 @@
-"""Which instance proxies overlap no other proxy, so the instance walk can leave such a box
-without asking Embree (docs/instancing.md, "Leaving a lone box without a query").
+"""Where instance boxes reach into one another, so the instance walk can leave a box
+without asking Embree (docs/instancing.md, "Leaving a box without a query").
 
 A ray that enters proxy A lies inside A's box until it leaves it, and any other proxy face
-on that stretch belongs to a box overlapping A's. When no box overlaps A's, the walk needs
-no proxy query to confirm a hit found in A, nor to find A's own exit face. Each box is A's
-object-space bounding box padded (`padded_boxes`), so that its world image holds A's proxy
-with Embree's float32 rounding and the walk's step past a face to spare.
+on that stretch belongs to a box reaching into A's. `intrusions` bounds, in A's object
+space, where the others reach in (empty: A is alone); when the ray's stretch misses that
+box, the walk needs no proxy query to confirm a hit found in A, nor to find A's own exit
+face. Each box is A's object-space bounding box padded (`padded_boxes`), so that its world
+image holds A's proxy with Embree's float32 rounding and the walk's step past a face to
+spare.
 
 Measured against pair tests of each ray against each overlapping box (world axis-aligned
 boxes, 3.3 a box in the benchmark's grid): a pair test costs about 0.1 us, a proxy query
-about 0.35 us with its bookkeeping, and with the pairs the walk got slower (0.78 against
-0.70 s CPU), so only lone boxes take the shortcut.
+0.25-0.4 us with its bookkeeping, and with the pairs the walk got slower (0.78 against
+0.70 s CPU); one intrusion box a box, tested in its own object space where the walk has
+the ray already, replaced them.
 """
 
 import numpy as np
