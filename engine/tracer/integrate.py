@@ -75,6 +75,10 @@ class RayBatch:
         return len(self.pixel)
 
     def take(self, rows):
+        """The rays at `rows` (an index array or a mask); the batch itself when a mask
+        keeps every ray (the throughput cut of most bounces: nine gathers saved)."""
+        if isinstance(rows, np.ndarray) and rows.dtype == np.bool_ and rows.all():
+            return self
         rows = as_index(rows)
         return RayBatch(*(None if a is None else gather(a, rows)
                           for a in (self.origins, self.directions, self.t_max, self.weight,
@@ -653,6 +657,8 @@ def dielectric_rays(si, d, arriving, ior, material, fresnel, partial=None, tint=
 
 def concatenate_batches(parts):
     fields = ("origins", "directions", "t_max", "weight", "pixel", "medium", "refracted")
+    if len(parts) == 1:  # one kind of secondary ray (a mirror bounce): nothing to join
+        return parts[0]
     if not parts:
         return RayBatch(np.zeros((3, 0), np.float32), np.zeros((3, 0), np.float32),
                         np.zeros(0, np.float32), np.zeros((3, 0), np.float32),

@@ -150,7 +150,7 @@ def sample_light(lights, index, p):
         return to_light, np.full(n, np.inf, np.float32), np.ones(n, np.float32)
     # Float64 whatever p's type (float32 on triangles, float64 on spheres), so a sample's
     # value never depends on which other hits share its batch.
-    delta = lights.position[index][:, None] - p.astype(np.float64)
+    delta = lights.position[index][:, None] - np.asarray(p, np.float64)
     dist2 = dot(delta, delta)
     dist = np.sqrt(dist2)
     to_light = (delta / np.maximum(dist, 1e-300)).astype(np.float32)

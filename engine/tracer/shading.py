@@ -223,11 +223,14 @@ def direct_lighting(scene, accel, si, plan, values=None):
     origins = spawn_shadow_origins(si) if plan.shadows and lit_by_lights else None
     lights = scene.lights
     key = point_key(si.p) if plan.soft_lights else None
+    # Hard lights' vectors are float64 whatever p's type (lights.sample_light): widened once
+    # per batch, not once per light.
+    p64 = np.asarray(si.p, np.float64) if len(plan.soft_lights) < len(plan.lights) else None
     for index in plan.lights:
         colour = lights.intensity[index][:, None]
         shadow_origins = origins if lights.cast_shadow[index] else None
         if index not in plan.soft_lights:
-            light.add(shadow_origins, colour, *sample_light(lights, index, si.p))
+            light.add(shadow_origins, colour, *sample_light(lights, index, p64))
             continue
         k = plan.light_samples
         share = np.float32(1.0 / (k * k))

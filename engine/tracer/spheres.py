@@ -133,6 +133,13 @@ class SphereSet:
                              else max(self.ALL_PAIRS_MAX, self.ALL_PAIRS_OVERLAPPING))
         self.all_pairs = n <= all_pairs_max
         self.centre, self.radius = proxy_bounds(world)
+        # The all-pairs cull's ball: the sphere's own bound (centre T, radius the largest
+        # singular value of its linear part, which holds the image of the unit ball), not its
+        # proxy's: the icosahedron's bound is 1.26x wider, and 14 % of the showcase's
+        # (ray, sphere) pairs passed it only to miss in the exact test.
+        self.ball_centre = np.asarray(m[:, :3, 3], np.float64)
+        self.ball_radius = np.linalg.norm(np.asarray(m[:, :3, :3], np.float64), ord=2,
+                                          axis=(1, 2)) if n else np.zeros(0)
         # Only a proxy that overlaps another needs the brute-force origin test: a ray that
         # starts inside an isolated proxy meets that proxy's exit face first (nothing else
         # lies inside it), and the walk's first query has no length limit.
@@ -251,7 +258,7 @@ class SphereSet:
 
     def _all_pairs_hits(self, origins, directions, t_max):
         """sphere_hits by testing each sphere against every ray (the loop is over the few
-        spheres): a cheap cull by the proxy's bounding sphere, then the exact test of the
+        spheres): a cheap cull by the sphere's bounding ball, then the exact test of the
         rays that pass it, with the same float64 arithmetic per (ray, sphere) pair as the
         walk (so the same t) and no proxy query; `traced` counts the pairs tested exactly
         (the statistics' 'sphere proxy': the broad phase's work either way)."""
@@ -276,12 +283,13 @@ class SphereSet:
         return rows, best_t[rows], best[rows], tested
 
     def _bound_candidates(self, o, d, inv_a, s):
-        """Rays whose line passes within sphere s's proxy bound (grown by a relative 1e-6
+        """Rays whose line passes within sphere s's bounding ball (grown by a relative 1e-6
         against rounding) and that do not start past it: a conservative cull, the exact test
-        decides."""
+        decides (a ray it drops has no root in the ball, so the same hits as testing every
+        ray: tests/pure/test_perf_equivalence.py)."""
         # In place, three buffers reused (0.47 against 0.58 ms per 65 536 rays as
         # expressions): the same operations in the same order, so the same rays.
-        cx, cy, cz = self.centre[s]
+        cx, cy, cz = self.ball_centre[s]
         ox, oy, oz = np.subtract(cx, o[0]), np.subtract(cy, o[1]), np.subtract(cz, o[2])
         b = ox * d[0]
         term = np.multiply(oy, d[1])
@@ -290,7 +298,7 @@ class SphereSet:
         c = np.multiply(ox, ox, out=ox)
         c += np.multiply(oy, oy, out=oy)
         c += np.multiply(oz, oz, out=oz)
-        r2 = (self.radius[s] * (1.0 + 1e-6)) ** 2
+        r2 = (self.ball_radius[s] * (1.0 + 1e-6)) ** 2
         # The squared distance of the centre from the ray's line against the bound.
         line_distance2 = np.multiply(b, b, out=term)
         line_distance2 *= inv_a

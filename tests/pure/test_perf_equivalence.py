@@ -347,23 +347,64 @@ def test_bound_cull_in_place_equals_its_expression_form():
 
     from engine.tracer.spheres import SphereSet
     rng = np.random.default_rng(9)
-    spheres = SimpleNamespace(centre=rng.normal(size=(3, 3)) * 4.0,
-                              radius=np.array([0.5, 1.0, 2.0]))
+    spheres = SimpleNamespace(ball_centre=rng.normal(size=(3, 3)) * 4.0,
+                              ball_radius=np.array([0.5, 1.0, 2.0]))
     n_rays = 20000
     o = rng.normal(size=(3, n_rays)) * 4.0
     d = rng.normal(size=(3, n_rays))
     inv_a = 1.0 / (d * d).sum(axis=0)
     for s in range(3):
-        cx, cy, cz = spheres.centre[s]
+        cx, cy, cz = spheres.ball_centre[s]
         ox, oy, oz = cx - o[0], cy - o[1], cz - o[2]
         b = ox * d[0] + oy * d[1] + oz * d[2]
         c = ox * ox + oy * oy + oz * oz
-        r2 = (spheres.radius[s] * (1.0 + 1e-6)) ** 2
+        r2 = (spheres.ball_radius[s] * (1.0 + 1e-6)) ** 2
         near_line = c - b * b * inv_a <= r2 + 1e-12 * c
         want = np.flatnonzero(near_line & ((b > 0.0) | (c <= r2)))
         got = SphereSet._bound_candidates(spheres, o, d, inv_a, s)
         assert 0 < len(want) < n_rays
         assert np.array_equal(got, want)
+
+
+def test_all_pairs_cull_keeps_rays_grazing_an_ellipsoid_at_its_longest_axis():
+    """The all-pairs cull's ball is the ellipsoid's own bound (its largest semi-axis, not
+    the proxy's 1.26x wider one): rays passing just inside and just outside the tip of the
+    longest axis, from far away and from near, are culled exactly as the exact test
+    decides, and the hits equal testing every ray."""
+    from engine.tracer.scene import Spheres
+    from engine.tracer.spheres import SphereSet
+
+    rng = np.random.default_rng(11)
+    rows, tips = [], []
+    for i in range(3):
+        rotation = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        axes = np.array([0.3, 1.7, 0.6]) * (1.0 + i)
+        m = np.eye(4)
+        m[:3, :3] = rotation * axes
+        m[:3, 3] = (i - 1.0) * 20.0
+        rows.append(dict(matrix=m, material=0))
+        tips.append((m[:3, 3], rotation[:, 1] * axes[1], rotation[:, 0]))
+    spheres = Spheres.from_list(rows)
+    sphere_set = SphereSet(spheres)
+    assert sphere_set.all_pairs
+    origins, directions = [], []
+    for centre, tip, across in tips:
+        for scale in (1.0 - 1e-9, 1.0 - 1e-6, 1.0 + 1e-9, 0.999, 1.001):
+            for back in (3.0, 300.0):
+                origins.append(centre + tip * scale - across * back)
+                directions.append(across)
+    origins, directions = np.array(origins).T, np.array(directions).T
+    n = origins.shape[1]
+    t_max = np.full(n, np.inf)
+    every = np.stack([intersect_unit_spheres(origins, directions,
+                                             np.repeat(spheres.world_to_object[s:s + 1], n,
+                                                       axis=0), 0.0, t_max)
+                      for s in range(3)])
+    nearest = np.where(np.isfinite(every).any(axis=0), every.argmin(axis=0), -1)
+    t, sphere, _ = sphere_set.nearest_hits(origins, directions, t_max)
+    assert 0 < (nearest >= 0).sum() < n  # some graze inside, some pass outside
+    np.testing.assert_array_equal(sphere, nearest)
+    np.testing.assert_array_equal(t[nearest >= 0], every.min(axis=0)[nearest >= 0])
 
 
 def test_merged_interactions_equal_masked_assignment():
