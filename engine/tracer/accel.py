@@ -20,7 +20,7 @@ import numpy as np
 from .instances import InstanceSet, prototype_table
 from .scene import VISIBLE_CAMERA, VISIBLE_SHADOW, Instances, Spheres
 from .spheres import SphereSet
-from .vec import aos, cross, normalize
+from .vec import aos, cross, gather, normalize
 
 try:
     from embreex.mesh_construction import TriangleMesh
@@ -249,7 +249,7 @@ class Accelerator:
             if len(rows):
                 by_part, traced = part.any_hit(
                     np.take(o, rows, axis=0), np.take(d, rows, axis=0),
-                    np.take(np.asarray(t_max), rows).astype(np.float64))
+                    gather(np.asarray(t_max), rows).astype(np.float64))
                 self.stats.add(name, traced, 0.0)
                 blocked[rows[by_part]] = True
         return blocked

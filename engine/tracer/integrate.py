@@ -384,7 +384,7 @@ class AlphaPaths:
             return None, None, None
         if len(shaded) == len(alpha):
             return si, arriving, values
-        return si.take(shaded), arriving.take(shaded), np.take(values, shaded, axis=1)
+        return si.take(shaded), arriving.take(shaded), gather(values, shaded)
 
     def continuation_rays(self, si, arriving, rows, alpha, dielectric, t_left):
         """The rays at `rows` going on straight past their surface, weighted 1 - a, with

@@ -82,7 +82,7 @@ def triangle_interaction(triangles, face_material, prim, u, v, directions, t, ro
     # Float32 throughout, as in pbrt-v4: the bound below covers float32 evaluation.
     # One gather of every per-triangle row (corners, normal, corner normals).
     if rows is None:
-        rows = np.take(triangles.table, prim, axis=1)
+        rows = gather(triangles.table, prim)
     corners = rows[0:9]
     p0, p1, p2 = corners[0:3], corners[3:6], corners[6:9]
     b0 = np.float32(1.0) - u - v
@@ -133,8 +133,8 @@ def sphere_interaction(spheres, sphere, origins, directions, t, rows=None):
     (object_to_world, world_to_object) as matrix_rows tables, if the caller keeps them."""
     if rows is None:
         rows = matrix_rows(spheres.object_to_world), matrix_rows(spheres.world_to_object)
-    m = np.take(rows[0], sphere, axis=1)
-    inv = np.take(rows[1], sphere, axis=1)
+    m = gather(rows[0], sphere)
+    inv = gather(rows[1], sphere)
     o, d = transform_rays(inv, np.asarray(origins, np.float64),
                           np.asarray(directions, np.float64))
     p_obj = normalize(o + t * d)
@@ -206,7 +206,7 @@ def merge_interactions(first, first_mask, second):
             continue
         dtype = np.result_type(a.dtype, b.dtype)
         both = np.concatenate([a, b], axis=-1, dtype=dtype)
-        values[f.name] = np.take(both, order, axis=-1)
+        values[f.name] = gather(both, order)
     return SurfaceInteraction(**values)
 
 

@@ -15,7 +15,7 @@ from .interaction import offset_ray_origin
 from .lights import point_key, sample_light, soft_light_sampler, stratum_sample
 from .surface import bump_shadowing, driven_rows, material_rows_at_hits, scene_programs
 from .transmittance import GlassFilter, shadow_transmittance
-from .vec import dot, scatter
+from .vec import dot, gather, scatter
 
 # A shadow ray ends this fraction short of the light, as pbrt-v4's SpawnRayTo does
 # (ShadowEpsilon), so geometry at the light's own position never occludes it.
@@ -173,7 +173,7 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit):
         return lit
     if live < COMPACT_BELOW * len(lit):
         rows = np.flatnonzero(lit)
-        blocked = accel.occluded(np.take(origins, rows, axis=0), np.take(to_light, rows, axis=1).T,
+        blocked = accel.occluded(np.take(origins, rows, axis=0), gather(to_light, rows).T,
                                  shadow_ray_t_max(dist[rows]), live=live)
         visible = lit.copy()
         visible[rows[blocked]] = False
@@ -196,7 +196,7 @@ def trace_filtered_shadow_rays(accel, glass, origins, to_light, dist, lit):
         return visible, None
     dist = dist[blocked]
     passed = shadow_transmittance(accel, glass, np.take(origins, blocked, axis=0).T,
-                                  np.take(to_light, blocked, axis=1), dist,
+                                  gather(to_light, blocked), dist,
                                   shadow_ray_t_max(dist))
     transmittance = np.ones(to_light.shape, np.float32)
     scatter(transmittance, blocked, passed)
@@ -312,8 +312,8 @@ def specular_where_lit(mat, si, to_light, weight):
     rows = np.flatnonzero(weight)
     if len(rows) >= COMPACT_BELOW * len(weight):
         return blinn_phong_specular(mat, si, to_light)
-    lit = SimpleNamespace(wo=np.take(si.wo, rows, axis=1), ns=np.take(si.ns, rows, axis=1))
+    lit = SimpleNamespace(wo=gather(si.wo, rows), ns=gather(si.ns, rows))
     lobe = np.zeros(len(weight), np.float32)
-    lobe[rows] = blinn_phong_specular(SimpleNamespace(shininess=np.take(mat.shininess, rows)),
-                                      lit, np.take(to_light, rows, axis=1))
+    lobe[rows] = blinn_phong_specular(SimpleNamespace(shininess=gather(mat.shininess, rows)),
+                                      lit, gather(to_light, rows))
     return lobe

@@ -221,7 +221,7 @@ class SphereSet:
                 pos, t_face, sphere = pos[found], t_face[found].astype(np.float64), \
                     prim[found] // 20
                 o, d, start = gather(o, found), gather(d, found), start[found]
-            t = intersect_unit_spheres(o, d, np.take(self.world_to_object, sphere, axis=1),
+            t = intersect_unit_spheres(o, d, gather(self.world_to_object, sphere),
                                        0.0, best_t[pos])
             closer = t < best_t[pos]
             best_t[pos[closer]] = t[closer]
@@ -325,7 +325,7 @@ class SphereSet:
         if len(rays) == 0:
             return
         t = intersect_unit_spheres(gather(origins, rays), gather(directions, rays),
-                                   np.take(self.world_to_object, spheres, axis=1), 0.0,
+                                   gather(self.world_to_object, spheres), 0.0,
                                    best_t[rays])
         nearest = best_t.copy()
         np.minimum.at(nearest, rays, t)  # a ray may sit inside several proxies

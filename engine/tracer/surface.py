@@ -36,7 +36,7 @@ def driven_rows(materials):
 def material_rows_at_hits(plan, scene, si):
     """(K, N) float32 rows laid out as Materials.TABLE_ROWS for the interactions si; may
     replace si.ns where a program computes the shading normal."""
-    values = np.take(plan.table, si.material, axis=1)
+    values = gather(plan.table, si.material)
     for (_, program), rows in zip(plan.programs, hits_by_material(plan, si.material)):
         if len(rows):
             run_program(program, scene, si, rows, values)

@@ -49,13 +49,17 @@ def as_index(rows):
 def gather(a, rows):
     """a[..., rows] for (N,) or (k, N) arrays and an index array, a boolean mask or a slice.
     np.take, not fancy indexing: in numpy 1.26 `a[:, index]` costs four times
-    `np.take(a, index, axis=1)` (measured on (3, 65536) float32), a mask twice its indices."""
+    `np.take(a, index, axis=1)` (measured on (3, 65536) float32), a mask twice its indices.
+    mode="wrap": the same elements for every index in [-N, N) as the default "raise", whose
+    per-element bounds check made it 1.7-1.9x slower (a (21, 16000) table at 40 000 hits:
+    0.89 against 0.50 ms; (3, 65536) at 40 000 rows: 0.124 against 0.069 ms); indices here
+    come from flatnonzero, Embree's primitive ids and material ids, all in range."""
     if isinstance(rows, slice):
         return a[..., rows]
     rows = np.asarray(rows)
     if rows.dtype == np.bool_:
         rows = np.flatnonzero(rows)
-    return np.take(a, rows, axis=-1)
+    return np.take(a, rows, axis=-1, mode="wrap")
 
 
 def scatter(out, rows, values):

@@ -106,9 +106,16 @@ def test_gather_and_scatter_match_fancy_indexing():
     a = rng.random((3, 40), dtype=np.float32)
     index = rng.permutation(40)[:17]
     mask = rng.random(40) < 0.5
-    for rows in (index, mask, slice(3, 30)):
+    # gather's np.take(mode="wrap") against fancy indexing: repeated, int32 and negative
+    # indices (-N <= i < 0 counts from the end in both), and a (21, F) table as the
+    # triangle hits gather it.
+    repeated = rng.integers(-40, 40, 300)
+    for rows in (index, mask, slice(3, 30), repeated, repeated.astype(np.int32)):
         np.testing.assert_array_equal(gather(a, rows), a[:, rows])
         np.testing.assert_array_equal(gather(a[0], rows), a[0][rows])
+    table = rng.random((21, 500), dtype=np.float32)
+    prim = rng.integers(0, 500, 4000).astype(np.int32)
+    np.testing.assert_array_equal(gather(table, prim), np.take(table, prim, axis=1))
     out, expected = np.zeros((3, 40), np.float32), np.zeros((3, 40), np.float32)
     scatter(out, index, a[:, :17])
     expected[:, index] = a[:, :17]
