@@ -15,7 +15,7 @@ from .interaction import offset_ray_origin
 from .lights import point_key, sample_light, soft_light_sampler, stratum_sample
 from .surface import bump_shadowing, driven_rows, material_rows_at_hits, scene_programs
 from .transmittance import GlassFilter, shadow_transmittance
-from .vec import dot, gather, scatter
+from .vec import aos, dot, gather, scatter
 
 # A shadow ray ends this fraction short of the light, as pbrt-v4's SpawnRayTo does
 # (ShadowEpsilon), so geometry at the light's own position never occludes it.
@@ -153,7 +153,7 @@ def spawn_shadow_origins(si):
     """One origin per interaction, offset to the side of ng that the viewer (and every
     light that can light the point) is on; shared by the shadow rays of all lights. Returned
     as (N, 3) rows, the layout Embree reads."""
-    return np.ascontiguousarray(offset_ray_origin(si.p_shadow, si.p_error, si.ng, si.ng).T)
+    return aos(offset_ray_origin(si.p_shadow, si.p_error, si.ng, si.ng))
 
 
 def shadow_ray_t_max(dist):
@@ -173,7 +173,7 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit):
         return lit
     if live < COMPACT_BELOW * len(lit):
         rows = np.flatnonzero(lit)
-        blocked = accel.occluded(np.take(origins, rows, axis=0), gather(to_light, rows).T,
+        blocked = accel.occluded(np.take(origins, rows, axis=0), aos(gather(to_light, rows)),
                                  shadow_ray_t_max(dist[rows]), live=live)
         visible = lit.copy()
         visible[rows[blocked]] = False
@@ -182,7 +182,7 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit):
     # the light samples are lit, in no order).
     t_max = np.array(np.broadcast_to(shadow_ray_t_max(dist), lit.shape))
     np.copyto(t_max, -1.0, where=~lit)
-    return lit & ~accel.occluded(origins, to_light.T, t_max, live=live)
+    return lit & ~accel.occluded(origins, aos(to_light), t_max, live=live)
 
 
 def trace_filtered_shadow_rays(accel, glass, origins, to_light, dist, lit):

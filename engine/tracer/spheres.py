@@ -13,7 +13,7 @@ rays need one or two proxy queries, whatever the number of spheres.
 
 import numpy as np
 
-from .vec import dot, gather
+from .vec import aos, dot, gather
 
 try:
     from embreex.mesh_construction import TriangleMesh
@@ -347,8 +347,7 @@ class SphereSet:
         return blocked, traced
 
     def _query(self, origins, directions):
-        return self._query_rows(np.ascontiguousarray(origins.T, np.float32),
-                                np.ascontiguousarray(directions.T, np.float32))
+        return self._query_rows(aos(origins), aos(directions))
 
     def _query_rows(self, origins, directions):
         """The nearest proxy face along each ray, with no length limit (see the module)."""

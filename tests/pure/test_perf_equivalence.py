@@ -373,6 +373,22 @@ def test_bound_cull_in_place_equals_its_expression_form():
         assert np.array_equal(got, want)
 
 
+def test_column_copies_to_embree_rows_equal_the_transposed_copy():
+    """vec.aos (three column copies) gives the bytes of numpy's transposed copy, from float32
+    and from float64 vectors (rounded once to float32 either way), non-finite values kept."""
+    from engine.tracer.vec import aos
+
+    rng = np.random.default_rng(12)
+    v = rng.normal(size=(3, 5001)) * 10.0 ** rng.uniform(-30, 30, (1, 5001))
+    v[:, :4] = [np.inf, -np.inf, np.nan, 0.0]
+    for vectors in (v, v.astype(np.float32), v[:, ::2]):
+        want = np.ascontiguousarray(vectors.T, np.float32)
+        got = aos(vectors)
+        assert got.flags.c_contiguous and got.dtype == np.float32
+        assert got.tobytes() == want.tobytes()
+    assert aos(v, np.float64).tobytes() == np.ascontiguousarray(v.T).tobytes()
+
+
 def test_all_pairs_cull_keeps_rays_grazing_an_ellipsoid_at_its_longest_axis():
     """The all-pairs cull's ball is the ellipsoid's own bound (its largest semi-axis, not
     the proxy's 1.26x wider one): rays passing just inside and just outside the tip of the
