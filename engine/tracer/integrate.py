@@ -28,7 +28,7 @@ from .optics import beer_transmittance, fresnel_dielectric, fresnel_schlick, ref
 from .shading import ShadingPlan, direct_lighting
 from .surface import material_rows_at_hits
 from .transmittance import hit_material
-from .vec import as_index, dot, gather
+from .vec import as_index, dot, gather, scatter
 
 
 @dataclass
@@ -152,7 +152,7 @@ def trace_camera_samples(scene, accel, px, py, plan=None, lens=None, lens_depth=
                             primary_background=scene.world_camera and not transparent,
                             alpha_paths=alpha_paths)
         if first is not None:
-            normal[:, hit] = first.ns
+            scatter(normal, np.flatnonzero(hit), first.ns)
             material[hit] = first.material
         if looked_past is not None:
             looked_past.write(normal, material)
@@ -289,8 +289,10 @@ def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True, s
         miss = ~hits.hit
         unique = bounce == 0  # camera rays: one per sample, so a plain indexed add
         if (bounce or primary_background) and miss.any():
-            splat(rgb, batch.pixel[miss],
-                  batch.weight[:, miss] * world_radiance(scene, batch.directions, miss), unique)
+            away = np.flatnonzero(miss)  # gathers, not masks: a (3, N) mask costs 5x
+            splat(rgb, gather(batch.pixel, away),
+                  gather(batch.weight, away) * world_radiance(scene, batch.directions, away),
+                  unique)
         if alpha_paths is not None and bounce == 0:
             alpha_paths.reach_background(batch, miss)
         rows = np.flatnonzero(hits.hit)
@@ -410,7 +412,7 @@ def world_radiance(scene, directions, rows=None):
     index, when given): the environment image's, or the uniform colour as (3, 1)."""
     if scene.environment is None:
         return scene.world_color[:, None]
-    return scene.environment.radiance(directions if rows is None else directions[:, rows])
+    return scene.environment.radiance(directions if rows is None else gather(directions, rows))
 
 
 def attenuate_inside_media(plan, batch, hits):

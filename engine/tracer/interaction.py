@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .spheres import matrix_rows, transform_rays
-from .vec import as_index, dot, gather, normalize
+from .vec import as_index, dot, gather, normalize, signs
 
 FLOAT32_UNIT_ROUNDOFF = 2.0 ** -24
 
@@ -93,7 +93,7 @@ def triangle_interaction(triangles, face_material, prim, u, v, directions, t, ro
     wo = (-directions).astype(np.float32)
     ng = rows[9:12]
     front = dot(ng, wo) >= 0.0
-    ng *= np.where(front, np.float32(1.0), np.float32(-1.0))
+    ng *= signs(~front)
     corner_normals = rows[12:21] if triangles.corner_normals is not None else None
     ns = shading_normals(triangles, prim, b0, u, v, ng, corner_normals)
     p_shadow = terminator_safe_point(triangles, prim, p, corners, (b0, u, v), ns,
@@ -119,7 +119,7 @@ def terminator_safe_point(triangles, prim, p, corners, b, ns, corner_normals=Non
     lifted = p.copy()
     for i in range(3):
         ni = n[3 * i:3 * i + 3]
-        ni = ni * np.where(dot(ni, ns) < 0.0, np.float32(-1.0), np.float32(1.0))
+        ni = ni * signs(dot(ni, ns) < 0.0)
         height = np.minimum(dot(p - corners[3 * i:3 * i + 3], ni), np.float32(0.0))
         lifted -= b[i] * height * ni
     return lifted
@@ -154,7 +154,7 @@ def sphere_interaction(spheres, sphere, origins, directions, t, rows=None):
     n_out = normalize(n_world).astype(np.float32)
     wo = (-directions).astype(np.float32)
     front = dot(n_out, wo) >= 0.0
-    ng = n_out * np.where(front, np.float32(1.0), np.float32(-1.0))
+    ng = n_out * signs(~front)
     # p stays float64: a sphere of radius 1e-3 at 1e4 would be one float32 ulp across, and
     # light vectors formed from a float32 p show bands (docs/spheres.md).
     return SurfaceInteraction(p=p, p_error=p_error.astype(np.float32),
@@ -218,7 +218,7 @@ def shading_normals(triangles, prim, b0, b1, b2, ng, corner_normals=None):
         return ng.copy()
     n = gather(triangles.corner_normals, prim) if corner_normals is None else corner_normals
     ns = normalize(b0 * n[0:3] + b1 * n[3:6] + b2 * n[6:9])
-    ns *= np.where(dot(ns, ng) < 0.0, np.float32(-1.0), np.float32(1.0))
+    ns *= signs(dot(ns, ng) < 0.0)
     degenerate = dot(ns, ns) == 0.0
     if degenerate.any():
         ns[:, degenerate] = ng[:, degenerate]
