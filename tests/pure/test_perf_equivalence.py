@@ -373,6 +373,22 @@ def test_bound_cull_in_place_equals_its_expression_form():
         assert np.array_equal(got, want)
 
 
+def test_dot_in_place_equals_its_expression_form():
+    """vec.dot sums into its own buffers in the expression's order: the same bits for
+    float32, float64 and mixed rows, broadcast (3, 1) vectors and single (3,) vectors."""
+    from engine.tracer.vec import dot
+
+    rng = np.random.default_rng(13)
+    a = rng.normal(size=(3, 3001)) * 10.0 ** rng.uniform(-20, 20, (1, 3001))
+    b = rng.normal(size=(3, 3001))
+    for x, y in ((a, b), (a.astype(np.float32), b.astype(np.float32)),
+                 (a.astype(np.float32), b), (a, b[:, :1]), (a[:, :1], b), (a[:, 0], b[:, 0])):
+        want = x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
+        got = dot(x, y)
+        assert np.asarray(got).dtype == np.asarray(want).dtype
+        assert np.asarray(got).tobytes() == np.asarray(want).tobytes()
+
+
 def test_column_copies_to_embree_rows_equal_the_transposed_copy():
     """vec.aos (three column copies) gives the bytes of numpy's transposed copy, from float32
     and from float64 vectors (rounded once to float32 either way), non-finite values kept."""
