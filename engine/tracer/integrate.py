@@ -89,9 +89,9 @@ class RayBatch:
         """What shading and the next bounce read of the rays at `rows` that hit something:
         weight, camera sample, medium and glossy code (the rays themselves are not
         gathered)."""
-        return RayBatch(None, None, None, gather(self.weight, rows), self.pixel[rows],
-                        self.medium[rows], None,
-                        None if self.glossy is None else self.glossy[rows],
+        return RayBatch(None, None, None, gather(self.weight, rows), gather(self.pixel, rows),
+                        gather(self.medium, rows), None,
+                        None if self.glossy is None else gather(self.glossy, rows),
                         None if self.cone is None else gather(self.cone, rows))
 
     def after_glossy(self):
@@ -422,8 +422,11 @@ def attenuate_inside_media(plan, batch, hits):
     inside = np.flatnonzero(batch.medium >= 0)
     if len(inside) == 0:
         return
-    sigma = plan.absorption[:, batch.medium[inside]]
-    batch.weight[:, inside] *= beer_transmittance(sigma, hits.t[inside]).astype(np.float32)
+    # Gathers and row-by-row updates, not (3, N) fancy indexing (4x the cost in numpy 1.26).
+    sigma = gather(plan.absorption, gather(batch.medium, inside))
+    transmittance = beer_transmittance(sigma, gather(hits.t, inside)).astype(np.float32)
+    for c in range(3):
+        batch.weight[c][inside] *= transmittance[c]
 
 
 def spawn_secondary_rays(si, arriving, plan, settings, values=None):

@@ -99,7 +99,8 @@ def triangle_interaction(triangles, face_material, prim, u, v, directions, t, ro
     p_shadow = terminator_safe_point(triangles, prim, p, corners, (b0, u, v), ns,
                                      corner_normals)
     return SurfaceInteraction(p=p, p_error=p_error, ng=ng, ns=ns, wo=wo,
-                              material=face_material[prim] if material is None else material,
+                              material=gather(face_material, prim) if material is None
+                              else material,
                               prim=prim,
                               t=np.asarray(t, np.float32), front=front, p_shadow=p_shadow,
                               b=np.stack([u, v]).astype(np.float32, copy=False))
@@ -171,11 +172,12 @@ def surface_interaction(scene, accel, hits, rows, origins, directions):
     if placed.any():
         from .instances import instance_interaction  # instances imports this module
         return instance_interaction(scene, accel, hits, rows, origins, directions, placed)
-    tri = hits.prim[rows] >= 0
+    prim = gather(hits.prim, rows)
+    tri = prim >= 0
     if tri.all():
-        return triangle_interaction(accel.triangles, scene.face_material, hits.prim[rows],
-                                    hits.u[rows], hits.v[rows], gather(directions, rows),
-                                    hits.t[rows])
+        return triangle_interaction(accel.triangles, scene.face_material, prim,
+                                    gather(hits.u, rows), gather(hits.v, rows),
+                                    gather(directions, rows), gather(hits.t, rows))
     sph = rows[~tri]
     tables = accel.spheres.object_to_world, accel.spheres.world_to_object
     spheres = sphere_interaction(scene.spheres, hits.sphere[sph], gather(origins, sph),
