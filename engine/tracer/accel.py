@@ -70,6 +70,13 @@ class Hits:
         return (self.prim >= 0) | (self.sphere >= 0)
 
 
+def row_lengths(rows):
+    """|v| of (N, 3) rows: np.linalg.norm(rows, axis=1)'s sum, ((x^2 + y^2) + z^2), by
+    columns (its reduction over a length-3 axis cost 5x: 1.04 against 0.19 ms for 40 000)."""
+    x, y, z = rows[:, 0], rows[:, 1], rows[:, 2]
+    return np.sqrt(x * x + y * y + z * z)
+
+
 class TriangleTable:
     """Per-triangle corners, unit normals and corner normals as rows of one (k, F) table, so
     a batch of hits gathers all of them with one np.take."""
@@ -220,7 +227,7 @@ class Accelerator:
         if len(miss) == 0:
             return
         nudged = d[miss].astype(np.float64) * self.VERTEX_NUDGE
-        nudged /= np.linalg.norm(nudged, axis=1, keepdims=True)
+        nudged /= row_lengths(nudged)[:, None]
         retry = (np.ascontiguousarray(o[miss]), nudged.astype(np.float32), limit[miss])
         if self.recorded is not None:  # rays Embree traces, so part of the benchmark's floor
             self.recorded.append(("INTERSECT", *retry))

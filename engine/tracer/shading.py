@@ -180,7 +180,9 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit):
         return visible
     # Inactive rays by a masked copy: np.where branches per element on this mask (about half
     # the light samples are lit, in no order).
-    t_max = np.array(np.broadcast_to(shadow_ray_t_max(dist), lit.shape))
+    t_max = shadow_ray_t_max(dist)
+    if t_max.shape != lit.shape:  # a scalar distance (an environment's sun)
+        t_max = np.array(np.broadcast_to(t_max, lit.shape))
     np.copyto(t_max, -1.0, where=~lit)
     return lit & ~accel.occluded(origins, aos(to_light), t_max, live=live)
 

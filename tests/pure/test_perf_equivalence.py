@@ -389,6 +389,18 @@ def test_dot_in_place_equals_its_expression_form():
         assert np.asarray(got).tobytes() == np.asarray(want).tobytes()
 
 
+def test_row_lengths_equal_linalg_norm():
+    """The vertex-miss retry's direction lengths by columns are np.linalg.norm's bits."""
+    from engine.tracer.accel import row_lengths
+
+    rng = np.random.default_rng(14)
+    rows = rng.normal(size=(20000, 3)) * 10.0 ** rng.uniform(-150, 150, (20000, 1))
+    rows[:5] = [[0.0, 0.0, 0.0], [np.inf, 1.0, 0.0], [-0.0, 3.0, 4.0], [1e-310, 0.0, 0.0],
+                [1e200, 1e200, 1e200]]
+    with np.errstate(over="ignore"):  # 1e150 squared overflows to inf in both
+        assert row_lengths(rows).tobytes() == np.linalg.norm(rows, axis=1).tobytes()
+
+
 def test_column_copies_to_embree_rows_equal_the_transposed_copy():
     """vec.aos (three column copies) gives the bytes of numpy's transposed copy, from float32
     and from float64 vectors (rounded once to float32 either way), non-finite values kept."""
