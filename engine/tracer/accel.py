@@ -20,7 +20,7 @@ import numpy as np
 from .instances import InstanceSet, prototype_table
 from .scene import VISIBLE_CAMERA, VISIBLE_SHADOW, Instances, Spheres
 from .spheres import SphereSet
-from .vec import aos, cross, normalize
+from .vec import aos, cross, gather, normalize
 
 try:
     from embreex.mesh_construction import TriangleMesh
@@ -68,6 +68,13 @@ class Hits:
     @property
     def hit(self):
         return (self.prim >= 0) | (self.sphere >= 0)
+
+
+def row_lengths(rows):
+    """|v| of (N, 3) rows: np.linalg.norm(rows, axis=1)'s sum, ((x^2 + y^2) + z^2), by
+    columns (its reduction over a length-3 axis cost 5x: 1.04 against 0.19 ms for 40 000)."""
+    x, y, z = rows[:, 0], rows[:, 1], rows[:, 2]
+    return np.sqrt(x * x + y * y + z * z)
 
 
 class TriangleTable:
@@ -220,7 +227,7 @@ class Accelerator:
         if len(miss) == 0:
             return
         nudged = d[miss].astype(np.float64) * self.VERTEX_NUDGE
-        nudged /= np.linalg.norm(nudged, axis=1, keepdims=True)
+        nudged /= row_lengths(nudged)[:, None]
         retry = (np.ascontiguousarray(o[miss]), nudged.astype(np.float32), limit[miss])
         if self.recorded is not None:  # rays Embree traces, so part of the benchmark's floor
             self.recorded.append(("INTERSECT", *retry))
@@ -249,7 +256,7 @@ class Accelerator:
             if len(rows):
                 by_part, traced = part.any_hit(
                     np.take(o, rows, axis=0), np.take(d, rows, axis=0),
-                    np.take(np.asarray(t_max), rows).astype(np.float64))
+                    gather(np.asarray(t_max), rows).astype(np.float64))
                 self.stats.add(name, traced, 0.0)
                 blocked[rows[by_part]] = True
         return blocked

@@ -28,7 +28,7 @@ from .optics import beer_transmittance, fresnel_dielectric, fresnel_schlick, ref
 from .shading import ShadingPlan, direct_lighting
 from .surface import material_rows_at_hits
 from .transmittance import hit_material
-from .vec import as_index, dot, gather
+from .vec import as_index, dot, gather, scatter
 
 
 @dataclass
@@ -75,6 +75,10 @@ class RayBatch:
         return len(self.pixel)
 
     def take(self, rows):
+        """The rays at `rows` (an index array or a mask); the batch itself when a mask
+        keeps every ray (the throughput cut of most bounces: nine gathers saved)."""
+        if isinstance(rows, np.ndarray) and rows.dtype == np.bool_ and rows.all():
+            return self
         rows = as_index(rows)
         return RayBatch(*(None if a is None else gather(a, rows)
                           for a in (self.origins, self.directions, self.t_max, self.weight,
@@ -85,9 +89,9 @@ class RayBatch:
         """What shading and the next bounce read of the rays at `rows` that hit something:
         weight, camera sample, medium and glossy code (the rays themselves are not
         gathered)."""
-        return RayBatch(None, None, None, gather(self.weight, rows), self.pixel[rows],
-                        self.medium[rows], None,
-                        None if self.glossy is None else self.glossy[rows],
+        return RayBatch(None, None, None, gather(self.weight, rows), gather(self.pixel, rows),
+                        gather(self.medium, rows), None,
+                        None if self.glossy is None else gather(self.glossy, rows),
                         None if self.cone is None else gather(self.cone, rows))
 
     def after_glossy(self):
@@ -148,7 +152,7 @@ def trace_camera_samples(scene, accel, px, py, plan=None, lens=None, lens_depth=
                             primary_background=scene.world_camera and not transparent,
                             alpha_paths=alpha_paths)
         if first is not None:
-            normal[:, hit] = first.ns
+            scatter(normal, np.flatnonzero(hit), first.ns)
             material[hit] = first.material
         if looked_past is not None:
             looked_past.write(normal, material)
@@ -285,8 +289,10 @@ def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True, s
         miss = ~hits.hit
         unique = bounce == 0  # camera rays: one per sample, so a plain indexed add
         if (bounce or primary_background) and miss.any():
-            splat(rgb, batch.pixel[miss],
-                  batch.weight[:, miss] * world_radiance(scene, batch.directions, miss), unique)
+            away = np.flatnonzero(miss)  # gathers, not masks: a (3, N) mask costs 5x
+            splat(rgb, gather(batch.pixel, away),
+                  gather(batch.weight, away) * world_radiance(scene, batch.directions, away),
+                  unique)
         if alpha_paths is not None and bounce == 0:
             alpha_paths.reach_background(batch, miss)
         rows = np.flatnonzero(hits.hit)
@@ -380,7 +386,7 @@ class AlphaPaths:
             return None, None, None
         if len(shaded) == len(alpha):
             return si, arriving, values
-        return si.take(shaded), arriving.take(shaded), np.take(values, shaded, axis=1)
+        return si.take(shaded), arriving.take(shaded), gather(values, shaded)
 
     def continuation_rays(self, si, arriving, rows, alpha, dielectric, t_left):
         """The rays at `rows` going on straight past their surface, weighted 1 - a, with
@@ -406,7 +412,7 @@ def world_radiance(scene, directions, rows=None):
     index, when given): the environment image's, or the uniform colour as (3, 1)."""
     if scene.environment is None:
         return scene.world_color[:, None]
-    return scene.environment.radiance(directions if rows is None else directions[:, rows])
+    return scene.environment.radiance(directions if rows is None else gather(directions, rows))
 
 
 def attenuate_inside_media(plan, batch, hits):
@@ -416,8 +422,11 @@ def attenuate_inside_media(plan, batch, hits):
     inside = np.flatnonzero(batch.medium >= 0)
     if len(inside) == 0:
         return
-    sigma = plan.absorption[:, batch.medium[inside]]
-    batch.weight[:, inside] *= beer_transmittance(sigma, hits.t[inside]).astype(np.float32)
+    # Gathers and row-by-row updates, not (3, N) fancy indexing (4x the cost in numpy 1.26).
+    sigma = gather(plan.absorption, gather(batch.medium, inside))
+    transmittance = beer_transmittance(sigma, gather(hits.t, inside)).astype(np.float32)
+    for c in range(3):
+        batch.weight[c][inside] *= transmittance[c]
 
 
 def spawn_secondary_rays(si, arriving, plan, settings, values=None):
@@ -653,6 +662,8 @@ def dielectric_rays(si, d, arriving, ior, material, fresnel, partial=None, tint=
 
 def concatenate_batches(parts):
     fields = ("origins", "directions", "t_max", "weight", "pixel", "medium", "refracted")
+    if len(parts) == 1:  # one kind of secondary ray (a mirror bounce): nothing to join
+        return parts[0]
     if not parts:
         return RayBatch(np.zeros((3, 0), np.float32), np.zeros((3, 0), np.float32),
                         np.zeros(0, np.float32), np.zeros((3, 0), np.float32),

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .spheres import matrix_rows, transform_rays
-from .vec import as_index, dot, gather, normalize
+from .vec import as_index, dot, gather, normalize, signs
 
 FLOAT32_UNIT_ROUNDOFF = 2.0 ** -24
 
@@ -82,7 +82,7 @@ def triangle_interaction(triangles, face_material, prim, u, v, directions, t, ro
     # Float32 throughout, as in pbrt-v4: the bound below covers float32 evaluation.
     # One gather of every per-triangle row (corners, normal, corner normals).
     if rows is None:
-        rows = np.take(triangles.table, prim, axis=1)
+        rows = gather(triangles.table, prim)
     corners = rows[0:9]
     p0, p1, p2 = corners[0:3], corners[3:6], corners[6:9]
     b0 = np.float32(1.0) - u - v
@@ -93,13 +93,14 @@ def triangle_interaction(triangles, face_material, prim, u, v, directions, t, ro
     wo = (-directions).astype(np.float32)
     ng = rows[9:12]
     front = dot(ng, wo) >= 0.0
-    ng *= np.where(front, np.float32(1.0), np.float32(-1.0))
+    ng *= signs(~front)
     corner_normals = rows[12:21] if triangles.corner_normals is not None else None
     ns = shading_normals(triangles, prim, b0, u, v, ng, corner_normals)
     p_shadow = terminator_safe_point(triangles, prim, p, corners, (b0, u, v), ns,
                                      corner_normals)
     return SurfaceInteraction(p=p, p_error=p_error, ng=ng, ns=ns, wo=wo,
-                              material=face_material[prim] if material is None else material,
+                              material=gather(face_material, prim) if material is None
+                              else material,
                               prim=prim,
                               t=np.asarray(t, np.float32), front=front, p_shadow=p_shadow,
                               b=np.stack([u, v]).astype(np.float32, copy=False))
@@ -119,7 +120,7 @@ def terminator_safe_point(triangles, prim, p, corners, b, ns, corner_normals=Non
     lifted = p.copy()
     for i in range(3):
         ni = n[3 * i:3 * i + 3]
-        ni = ni * np.where(dot(ni, ns) < 0.0, np.float32(-1.0), np.float32(1.0))
+        ni = ni * signs(dot(ni, ns) < 0.0)
         height = np.minimum(dot(p - corners[3 * i:3 * i + 3], ni), np.float32(0.0))
         lifted -= b[i] * height * ni
     return lifted
@@ -133,8 +134,8 @@ def sphere_interaction(spheres, sphere, origins, directions, t, rows=None):
     (object_to_world, world_to_object) as matrix_rows tables, if the caller keeps them."""
     if rows is None:
         rows = matrix_rows(spheres.object_to_world), matrix_rows(spheres.world_to_object)
-    m = np.take(rows[0], sphere, axis=1)
-    inv = np.take(rows[1], sphere, axis=1)
+    m = gather(rows[0], sphere)
+    inv = gather(rows[1], sphere)
     o, d = transform_rays(inv, np.asarray(origins, np.float64),
                           np.asarray(directions, np.float64))
     p_obj = normalize(o + t * d)
@@ -154,7 +155,7 @@ def sphere_interaction(spheres, sphere, origins, directions, t, rows=None):
     n_out = normalize(n_world).astype(np.float32)
     wo = (-directions).astype(np.float32)
     front = dot(n_out, wo) >= 0.0
-    ng = n_out * np.where(front, np.float32(1.0), np.float32(-1.0))
+    ng = n_out * signs(~front)
     # p stays float64: a sphere of radius 1e-3 at 1e4 would be one float32 ulp across, and
     # light vectors formed from a float32 p show bands (docs/spheres.md).
     return SurfaceInteraction(p=p, p_error=p_error.astype(np.float32),
@@ -171,11 +172,12 @@ def surface_interaction(scene, accel, hits, rows, origins, directions):
     if placed.any():
         from .instances import instance_interaction  # instances imports this module
         return instance_interaction(scene, accel, hits, rows, origins, directions, placed)
-    tri = hits.prim[rows] >= 0
+    prim = gather(hits.prim, rows)
+    tri = prim >= 0
     if tri.all():
-        return triangle_interaction(accel.triangles, scene.face_material, hits.prim[rows],
-                                    hits.u[rows], hits.v[rows], gather(directions, rows),
-                                    hits.t[rows])
+        return triangle_interaction(accel.triangles, scene.face_material, prim,
+                                    gather(hits.u, rows), gather(hits.v, rows),
+                                    gather(directions, rows), gather(hits.t, rows))
     sph = rows[~tri]
     tables = accel.spheres.object_to_world, accel.spheres.world_to_object
     spheres = sphere_interaction(scene.spheres, hits.sphere[sph], gather(origins, sph),
@@ -206,7 +208,7 @@ def merge_interactions(first, first_mask, second):
             continue
         dtype = np.result_type(a.dtype, b.dtype)
         both = np.concatenate([a, b], axis=-1, dtype=dtype)
-        values[f.name] = np.take(both, order, axis=-1)
+        values[f.name] = gather(both, order)
     return SurfaceInteraction(**values)
 
 
@@ -218,7 +220,7 @@ def shading_normals(triangles, prim, b0, b1, b2, ng, corner_normals=None):
         return ng.copy()
     n = gather(triangles.corner_normals, prim) if corner_normals is None else corner_normals
     ns = normalize(b0 * n[0:3] + b1 * n[3:6] + b2 * n[6:9])
-    ns *= np.where(dot(ns, ng) < 0.0, np.float32(-1.0), np.float32(1.0))
+    ns *= signs(dot(ns, ng) < 0.0)
     degenerate = dot(ns, ns) == 0.0
     if degenerate.any():
         ns[:, degenerate] = ng[:, degenerate]

@@ -15,7 +15,7 @@ from .interaction import offset_ray_origin
 from .lights import point_key, sample_light, soft_light_sampler, stratum_sample
 from .surface import bump_shadowing, driven_rows, material_rows_at_hits, scene_programs
 from .transmittance import GlassFilter, shadow_transmittance
-from .vec import dot, scatter
+from .vec import aos, dot, gather, scatter
 
 # A shadow ray ends this fraction short of the light, as pbrt-v4's SpawnRayTo does
 # (ShadowEpsilon), so geometry at the light's own position never occludes it.
@@ -153,7 +153,7 @@ def spawn_shadow_origins(si):
     """One origin per interaction, offset to the side of ng that the viewer (and every
     light that can light the point) is on; shared by the shadow rays of all lights. Returned
     as (N, 3) rows, the layout Embree reads."""
-    return np.ascontiguousarray(offset_ray_origin(si.p_shadow, si.p_error, si.ng, si.ng).T)
+    return aos(offset_ray_origin(si.p_shadow, si.p_error, si.ng, si.ng))
 
 
 def shadow_ray_t_max(dist):
@@ -173,16 +173,18 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit):
         return lit
     if live < COMPACT_BELOW * len(lit):
         rows = np.flatnonzero(lit)
-        blocked = accel.occluded(np.take(origins, rows, axis=0), np.take(to_light, rows, axis=1).T,
+        blocked = accel.occluded(np.take(origins, rows, axis=0), aos(gather(to_light, rows)),
                                  shadow_ray_t_max(dist[rows]), live=live)
         visible = lit.copy()
         visible[rows[blocked]] = False
         return visible
     # Inactive rays by a masked copy: np.where branches per element on this mask (about half
     # the light samples are lit, in no order).
-    t_max = np.array(np.broadcast_to(shadow_ray_t_max(dist), lit.shape))
+    t_max = shadow_ray_t_max(dist)
+    if t_max.shape != lit.shape:  # a scalar distance (an environment's sun)
+        t_max = np.array(np.broadcast_to(t_max, lit.shape))
     np.copyto(t_max, -1.0, where=~lit)
-    return lit & ~accel.occluded(origins, to_light.T, t_max, live=live)
+    return lit & ~accel.occluded(origins, aos(to_light), t_max, live=live)
 
 
 def trace_filtered_shadow_rays(accel, glass, origins, to_light, dist, lit):
@@ -196,7 +198,7 @@ def trace_filtered_shadow_rays(accel, glass, origins, to_light, dist, lit):
         return visible, None
     dist = dist[blocked]
     passed = shadow_transmittance(accel, glass, np.take(origins, blocked, axis=0).T,
-                                  np.take(to_light, blocked, axis=1), dist,
+                                  gather(to_light, blocked), dist,
                                   shadow_ray_t_max(dist))
     transmittance = np.ones(to_light.shape, np.float32)
     scatter(transmittance, blocked, passed)
@@ -223,11 +225,14 @@ def direct_lighting(scene, accel, si, plan, values=None):
     origins = spawn_shadow_origins(si) if plan.shadows and lit_by_lights else None
     lights = scene.lights
     key = point_key(si.p) if plan.soft_lights else None
+    # Hard lights' vectors are float64 whatever p's type (lights.sample_light): widened once
+    # per batch, not once per light.
+    p64 = np.asarray(si.p, np.float64) if len(plan.soft_lights) < len(plan.lights) else None
     for index in plan.lights:
         colour = lights.intensity[index][:, None]
         shadow_origins = origins if lights.cast_shadow[index] else None
         if index not in plan.soft_lights:
-            light.add(shadow_origins, colour, *sample_light(lights, index, si.p))
+            light.add(shadow_origins, colour, *sample_light(lights, index, p64))
             continue
         k = plan.light_samples
         share = np.float32(1.0 / (k * k))
@@ -309,8 +314,8 @@ def specular_where_lit(mat, si, to_light, weight):
     rows = np.flatnonzero(weight)
     if len(rows) >= COMPACT_BELOW * len(weight):
         return blinn_phong_specular(mat, si, to_light)
-    lit = SimpleNamespace(wo=np.take(si.wo, rows, axis=1), ns=np.take(si.ns, rows, axis=1))
+    lit = SimpleNamespace(wo=gather(si.wo, rows), ns=gather(si.ns, rows))
     lobe = np.zeros(len(weight), np.float32)
-    lobe[rows] = blinn_phong_specular(SimpleNamespace(shininess=np.take(mat.shininess, rows)),
-                                      lit, np.take(to_light, rows, axis=1))
+    lobe[rows] = blinn_phong_specular(SimpleNamespace(shininess=gather(mat.shininess, rows)),
+                                      lit, gather(to_light, rows))
     return lobe

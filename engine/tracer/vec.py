@@ -8,7 +8,17 @@ import numpy as np
 
 
 def dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    """Row-wise a . b, summed ((x + y) + z) as the expression form, into its own buffers
+    (two temporaries fewer: 5-10 % of a (3, 40 000) dot)."""
+    total = a[0] * b[0]
+    if not isinstance(total, np.ndarray) or total.ndim == 0:  # single vectors: scalars
+        return total + a[1] * b[1] + a[2] * b[2]
+    term = a[1] * b[1]
+    if term.shape != total.shape or term.dtype != total.dtype:  # rows of mixed shapes
+        return total + term + a[2] * b[2]
+    total += term
+    total += np.multiply(a[2], b[2], out=term)
+    return total
 
 
 def cross(a, b):
@@ -33,8 +43,15 @@ def soa(rows):
 
 
 def aos(vectors, dtype=np.float32):
-    """(3, N) to contiguous (N, 3) rows of `dtype`, the layout Embree reads."""
-    return np.ascontiguousarray(np.asarray(vectors).T, dtype=dtype)
+    """(3, N) to contiguous (N, 3) rows of `dtype`, the layout Embree reads. Column by
+    column: numpy's copy of a transposed (3, N) view walks it element by element, 5x the
+    time of three strided row copies (0.24 against 0.047 ms for 40 000 float32 vectors);
+    the values (and a float64 input's rounding to float32) are the same."""
+    vectors = np.asarray(vectors)
+    rows = np.empty((vectors.shape[1], 3), dtype)
+    for axis in range(3):
+        rows[:, axis] = vectors[axis]
+    return rows
 
 
 def as_index(rows):
@@ -49,13 +66,17 @@ def as_index(rows):
 def gather(a, rows):
     """a[..., rows] for (N,) or (k, N) arrays and an index array, a boolean mask or a slice.
     np.take, not fancy indexing: in numpy 1.26 `a[:, index]` costs four times
-    `np.take(a, index, axis=1)` (measured on (3, 65536) float32), a mask twice its indices."""
+    `np.take(a, index, axis=1)` (measured on (3, 65536) float32), a mask twice its indices.
+    mode="wrap": the same elements for every index in [-N, N) as the default "raise", whose
+    per-element bounds check made it 1.7-1.9x slower (a (21, 16000) table at 40 000 hits:
+    0.89 against 0.50 ms; (3, 65536) at 40 000 rows: 0.124 against 0.069 ms); indices here
+    come from flatnonzero, Embree's primitive ids and material ids, all in range."""
     if isinstance(rows, slice):
         return a[..., rows]
     rows = np.asarray(rows)
     if rows.dtype == np.bool_:
         rows = np.flatnonzero(rows)
-    return np.take(a, rows, axis=-1)
+    return np.take(a, rows, axis=-1, mode="wrap")
 
 
 def scatter(out, rows, values):
@@ -66,3 +87,13 @@ def scatter(out, rows, values):
         return
     for i in range(out.shape[0]):
         out[i][rows] = values[i]
+
+
+def signs(negative, dtype=np.float32):
+    """-1 where `negative`, +1 elsewhere: np.where(negative, -1, 1) by arithmetic, exactly
+    +-1, because np.where branches per element (0.15 against 0.03 ms for a random 40 000
+    mask)."""
+    s = negative.astype(dtype)
+    s *= -2.0
+    s += 1.0
+    return s

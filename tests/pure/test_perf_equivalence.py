@@ -106,9 +106,16 @@ def test_gather_and_scatter_match_fancy_indexing():
     a = rng.random((3, 40), dtype=np.float32)
     index = rng.permutation(40)[:17]
     mask = rng.random(40) < 0.5
-    for rows in (index, mask, slice(3, 30)):
+    # gather's np.take(mode="wrap") against fancy indexing: repeated, int32 and negative
+    # indices (-N <= i < 0 counts from the end in both), and a (21, F) table as the
+    # triangle hits gather it.
+    repeated = rng.integers(-40, 40, 300)
+    for rows in (index, mask, slice(3, 30), repeated, repeated.astype(np.int32)):
         np.testing.assert_array_equal(gather(a, rows), a[:, rows])
         np.testing.assert_array_equal(gather(a[0], rows), a[0][rows])
+    table = rng.random((21, 500), dtype=np.float32)
+    prim = rng.integers(0, 500, 4000).astype(np.int32)
+    np.testing.assert_array_equal(gather(table, prim), np.take(table, prim, axis=1))
     out, expected = np.zeros((3, 40), np.float32), np.zeros((3, 40), np.float32)
     scatter(out, index, a[:, :17])
     expected[:, index] = a[:, :17]
@@ -347,23 +354,108 @@ def test_bound_cull_in_place_equals_its_expression_form():
 
     from engine.tracer.spheres import SphereSet
     rng = np.random.default_rng(9)
-    spheres = SimpleNamespace(centre=rng.normal(size=(3, 3)) * 4.0,
-                              radius=np.array([0.5, 1.0, 2.0]))
+    spheres = SimpleNamespace(ball_centre=rng.normal(size=(3, 3)) * 4.0,
+                              ball_radius=np.array([0.5, 1.0, 2.0]))
     n_rays = 20000
     o = rng.normal(size=(3, n_rays)) * 4.0
     d = rng.normal(size=(3, n_rays))
     inv_a = 1.0 / (d * d).sum(axis=0)
     for s in range(3):
-        cx, cy, cz = spheres.centre[s]
+        cx, cy, cz = spheres.ball_centre[s]
         ox, oy, oz = cx - o[0], cy - o[1], cz - o[2]
         b = ox * d[0] + oy * d[1] + oz * d[2]
         c = ox * ox + oy * oy + oz * oz
-        r2 = (spheres.radius[s] * (1.0 + 1e-6)) ** 2
+        r2 = (spheres.ball_radius[s] * (1.0 + 1e-6)) ** 2
         near_line = c - b * b * inv_a <= r2 + 1e-12 * c
         want = np.flatnonzero(near_line & ((b > 0.0) | (c <= r2)))
         got = SphereSet._bound_candidates(spheres, o, d, inv_a, s)
         assert 0 < len(want) < n_rays
         assert np.array_equal(got, want)
+
+
+def test_dot_in_place_equals_its_expression_form():
+    """vec.dot sums into its own buffers in the expression's order: the same bits for
+    float32, float64 and mixed rows, broadcast (3, 1) vectors and single (3,) vectors."""
+    from engine.tracer.vec import dot
+
+    rng = np.random.default_rng(13)
+    a = rng.normal(size=(3, 3001)) * 10.0 ** rng.uniform(-20, 20, (1, 3001))
+    b = rng.normal(size=(3, 3001))
+    for x, y in ((a, b), (a.astype(np.float32), b.astype(np.float32)),
+                 (a.astype(np.float32), b), (a, b[:, :1]), (a[:, :1], b), (a[:, 0], b[:, 0])):
+        want = x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
+        got = dot(x, y)
+        assert np.asarray(got).dtype == np.asarray(want).dtype
+        assert np.asarray(got).tobytes() == np.asarray(want).tobytes()
+
+
+def test_row_lengths_equal_linalg_norm():
+    """The vertex-miss retry's direction lengths by columns are np.linalg.norm's bits."""
+    from engine.tracer.accel import row_lengths
+
+    rng = np.random.default_rng(14)
+    rows = rng.normal(size=(20000, 3)) * 10.0 ** rng.uniform(-150, 150, (20000, 1))
+    rows[:5] = [[0.0, 0.0, 0.0], [np.inf, 1.0, 0.0], [-0.0, 3.0, 4.0], [1e-310, 0.0, 0.0],
+                [1e200, 1e200, 1e200]]
+    with np.errstate(over="ignore"):  # 1e150 squared overflows to inf in both
+        assert row_lengths(rows).tobytes() == np.linalg.norm(rows, axis=1).tobytes()
+
+
+def test_column_copies_to_embree_rows_equal_the_transposed_copy():
+    """vec.aos (three column copies) gives the bytes of numpy's transposed copy, from float32
+    and from float64 vectors (rounded once to float32 either way), non-finite values kept."""
+    from engine.tracer.vec import aos
+
+    rng = np.random.default_rng(12)
+    v = rng.normal(size=(3, 5001)) * 10.0 ** rng.uniform(-30, 30, (1, 5001))
+    v[:, :4] = [np.inf, -np.inf, np.nan, 0.0]
+    for vectors in (v, v.astype(np.float32), v[:, ::2]):
+        want = np.ascontiguousarray(vectors.T, np.float32)
+        got = aos(vectors)
+        assert got.flags.c_contiguous and got.dtype == np.float32
+        assert got.tobytes() == want.tobytes()
+    assert aos(v, np.float64).tobytes() == np.ascontiguousarray(v.T).tobytes()
+
+
+def test_all_pairs_cull_keeps_rays_grazing_an_ellipsoid_at_its_longest_axis():
+    """The all-pairs cull's ball is the ellipsoid's own bound (its largest semi-axis, not
+    the proxy's 1.26x wider one): rays passing just inside and just outside the tip of the
+    longest axis, from far away and from near, are culled exactly as the exact test
+    decides, and the hits equal testing every ray."""
+    from engine.tracer.scene import Spheres
+    from engine.tracer.spheres import SphereSet
+
+    rng = np.random.default_rng(11)
+    rows, tips = [], []
+    for i in range(3):
+        rotation = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        axes = np.array([0.3, 1.7, 0.6]) * (1.0 + i)
+        m = np.eye(4)
+        m[:3, :3] = rotation * axes
+        m[:3, 3] = (i - 1.0) * 20.0
+        rows.append(dict(matrix=m, material=0))
+        tips.append((m[:3, 3], rotation[:, 1] * axes[1], rotation[:, 0]))
+    spheres = Spheres.from_list(rows)
+    sphere_set = SphereSet(spheres)
+    assert sphere_set.all_pairs
+    origins, directions = [], []
+    for centre, tip, across in tips:
+        for scale in (1.0 - 1e-9, 1.0 - 1e-6, 1.0 + 1e-9, 0.999, 1.001):
+            for back in (3.0, 300.0):
+                origins.append(centre + tip * scale - across * back)
+                directions.append(across)
+    origins, directions = np.array(origins).T, np.array(directions).T
+    n = origins.shape[1]
+    t_max = np.full(n, np.inf)
+    every = np.stack([intersect_unit_spheres(origins, directions,
+                                             np.repeat(spheres.world_to_object[s:s + 1], n,
+                                                       axis=0), 0.0, t_max)
+                      for s in range(3)])
+    nearest = np.where(np.isfinite(every).any(axis=0), every.argmin(axis=0), -1)
+    t, sphere, _ = sphere_set.nearest_hits(origins, directions, t_max)
+    assert 0 < (nearest >= 0).sum() < n  # some graze inside, some pass outside
+    np.testing.assert_array_equal(sphere, nearest)
+    np.testing.assert_array_equal(t[nearest >= 0], every.min(axis=0)[nearest >= 0])
 
 
 def test_merged_interactions_equal_masked_assignment():
