@@ -148,6 +148,11 @@ class Texture:
         self.srgb = decode is not None and srgb_table(decode)
         self.colour_channels = 3 if texels.shape[2] >= 3 else 1
         self.has_alpha = texels.shape[2] in (2, 4)
+        # Every texel's alpha 1 (an RGBA image saved opaque, common in glTF and PNG files):
+        # associating and un-associating are identities, so lookups skip them and the
+        # alpha channel (bit-identical colour; docs/materials.md "Speed").
+        self.alpha_is_one = self.has_alpha and bool(np.all(
+            texels[..., -1] == (255 if texels.dtype == np.uint8 else 1.0)))
         self._pyramids = {}  # alpha-weighted filtering or not -> mip levels (built once)
         self._lock = threading.Lock()
 
@@ -211,8 +216,8 @@ class Texture:
         uv = np.nan_to_num(np.asarray(uv, np.float32).reshape(2, -1), nan=0.0, posinf=0.0,
                            neginf=0.0)
         uv = np.clip(uv, -MAX_COORDINATE, MAX_COORDINATE)  # texel indices stay int64
-        associate = self.has_alpha and not self.data and alpha_mode in ASSOCIATED_ALPHA_MODES
-        opaque = alpha_mode == "NONE" or not self.has_alpha
+        opaque = alpha_mode == "NONE" or not self.has_alpha or self.alpha_is_one
+        associate = not opaque and not self.data and alpha_mode in ASSOCIATED_ALPHA_MODES
         lookup_args = interpolation, extension, associate, opaque
         filtered = footprint is not None or (lod is not None and np.any(np.asarray(lod) > 0.0))
         if not filtered:  # Cycles' own lookup, exactly
@@ -297,12 +302,13 @@ class Texture:
             at = gather_columns(uv, rows)
             rgba = self.lookup_linear(levels[level], at, interpolation, extension, associate,
                                       opaque)
-            blend = fraction[rows]
-            if level + 1 < len(levels) and np.any(blend > 0.0):
+            out[:, rows] = rgba
+            blended = np.flatnonzero(fraction[rows] > 0.0)  # the upper level only where read
+            if level + 1 < len(levels) and len(blended):
+                at, rgba, rows = at[:, blended], rgba[:, blended], rows[blended]
                 upper = self.lookup_linear(levels[level + 1], at, interpolation, extension,
                                            associate, opaque)
-                rgba = rgba + (upper - rgba) * blend
-            out[:, rows] = rgba
+                out[:, rows] = rgba + (upper - rgba) * fraction[rows]
         return out
 
     def levels(self, associate=False):
