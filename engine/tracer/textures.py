@@ -87,45 +87,62 @@ def cubic_bspline_weights(t):
 
 def interpolation_taps(coordinate, size, interpolation):
     """The first texel index (N,) int, the tap offsets and their weights along one axis for
-    a texture coordinate (N,) in [0, 1] units."""
+    a texture coordinate (N,) in [0, 1] units, the weights in the coordinate's precision."""
     if interpolation == "Closest":
         return cycles_floor(coordinate * size), (0,), (1.0,)
     x = coordinate * size - 0.5
     i = cycles_floor(x)
-    t = x - i
-    if interpolation == "Linear":
-        return i, (0, 1), linear_weights(t)
-    return i, (-1, 0, 1, 2), cubic_bspline_weights(t)
+    if interpolation == "Linear":  # in the coordinates' precision, as Cycles' lerps
+        return i, (0, 1), linear_weights(x - i.astype(x.dtype))
+    return i, (-1, 0, 1, 2), cubic_bspline_weights(x - i)  # float64 weights
 
 
 def lookup(image, u, v, interpolation="Linear", extension="REPEAT", read=None):
     """(C, N) interpolated texels of an (H, W, C) image at (u, v) (N,) each, accumulated in
     the coordinates' precision (float32 for textures, as Cycles; float64 for environments).
-    `read(flat, inside)` gives the (N, C) texels at flat indices row W + column, `inside`
-    the taps within the image (None: all are; CLIP zeroes the others); by default the
-    image's own values."""
+    `read(flat, inside)` gives the (T N, C) texels at flat indices row W + column of all
+    T taps at once (tap-major), `inside` the taps within the image (None: all are; CLIP
+    zeroes the others); by default the image's own values."""
     height, width = image.shape[:2]
     read = read or (lambda flat, inside: read_plain(image, flat, inside))
     ix, x_offsets, wx = interpolation_taps(u, width, interpolation)
     iy, y_offsets, wy = interpolation_taps(v, height, interpolation)
-    out = None
+    taps = len(x_offsets) * len(y_offsets)
+    flat = np.empty((taps, len(ix)), np.int64)
+    inside = np.empty((taps, len(ix)), bool) if extension == "CLIP" else None
     for j, oy in enumerate(y_offsets):
         rows = wrap(iy + oy, height, extension)
-        inside_rows = None
-        if extension == "CLIP":
+        if inside is not None:
             inside_rows = (rows >= 0) & (rows < height)
             rows = np.clip(rows, 0, height - 1)
         for i, ox in enumerate(x_offsets):
+            tap = j * len(x_offsets) + i
             columns = wrap(ix + ox, width, extension)
-            inside = None
-            if extension == "CLIP":
-                inside = inside_rows & (columns >= 0) & (columns < width)
+            if inside is not None:
+                inside[tap] = inside_rows & (columns >= 0) & (columns < width)
                 columns = np.clip(columns, 0, width - 1)
-            texel = read(rows * width + columns, inside)
-            weight = wx[i] * wy[j]
-            term = texel * (weight[:, None] if np.ndim(weight) else weight)
+            np.add(rows * width, columns, out=flat[tap])
+    texels = read(flat.reshape(-1), None if inside is None else inside.reshape(-1))
+    return combine_taps(texels.reshape(taps, len(ix), -1), interpolation, wx, wy).T
+
+
+def combine_taps(texels, interpolation, wx, wy):
+    """(N, C) interpolated texels from the (T, N, C) taps: Closest's one, Linear's 2 x 2
+    as two lerps along x and one along y (Cycles' bilinear; equal taps give their value
+    exactly, so an opaque alpha stays 1 in float32), Cubic's 4 x 4 as a weighted sum."""
+    if interpolation == "Closest":
+        return texels[0]
+    if interpolation == "Linear":
+        tx, ty = wx[1][:, None], wy[1][:, None]
+        bottom = texels[0] + (texels[1] - texels[0]) * tx
+        top = texels[2] + (texels[3] - texels[2]) * tx
+        return bottom + (top - bottom) * ty
+    out = None
+    for j, y in enumerate(wy):
+        for i, x in enumerate(wx):
+            term = texels[4 * j + i] * (x * y)[:, None]
             out = term if out is None else out + term
-    return out.T
+    return out
 
 
 def read_plain(image, flat, inside):
@@ -146,6 +163,10 @@ class Texture:
         self.name = name
         self.data = data  # Non-Color: never associated
         self.srgb = decode is not None and srgb_table(decode)
+        # Byte colours read as code / 255 before any conversion (sRGB's, converted after
+        # the interpolation, and Non-Color's): RGBA decodes with one table.
+        self.unit_codes = decode is not None and (self.srgb or np.array_equal(decode,
+                                                                              UNIT_TABLE))
         self.colour_channels = 3 if texels.shape[2] >= 3 else 1
         self.has_alpha = texels.shape[2] in (2, 4)
         # Every texel's alpha 1 (an RGBA image saved opaque, common in glTF and PNG files):
@@ -352,13 +373,16 @@ class Texture:
         """(N, 4) float32 RGBA of texels at flat indices as Cycles holds them in memory:
         associated when `associate`, alpha 1 when `opaque`, zero outside `inside` (CLIP)."""
         gathered = gather_texels(texels, flat)  # (N, C)
-        rgba = np.empty((len(flat), 4), np.float32)
-        if texels.dtype == np.uint8:
-            self.decode_bytes(gathered, associate, rgba)
+        if self.unit_codes and gathered.shape[1] == 4 and not associate:
+            rgba = np.take(UNIT_TABLE, gathered)  # every channel code / 255: one flat take
         else:
-            rgba[:, :3] = gathered[:, :self.colour_channels]
-            if self.has_alpha:
-                rgba[:, 3] = gathered[:, -1]
+            rgba = np.empty((len(flat), 4), np.float32)
+            if texels.dtype == np.uint8:
+                self.decode_bytes(gathered, associate, rgba)
+            else:
+                rgba[:, :3] = gathered[:, :self.colour_channels]
+                if self.has_alpha:
+                    rgba[:, 3] = gathered[:, -1]
         if opaque or not self.has_alpha:
             rgba[:, 3] = 1.0
         if inside is not None:
