@@ -6,8 +6,9 @@ Keys (SceneData.corner_attributes, docs/materials.md "Surface attributes"):
 "uv:<map>" (2 values), "color:<name>" (linear RGBA), "attribute:<name>" (xyz, alpha),
 "tangent:<map>" (world-space unit tangent, bitangent sign), "generated" and "object"
 (3 values), and "uvgradient:<map>" (the map's world-space Jacobian d(u, v)/dP, 6 values,
-derived at hits from the triangle's UV and world corners, never stored: the anisotropic
-texture footprint's, textures.ellipse_of_isotropic). An empty name after the colon means
+derived from the triangle's UV and world corners, once per face (face_uv_gradients) or,
+on instanced triangles, at the hits; never exported: the anisotropic texture footprint's,
+shader_program.image_filter). An empty name after the colon means
 the mesh's active render map / colour.
 All vectors are (3, N) rows (engine/tracer/vec.py).
 """
@@ -250,8 +251,9 @@ def triangle_attributes(scene, si, keys, rows, instanced, out):
         if values is None:
             continue
         if kind == "uvgradient":
-            instance = si.instance[rows] if instanced else np.full(len(rows), -1, np.int32)
-            out[key][:, rows] = triangle_uv_gradients(scene, values, prim, instance)
+            out[key][:, rows] = (triangle_uv_gradients(scene, values, prim, si.instance[rows])
+                                 if instanced else np.take(face_uv_gradients(scene, stored),
+                                                           prim, axis=1))
             continue
         if instanced and kind == "tangent":
             at = instance_tangents(scene.instances, si.instance[rows], values, prim, b)
@@ -270,6 +272,26 @@ def triangle_uv_gradients(scene, uvs, prim, instance):
     from .textures import uv_gradients
     return uv_gradients(np.take(corner_table(uvs), prim, axis=1),
                         *triangle_corners(scene, prim, instance))
+
+
+FACE_CHUNK = 1 << 17  # faces whose Jacobians are computed at once (~60 MB of float64)
+
+
+def face_uv_gradients(scene, key):
+    """(6, F) float32 world-space Jacobians of UV map `key` on every SceneData face, computed
+    once per scene and map (the Jacobian depends only on the triangle; 24 bytes a face) and
+    gathered at hits: the same values triangle_uv_gradients gives hit by hit."""
+    cache = scene.__dict__.setdefault("_uv_gradients", {})
+    if key not in cache:
+        from .textures import uv_gradients
+        uvs, faces = corner_table(scene.corner_attributes[key]), scene.faces
+        table = np.empty((6, len(faces)), np.float32)
+        for a in range(0, len(faces), FACE_CHUNK):
+            chunk = faces[a:a + FACE_CHUNK]
+            table[:, a:a + len(chunk)] = uv_gradients(
+                uvs[:, a:a + len(chunk)], *(scene.vertices[chunk[:, i]].T for i in range(3)))
+        cache[key] = table
+    return cache[key]
 
 
 def prototype_corner_attributes(scene, key):

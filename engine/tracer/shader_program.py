@@ -12,7 +12,7 @@ import numpy as np
 
 from . import nodes
 from .nodes import f32
-from .textures import ellipse_of_isotropic
+from .textures import jacobian_footprint
 
 F32 = np.float32
 
@@ -58,8 +58,11 @@ class HitInputs:
     wo: np.ndarray = None
     attributes: dict = field(default_factory=dict)
     textures: list = field(default_factory=list)
-    # (N,) isotropic ray-cone footprint (textures.uv_footprint), or None (level 0).
-    footprint: np.ndarray = None
+    # (N,) ray-cone width |w| at the hits (cones.cone_at_hits), or None: no cones, level 0.
+    cone_width: np.ndarray = None
+    # () -> (N,) isotropic ray-cone footprint (textures.uv_footprint), for lookups on a UV
+    # map without the "uvgradient:" Jacobian; computed only if one asks (isotropic_footprint).
+    isotropic: object = None
     # (3, 3, N) object-to-world normal matrices (inverse transpose), for object-space
     # normal maps; None when no program asks for them.
     object_normal_matrix: np.ndarray = None
@@ -67,6 +70,14 @@ class HitInputs:
     # (N,) length of those offsets.
     shift: object = None
     bump_offset: np.ndarray = None
+    # What image_filter derived once for all image nodes of the batch (the footprint
+    # ellipse, the isotropic footprint): hit quantities, not per texture.
+    shared: dict = field(default_factory=dict)
+
+    def isotropic_footprint(self):
+        if "isotropic" not in self.shared:
+            self.shared["isotropic"] = self.isotropic()
+        return self.shared["isotropic"]
 
 
 def evaluate(program, hits):
@@ -150,18 +161,21 @@ def op_image(hits, params, vector):
 
 def image_filter(texture, hits):
     """Texture.sample's filtering arguments at the hits: the anisotropic footprint ellipse
-    from the ray cone and the UV map's Jacobian (the "uvgradient:" attribute the compiler
-    adds to textured programs; docs/materials.md "The checker target": 0.24-0.27x the
-    bilinear RMSE, where isotropic levels reach 0.51x), isotropic levels for hits without
-    it, nothing (level 0, Cycles' lookup) without ray cones."""
-    if hits.footprint is None or not hasattr(texture, "level_of_detail"):
+    of the ray cone's width through the UV map's Jacobian (the "uvgradient:" attribute the
+    compiler adds to textured programs; docs/materials.md "The checker target": 0.24-0.27x
+    the bilinear RMSE, where isotropic levels reach 0.51x), computed once per batch and
+    shared by the program's image nodes; isotropic levels for hits without it; nothing
+    (level 0, Cycles' lookup) without ray cones."""
+    if hits.cone_width is None or not hasattr(texture, "level_of_detail"):
         return {}
     gradient = next((v for k, v in hits.attributes.items() if k.startswith("uvgradient:")),
                     None)
     if gradient is None or hits.ng is None or hits.wo is None:
-        return {"lod": texture.level_of_detail(hits.footprint)}
-    return {"footprint": ellipse_of_isotropic(hits.footprint, hits.wo, hits.ns, hits.ng,
-                                              gradient)}
+        return {"lod": texture.level_of_detail(hits.isotropic_footprint())}
+    if "ellipse" not in hits.shared:
+        hits.shared["ellipse"] = jacobian_footprint(hits.cone_width, -hits.wo, hits.ng,
+                                                    gradient.reshape(2, 3, -1))
+    return {"footprint": hits.shared["ellipse"]}
 
 
 def op_normal_map(hits, params, strength, colour, tangent=None):

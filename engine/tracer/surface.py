@@ -101,7 +101,8 @@ def hit_inputs(program, scene, si, rows):
     sub = si.take(rows, fields_read(program, cone_width is not None))
     hits = inputs_at(program, scene, sub)
     if program.textures and cone_width is not None:
-        hits.footprint = uv_footprint_at(program, scene, sub, gather(cone_width, rows))
+        hits.cone_width = gather(cone_width, rows)
+        hits.isotropic = lambda: uv_footprint_at(program, scene, sub, hits.cone_width)
     if any(i.op == "bump" for i in program.instructions):
         hits.bump_offset = np.maximum(BUMP_OFFSET * sub.t, BUMP_OFFSET_MIN).astype(np.float32)
         hits.shift = lambda dp: inputs_at(program, scene, shifted(scene, sub, dp))

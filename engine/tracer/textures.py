@@ -586,28 +586,23 @@ def jacobian_footprint(cone_width, directions, normals, jacobian):
     along = d - cos * n
     along_length = np.sqrt(np.sum(along * along, axis=0))
     head_on = along_length < 1e-9
-    along = np.where(head_on, tangent_of(n), along / np.where(head_on, 1.0, along_length))
-    across = np.cross(n, along, axis=0)
-    stretch = 1.0 / np.maximum(np.abs(cos), MIN_CONE_COSINE)
+    along /= np.where(head_on, 1.0, along_length)
+    if head_on.any():  # any direction in the plane: the footprint is round
+        turned = np.flatnonzero(head_on)
+        along[:, turned] = tangent_of(n[:, turned])
+    across = np.stack([n[1] * along[2] - n[2] * along[1], n[2] * along[0] - n[0] * along[2],
+                       n[0] * along[1] - n[1] * along[0]])
+    along *= w / np.maximum(np.abs(cos), MIN_CONE_COSINE)
+    across *= w
     jacobian = np.asarray(jacobian, np.float64)
-    major = np.einsum("ijn,jn->in", jacobian, along * (w * stretch))
-    minor = np.einsum("ijn,jn->in", jacobian, across * w)
-    return np.hypot(minor[0], minor[1]), major
+    major = np.stack([dot_rows(jacobian[i], along) for i in (0, 1)])
+    minor = np.hypot(dot_rows(jacobian[0], across), dot_rows(jacobian[1], across))
+    return minor, major
 
 
-def ellipse_of_isotropic(isotropic, wo, ns, ng, gradient):
-    """footprint_ellipse at hits that know their isotropic footprint (uv_footprint: |w| /
-    cos r, cos = |wo . ns|, r the triangle's sqrt(texture area / world area)) and their
-    texture Jacobian `gradient` (6, N) (the "uvgradient:" attribute, rows of J (2, 3)):
-    the cone's width |w| = isotropic cos / r, r = det(J J^T)^(1/4) since J J^T's
-    determinant is the squared area ratio. Zero (level 0) where r or the footprint is 0."""
-    j = np.asarray(gradient, np.float64).reshape(2, 3, -1)
-    g11, g12, g22 = (np.sum(j[a] * j[b], axis=0) for a, b in ((0, 0), (0, 1), (1, 1)))
-    r = np.sqrt(np.sqrt(np.maximum(g11 * g22 - g12 * g12, 0.0)))
-    cos = np.abs(np.sum(np.asarray(wo, np.float64) * np.asarray(ns, np.float64), axis=0))
-    width = np.asarray(isotropic, np.float64) * np.maximum(cos, MIN_CONE_COSINE)
-    width = np.divide(width, r, out=np.zeros_like(width), where=r > 0.0)
-    return jacobian_footprint(width, -np.asarray(wo, np.float64), ng, j)
+def dot_rows(a, b):
+    """(N,) dot products of the columns of two (3, N) arrays."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def uv_gradients(uv_rows, p0, p1, p2):
