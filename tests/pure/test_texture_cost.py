@@ -1,0 +1,107 @@
+"""What keeps textured hits cheap (issue 14's speed target, docs/materials.md "Speed"):
+opaque RGBA images skip Cycles' alpha association, a lookup's taps are read at once, the
+UV Jacobians are computed once per face, and a program's image nodes share one footprint
+ellipse from the carried cone width. Each test fails if its shortcut is lost or changes
+what the lookups give."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from engine.export.report import ExportReport
+from engine.export.shader_graph import GraphCompiler
+from engine.tracer import attributes, shader_program, surface, textures
+from engine.tracer.attributes import corner_table, hit_attributes
+from engine.tracer.scene import Materials
+from engine.tracer.shading import ShadingPlan
+from engine.tracer.surface import material_rows_at_hits, triangle_corners
+from engine.tracer.textures import SRGB_TABLE, Texture
+from tests.support.textures import CheckerPlane
+
+
+def smooth_codes(height, width, channels, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.integers(0, 256, (height, width, channels), dtype=np.uint8)
+
+
+def forbidden(*args, **kwargs):
+    raise AssertionError("the shortcut was not taken")
+
+
+@pytest.mark.parametrize("filtering", [{}, {"lod": "levels"}])
+def test_opaque_rgba_bytes_skip_association_and_read_alpha_one(monkeypatch, filtering):
+    """An RGBA image whose alpha is 255 everywhere reads exactly as its RGB would (Cycles'
+    associate / un-associate are identities there), without the premultiplying decode or
+    the division, and its alpha is exactly 1 after the interpolation and the mip blend."""
+    rgb = smooth_codes(64, 64, 3)
+    rgba = np.concatenate([rgb, np.full((64, 64, 1), 255, np.uint8)], axis=2)
+    opaque, plain = Texture.from_texels(rgba, SRGB_TABLE), Texture.from_texels(rgb, SRGB_TABLE)
+    assert opaque.alpha_is_one and not plain.alpha_is_one
+    uv = np.random.default_rng(1).random((2, 500)).astype(np.float32) * 3.0 - 1.0
+    kwargs = {"lod": np.linspace(-1.0, 7.5, 500)} if filtering else {}
+    expected = plain.sample(uv, **kwargs)[0]
+    monkeypatch.setattr(Texture, "decode_bytes", forbidden)
+    monkeypatch.setattr(textures, "unassociate", forbidden)
+    colour, alpha = opaque.sample(uv, **kwargs)
+    np.testing.assert_allclose(colour, expected, rtol=1e-6, atol=1e-7)
+    assert np.all(alpha == 1.0)
+
+
+def test_one_translucent_texel_keeps_the_association():
+    rgba = np.concatenate([smooth_codes(8, 8, 3), np.full((8, 8, 1), 255, np.uint8)], axis=2)
+    rgba[3, 5, 3] = 254
+    texture = Texture.from_texels(rgba, SRGB_TABLE)
+    assert not texture.alpha_is_one
+    _, alpha = texture.sample(np.array([[5.5 / 8], [3.5 / 8]]), interpolation="Closest")
+    assert alpha[0] == pytest.approx(254 / 255)
+
+
+def test_uv_jacobians_are_computed_once_per_face_as_hit_by_hit(monkeypatch):
+    """hit_attributes' "uvgradient:" comes from a per-face table built once per scene and
+    map, equal to the Jacobian computed from each hit's own triangle corners."""
+    plane = CheckerPlane(repeat=8.0)
+    scene, si = plane.scene, plane.si
+    per_hit = textures.uv_gradients(
+        np.take(corner_table(scene.corner_attributes["uv:"]), si.prim, axis=1),
+        *triangle_corners(scene, si.prim, np.full(len(si.prim), -1)))
+    first = hit_attributes(scene, si, ["uvgradient:"])["uvgradient:"]
+    np.testing.assert_array_equal(first, per_hit)
+    assert attributes.face_uv_gradients(scene, "uv:").shape == (6, len(scene.faces))
+    monkeypatch.setattr(textures, "uv_gradients", forbidden)  # the table is kept
+    np.testing.assert_array_equal(hit_attributes(scene, si, ["uvgradient:"])["uvgradient:"],
+                                  first)
+
+
+def two_image_program(texture):
+    """diffuse and specular from two Image Texture nodes on one UV map."""
+    compiler = GraphCompiler(SimpleNamespace(name="two images"), ExportReport())
+    b = compiler.builder
+    uv = b.emit("attribute", (), params=("uv:", 0, 3))[0]
+    outputs = {}
+    for row, interpolation in (("diffuse", "Linear"), ("specular", "Closest")):
+        outputs[row] = b.emit("image", (uv,), n_out=2, params=(
+            b.texture(texture), interpolation, "REPEAT", "STRAIGHT", False))[0]
+    return compiler.finish(outputs, None)
+
+
+def test_image_nodes_share_one_ellipse_from_the_carried_cone_width(monkeypatch):
+    """A program's image nodes filter with one footprint ellipse per batch of hits, made
+    from the hits' cone width (no isotropic footprint, no recovery of the width), which
+    is the ellipse footprint_ellipse gives from the triangles' corners."""
+    plane = CheckerPlane(repeat=8.0)
+    program = two_image_program(plane.texture)
+    plane.scene.materials.programs[0] = program
+    made = []
+    ellipse = shader_program.jacobian_footprint
+    monkeypatch.setattr(shader_program, "jacobian_footprint",
+                        lambda *args: (made.append(1), ellipse(*args))[1])
+    monkeypatch.setattr(surface, "uv_footprint_at", forbidden)
+    rows = material_rows_at_hits(ShadingPlan(plane.scene), plane.scene, plane.si)
+    assert len(made) == 1
+    footprint = plane.ellipse()
+    for row, interpolation in (("diffuse", "Linear"), ("specular", "Closest")):
+        expected = plane.texture.sample(plane.uv, interpolation=interpolation,
+                                        footprint=footprint)[0][0]
+        np.testing.assert_allclose(rows[Materials.TABLE_ROWS[row]][0], expected,
+                                   rtol=1e-5, atol=1e-6)
