@@ -1,8 +1,10 @@
 """The cost of image textures (issue 14's speed target): the showcase as it is, and with
 every material textured (its own 2048 x 2048 8-bit RGBA image on Base Color through the
 compiled node program), traced on two threads, alternated, best of N; the ratio beside the
-target of 1.3. Also the export time of the textured scene (first export, then a second
-whose textures come from the cache) and the bytes the textures hold.
+target of 1.3, of wall seconds and of this process's CPU seconds (which other jobs on the
+machine disturb less than the wall clock: docs/materials.md "Speed"). Also the export
+time of the textured scene (first export, then a second whose textures come from the
+cache) and the bytes the textures hold.
 
     .venv/bin/python -m scripts.bench_shader_graph [--quick]
 """
@@ -40,9 +42,12 @@ def export(addon):
 
 
 def trace_seconds(data, threads=2):
+    """(wall, CPU) seconds of one render."""
     from engine.tracer.bands import render_scene
     data.settings.threads = threads
-    return render_scene(data).render_seconds
+    cpu = time.process_time()
+    wall = render_scene(data).render_seconds
+    return wall, time.process_time() - cpu
 
 
 def main():
@@ -60,17 +65,19 @@ def main():
     for _ in range(rounds):  # alternated, so load changes hit both alike
         times["untextured"].append(trace_seconds(plain))
         times["textured"].append(trace_seconds(textured))
-    best = {k: min(v) for k, v in times.items()}
+    best = {k: min(w for w, _ in v) for k, v in times.items()}
+    cpu = {k: min(c for _, c in v) for k, v in times.items()}
     ratio = best["textured"] / best["untextured"]
     textures = textured.textures
     print(machine_line())
     print(f"showcase {width} x {height}, {len(textures)} textures of {size}^2 (8-bit RGBA), "
           f"two threads, best of {rounds}")
-    print("| scene | trace s |\n|---|---|")
+    print("| scene | trace s | CPU s |\n|---|---|---|")
     for name, seconds in best.items():
-        print(f"| {name} | {seconds:.3f} |")
+        print(f"| {name} | {seconds:.3f} | {cpu[name]:.3f} |")
     verdict = "met" if ratio <= TARGET else "NOT met"
-    print(f"textured / untextured: {ratio:.2f} (target <= {TARGET}: {verdict})")
+    print(f"textured / untextured: {ratio:.2f} (target <= {TARGET}: {verdict}); CPU seconds "
+          f"{cpu['textured'] / cpu['untextured']:.2f}")
     print(f"export of the textured scene: {first_export:.2f} s first, {cached_export:.2f} s "
           f"with the textures cached; textures hold "
           f"{sum(t.nbytes for t in textures) / 2**20:.0f} MiB")
