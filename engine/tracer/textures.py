@@ -293,10 +293,23 @@ class Texture:
         if len(minor) == 0:
             return np.zeros((4, 0))
         length = np.hypot(major[0], major[1])
-        # No width across: a line (MAX_PROBES along it) or, with no length either (no
-        # footprint: spheres, hits without the UV map), a point (one level-0 lookup).
+        # A footprint of no size (spheres, hits without the UV map): one level-0 lookup.
+        point = (length <= 0.0) & (minor <= 0.0)
+        if not point.any():
+            return self.probes_rgba(uv, minor, major, length, *lookup_args)
+        out = np.empty((4, len(minor)))
+        at, rest = np.flatnonzero(point), np.flatnonzero(~point)
+        out[:, at] = self.lookup_linear(self.texels, gather_columns(uv, at), *lookup_args)
+        if len(rest):
+            out[:, rest] = self.probes_rgba(gather_columns(uv, rest), minor[rest],
+                                            major[:, rest], length[rest], *lookup_args)
+        return out
+
+    def probes_rgba(self, uv, minor, major, length, *lookup_args):
+        """anisotropic_rgba of footprints with a size (length |major| (N,))."""
+        # No width across: a line, MAX_PROBES along it.
         ratio = np.divide(length, minor, where=minor > 0.0,
-                          out=np.where(length > 0.0, float(MAX_PROBES), 1.0))
+                          out=np.full(len(minor), float(MAX_PROBES)))
         probes = np.clip(np.ceil(ratio), 1, MAX_PROBES).astype(np.int64)
         lod = self.level_of_detail(np.maximum(length / probes, minor))
         # Every probe of every lookup in one batch: probe k of n at (k + 1/2) / n - 1/2 of
