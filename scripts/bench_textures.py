@@ -78,14 +78,21 @@ def lookup_costs(n, rounds):
     angle = rng.uniform(0.0, np.pi, n)
     major = np.stack([np.cos(angle), np.sin(angle)]) * (16.0 / 2048)  # 4 probes
     byte, floats = random_texture(2048), random_texture(2048, dtype=np.float32)
-    byte.levels(True)  # built once, outside the timing
+    opaque_texels = byte.texels.copy()
+    opaque_texels[..., 3] = 255  # an RGBA image saved opaque: association skipped
+    opaque = Texture.from_texels(opaque_texels, SRGB_TABLE)
+    for texture in (byte, opaque):
+        texture.levels(True)  # built once, outside the timing
     floats.levels()
     cases = [("Closest, level 0", byte, dict(interpolation="Closest")),
              ("Linear, level 0", byte, {}),
              ("Cubic, level 0", byte, dict(interpolation="Cubic")),
              ("Linear, level 0, float32 texels", floats, {}),
              ("Linear, trilinear (lod 0..6)", byte, dict(lod=lod)),
-             ("Linear, anisotropic (4 probes)", byte, dict(footprint=(minor, major)))]
+             ("Linear, anisotropic (4 probes)", byte, dict(footprint=(minor, major))),
+             ("Linear, level 0, opaque RGBA", opaque, {}),
+             ("Linear, anisotropic (4 probes), opaque RGBA", opaque,
+              dict(footprint=(minor, major)))]
     print(f"\n### Lookup cost, {n} lookups of a 2048 x 2048 RGBA image (best of {rounds})\n")
     print("| lookup | ns per hit |")
     print("|---|---|")

@@ -97,12 +97,20 @@ def interpolation_taps(coordinate, size, interpolation):
     return i, (-1, 0, 1, 2), cubic_bspline_weights(x - i)  # float64 weights
 
 
+LOOKUP_CHUNK = 1 << 14  # hits a lookup gathers at once (docs/materials.md "Speed")
+
+
 def lookup(image, u, v, interpolation="Linear", extension="REPEAT", read=None):
     """(C, N) interpolated texels of an (H, W, C) image at (u, v) (N,) each, accumulated in
     the coordinates' precision (float32 for textures, as Cycles; float64 for environments).
     `read(flat, inside)` gives the (T N, C) texels at flat indices row W + column of all
     T taps at once (tap-major), `inside` the taps within the image (None: all are; CLIP
-    zeroes the others); by default the image's own values."""
+    zeroes the others); by default the image's own values. Hits are taken LOOKUP_CHUNK at
+    a time: the taps of a chunk (up to 16 x 4 values a hit) stay in the caches."""
+    if len(u) > LOOKUP_CHUNK:
+        return np.concatenate([lookup(image, u[a:a + LOOKUP_CHUNK], v[a:a + LOOKUP_CHUNK],
+                                      interpolation, extension, read)
+                               for a in range(0, len(u), LOOKUP_CHUNK)], axis=1)
     height, width = image.shape[:2]
     read = read or (lambda flat, inside: read_plain(image, flat, inside))
     ix, x_offsets, wx = interpolation_taps(u, width, interpolation)
