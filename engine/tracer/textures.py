@@ -87,45 +87,70 @@ def cubic_bspline_weights(t):
 
 def interpolation_taps(coordinate, size, interpolation):
     """The first texel index (N,) int, the tap offsets and their weights along one axis for
-    a texture coordinate (N,) in [0, 1] units."""
+    a texture coordinate (N,) in [0, 1] units, the weights in the coordinate's precision."""
     if interpolation == "Closest":
         return cycles_floor(coordinate * size), (0,), (1.0,)
     x = coordinate * size - 0.5
     i = cycles_floor(x)
-    t = x - i
-    if interpolation == "Linear":
-        return i, (0, 1), linear_weights(t)
-    return i, (-1, 0, 1, 2), cubic_bspline_weights(t)
+    if interpolation == "Linear":  # in the coordinates' precision, as Cycles' lerps
+        return i, (0, 1), linear_weights(x - i.astype(x.dtype))
+    return i, (-1, 0, 1, 2), cubic_bspline_weights(x - i)  # float64 weights
+
+
+LOOKUP_CHUNK = 1 << 14  # hits a lookup gathers at once (docs/materials.md "Speed")
 
 
 def lookup(image, u, v, interpolation="Linear", extension="REPEAT", read=None):
     """(C, N) interpolated texels of an (H, W, C) image at (u, v) (N,) each, accumulated in
     the coordinates' precision (float32 for textures, as Cycles; float64 for environments).
-    `read(flat, inside)` gives the (N, C) texels at flat indices row W + column, `inside`
-    the taps within the image (None: all are; CLIP zeroes the others); by default the
-    image's own values."""
+    `read(flat, inside)` gives the (T N, C) texels at flat indices row W + column of all
+    T taps at once (tap-major), `inside` the taps within the image (None: all are; CLIP
+    zeroes the others); by default the image's own values. Hits are taken LOOKUP_CHUNK at
+    a time: the taps of a chunk (up to 16 x 4 values a hit) stay in the caches."""
+    if len(u) > LOOKUP_CHUNK:
+        return np.concatenate([lookup(image, u[a:a + LOOKUP_CHUNK], v[a:a + LOOKUP_CHUNK],
+                                      interpolation, extension, read)
+                               for a in range(0, len(u), LOOKUP_CHUNK)], axis=1)
     height, width = image.shape[:2]
     read = read or (lambda flat, inside: read_plain(image, flat, inside))
     ix, x_offsets, wx = interpolation_taps(u, width, interpolation)
     iy, y_offsets, wy = interpolation_taps(v, height, interpolation)
-    out = None
+    taps = len(x_offsets) * len(y_offsets)
+    flat = np.empty((taps, len(ix)), np.int64)
+    inside = np.empty((taps, len(ix)), bool) if extension == "CLIP" else None
     for j, oy in enumerate(y_offsets):
         rows = wrap(iy + oy, height, extension)
-        inside_rows = None
-        if extension == "CLIP":
+        if inside is not None:
             inside_rows = (rows >= 0) & (rows < height)
             rows = np.clip(rows, 0, height - 1)
         for i, ox in enumerate(x_offsets):
+            tap = j * len(x_offsets) + i
             columns = wrap(ix + ox, width, extension)
-            inside = None
-            if extension == "CLIP":
-                inside = inside_rows & (columns >= 0) & (columns < width)
+            if inside is not None:
+                inside[tap] = inside_rows & (columns >= 0) & (columns < width)
                 columns = np.clip(columns, 0, width - 1)
-            texel = read(rows * width + columns, inside)
-            weight = wx[i] * wy[j]
-            term = texel * (weight[:, None] if np.ndim(weight) else weight)
+            np.add(rows * width, columns, out=flat[tap])
+    texels = read(flat.reshape(-1), None if inside is None else inside.reshape(-1))
+    return combine_taps(texels.reshape(taps, len(ix), -1), interpolation, wx, wy).T
+
+
+def combine_taps(texels, interpolation, wx, wy):
+    """(N, C) interpolated texels from the (T, N, C) taps: Closest's one, Linear's 2 x 2
+    as two lerps along x and one along y (Cycles' bilinear; equal taps give their value
+    exactly, so an opaque alpha stays 1 in float32), Cubic's 4 x 4 as a weighted sum."""
+    if interpolation == "Closest":
+        return texels[0]
+    if interpolation == "Linear":
+        tx, ty = wx[1][:, None], wy[1][:, None]
+        bottom = texels[0] + (texels[1] - texels[0]) * tx
+        top = texels[2] + (texels[3] - texels[2]) * tx
+        return bottom + (top - bottom) * ty
+    out = None
+    for j, y in enumerate(wy):
+        for i, x in enumerate(wx):
+            term = texels[4 * j + i] * (x * y)[:, None]
             out = term if out is None else out + term
-    return out.T
+    return out
 
 
 def read_plain(image, flat, inside):
@@ -146,8 +171,17 @@ class Texture:
         self.name = name
         self.data = data  # Non-Color: never associated
         self.srgb = decode is not None and srgb_table(decode)
+        # Byte colours read as code / 255 before any conversion (sRGB's, converted after
+        # the interpolation, and Non-Color's): RGBA decodes with one table.
+        self.unit_codes = decode is not None and (self.srgb or np.array_equal(decode,
+                                                                              UNIT_TABLE))
         self.colour_channels = 3 if texels.shape[2] >= 3 else 1
         self.has_alpha = texels.shape[2] in (2, 4)
+        # Every texel's alpha 1 (an RGBA image saved opaque, common in glTF and PNG files):
+        # associating and un-associating are identities, so lookups skip them and the
+        # alpha channel (bit-identical colour; docs/materials.md "Speed").
+        self.alpha_is_one = self.has_alpha and bool(np.all(
+            texels[..., -1] == (255 if texels.dtype == np.uint8 else 1.0)))
         self._pyramids = {}  # alpha-weighted filtering or not -> mip levels (built once)
         self._lock = threading.Lock()
 
@@ -211,8 +245,8 @@ class Texture:
         uv = np.nan_to_num(np.asarray(uv, np.float32).reshape(2, -1), nan=0.0, posinf=0.0,
                            neginf=0.0)
         uv = np.clip(uv, -MAX_COORDINATE, MAX_COORDINATE)  # texel indices stay int64
-        associate = self.has_alpha and not self.data and alpha_mode in ASSOCIATED_ALPHA_MODES
-        opaque = alpha_mode == "NONE" or not self.has_alpha
+        opaque = alpha_mode == "NONE" or not self.has_alpha or self.alpha_is_one
+        associate = not opaque and not self.data and alpha_mode in ASSOCIATED_ALPHA_MODES
         lookup_args = interpolation, extension, associate, opaque
         filtered = footprint is not None or (lod is not None and np.any(np.asarray(lod) > 0.0))
         if not filtered:  # Cycles' own lookup, exactly
@@ -267,10 +301,23 @@ class Texture:
         if len(minor) == 0:
             return np.zeros((4, 0))
         length = np.hypot(major[0], major[1])
-        # No width across: a line (MAX_PROBES along it) or, with no length either (no
-        # footprint: spheres, hits without the UV map), a point (one level-0 lookup).
+        # A footprint of no size (spheres, hits without the UV map): one level-0 lookup.
+        point = (length <= 0.0) & (minor <= 0.0)
+        if not point.any():
+            return self.probes_rgba(uv, minor, major, length, *lookup_args)
+        out = np.empty((4, len(minor)))
+        at, rest = np.flatnonzero(point), np.flatnonzero(~point)
+        out[:, at] = self.lookup_linear(self.texels, gather_columns(uv, at), *lookup_args)
+        if len(rest):
+            out[:, rest] = self.probes_rgba(gather_columns(uv, rest), minor[rest],
+                                            major[:, rest], length[rest], *lookup_args)
+        return out
+
+    def probes_rgba(self, uv, minor, major, length, *lookup_args):
+        """anisotropic_rgba of footprints with a size (length |major| (N,))."""
+        # No width across: a line, MAX_PROBES along it.
         ratio = np.divide(length, minor, where=minor > 0.0,
-                          out=np.where(length > 0.0, float(MAX_PROBES), 1.0))
+                          out=np.full(len(minor), float(MAX_PROBES)))
         probes = np.clip(np.ceil(ratio), 1, MAX_PROBES).astype(np.int64)
         lod = self.level_of_detail(np.maximum(length / probes, minor))
         # Every probe of every lookup in one batch: probe k of n at (k + 1/2) / n - 1/2 of
@@ -297,12 +344,13 @@ class Texture:
             at = gather_columns(uv, rows)
             rgba = self.lookup_linear(levels[level], at, interpolation, extension, associate,
                                       opaque)
-            blend = fraction[rows]
-            if level + 1 < len(levels) and np.any(blend > 0.0):
+            out[:, rows] = rgba
+            blended = np.flatnonzero(fraction[rows] > 0.0)  # the upper level only where read
+            if level + 1 < len(levels) and len(blended):
+                at, rgba, rows = at[:, blended], rgba[:, blended], rows[blended]
                 upper = self.lookup_linear(levels[level + 1], at, interpolation, extension,
                                            associate, opaque)
-                rgba = rgba + (upper - rgba) * blend
-            out[:, rows] = rgba
+                out[:, rows] = rgba + (upper - rgba) * fraction[rows]
         return out
 
     def levels(self, associate=False):
@@ -346,13 +394,16 @@ class Texture:
         """(N, 4) float32 RGBA of texels at flat indices as Cycles holds them in memory:
         associated when `associate`, alpha 1 when `opaque`, zero outside `inside` (CLIP)."""
         gathered = gather_texels(texels, flat)  # (N, C)
-        rgba = np.empty((len(flat), 4), np.float32)
-        if texels.dtype == np.uint8:
-            self.decode_bytes(gathered, associate, rgba)
+        if self.unit_codes and gathered.shape[1] == 4 and not associate:
+            rgba = np.take(UNIT_TABLE, gathered)  # every channel code / 255: one flat take
         else:
-            rgba[:, :3] = gathered[:, :self.colour_channels]
-            if self.has_alpha:
-                rgba[:, 3] = gathered[:, -1]
+            rgba = np.empty((len(flat), 4), np.float32)
+            if texels.dtype == np.uint8:
+                self.decode_bytes(gathered, associate, rgba)
+            else:
+                rgba[:, :3] = gathered[:, :self.colour_channels]
+                if self.has_alpha:
+                    rgba[:, 3] = gathered[:, -1]
         if opaque or not self.has_alpha:
             rgba[:, 3] = 1.0
         if inside is not None:
@@ -556,28 +607,23 @@ def jacobian_footprint(cone_width, directions, normals, jacobian):
     along = d - cos * n
     along_length = np.sqrt(np.sum(along * along, axis=0))
     head_on = along_length < 1e-9
-    along = np.where(head_on, tangent_of(n), along / np.where(head_on, 1.0, along_length))
-    across = np.cross(n, along, axis=0)
-    stretch = 1.0 / np.maximum(np.abs(cos), MIN_CONE_COSINE)
+    along /= np.where(head_on, 1.0, along_length)
+    if head_on.any():  # any direction in the plane: the footprint is round
+        turned = np.flatnonzero(head_on)
+        along[:, turned] = tangent_of(n[:, turned])
+    across = np.stack([n[1] * along[2] - n[2] * along[1], n[2] * along[0] - n[0] * along[2],
+                       n[0] * along[1] - n[1] * along[0]])
+    along *= w / np.maximum(np.abs(cos), MIN_CONE_COSINE)
+    across *= w
     jacobian = np.asarray(jacobian, np.float64)
-    major = np.einsum("ijn,jn->in", jacobian, along * (w * stretch))
-    minor = np.einsum("ijn,jn->in", jacobian, across * w)
-    return np.hypot(minor[0], minor[1]), major
+    major = np.stack([dot_rows(jacobian[i], along) for i in (0, 1)])
+    minor = np.hypot(dot_rows(jacobian[0], across), dot_rows(jacobian[1], across))
+    return minor, major
 
 
-def ellipse_of_isotropic(isotropic, wo, ns, ng, gradient):
-    """footprint_ellipse at hits that know their isotropic footprint (uv_footprint: |w| /
-    cos r, cos = |wo . ns|, r the triangle's sqrt(texture area / world area)) and their
-    texture Jacobian `gradient` (6, N) (the "uvgradient:" attribute, rows of J (2, 3)):
-    the cone's width |w| = isotropic cos / r, r = det(J J^T)^(1/4) since J J^T's
-    determinant is the squared area ratio. Zero (level 0) where r or the footprint is 0."""
-    j = np.asarray(gradient, np.float64).reshape(2, 3, -1)
-    g11, g12, g22 = (np.sum(j[a] * j[b], axis=0) for a, b in ((0, 0), (0, 1), (1, 1)))
-    r = np.sqrt(np.sqrt(np.maximum(g11 * g22 - g12 * g12, 0.0)))
-    cos = np.abs(np.sum(np.asarray(wo, np.float64) * np.asarray(ns, np.float64), axis=0))
-    width = np.asarray(isotropic, np.float64) * np.maximum(cos, MIN_CONE_COSINE)
-    width = np.divide(width, r, out=np.zeros_like(width), where=r > 0.0)
-    return jacobian_footprint(width, -np.asarray(wo, np.float64), ng, j)
+def dot_rows(a, b):
+    """(N,) dot products of the columns of two (3, N) arrays."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def uv_gradients(uv_rows, p0, p1, p2):
