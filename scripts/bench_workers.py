@@ -78,7 +78,8 @@ def serial_measures(timeline, workers, build):
     """The load-independent part of a 2-worker render: items and their worker CPU seconds,
     this process's CPU per item, each worker's idle fraction (1 - its busy seconds over the
     run's wall), each pass's tail (the seconds only the last worker still traces), and the
-    refinement choice (wall, a worker's CPU) between the passes."""
+    refinement choice (wall, a worker's CPU) between the passes, and the share of items
+    whose successor already waited in the worker when it was written (pipelining)."""
     items, passes = timeline.items, timeline.passes
     run = passes[-1].end - passes[0].start
     busy = [sum(i.busy for i in items if i.worker == w) for w in range(workers)]
@@ -93,7 +94,8 @@ def serial_measures(timeline, workers, build):
             "item_cpu_mean": sum(cpu) / len(cpu), "item_cpu_max": max(cpu),
             "main_cpu_per_item": sum(p.cpu for p in passes) / len(items),
             "idle": [1.0 - b / run for b in busy], "tails": tails, "run": run,
-            "choice": (timeline.choice_wall, timeline.choice_cpu), "build": build}
+            "choice": (timeline.choice_wall, timeline.choice_cpu), "build": build,
+            "queued": sum(i.queued > 0 for i in items) / len(items)}
 
 
 def thread_render(tracer, data, threads):
@@ -195,7 +197,8 @@ def print_scene_rows(rows, idle_mib):
 def print_serial_head():
     print_head(("scene", "scheduled 2 / 1 from CPU", "items (bands + refinements)",
                 "item CPU mean / max s",
-                "Blender CPU per item ms", "idle per worker", "tail s (bands, refinements)",
+                "Blender CPU per item ms", "idle per worker", "next item queued",
+                "tail s (bands, refinements)",
                 "refinement choice s (wall / workers' CPU)", "build s (CPU / wall)", "run s"))
 
 
@@ -205,7 +208,8 @@ def print_serial_row(name, m):
     tails = ", ".join(f"{t:.3f}" for t in m["tails"])
     print(f"| {name} | {m['scheduled']:.2f}x | {items} | {m['item_cpu_mean']:.3f} / "
           f"{m['item_cpu_max']:.3f} | "
-          f"{m['main_cpu_per_item'] * 1e3:.2f} | {idle} | {tails} | {m['choice'][0]:.3f} / "
+          f"{m['main_cpu_per_item'] * 1e3:.2f} | {idle} | {m['queued']:.0%} | {tails} | "
+          f"{m['choice'][0]:.3f} / "
           f"{m['choice'][1]:.3f} | {m['build'][0]:.3f} / {m['build'][1]:.3f} | "
           f"{m['run']:.3f} |", flush=True)
 

@@ -7,14 +7,17 @@ and embreex. It exits when its connection closes or its parent process goes away
 
 Messages in (tuples): ("load", scene spec, scene key, tracing key, film spec);
 ("band", number, band) and ("refine", number, band, pixels, lens, strata_depth), a band
-as (x0, y0, x1, y1); ("refinements", bands, span or None); ("write", next item or None) /
-("drop", next item or None), the answer to "traced"; ("stop",). Messages out: ("ready",
-build seconds, built, slices, cpu seconds at the start), ("refinements", items, refined
-pixels, lens pixels, cpu seconds), ("traced", number), ("written", number, rays, cpu
-seconds, the item's cpu seconds, its busy wall seconds), ("error", text).
+as (x0, y0, x1, y1), queued: the scheduler keeps two in each worker so the next is there
+when one is written; ("refinements", bands, span or None); ("cancel",): drop every item
+not yet written; ("stop",). Messages out: ("ready", build seconds, built, slices, cpu
+seconds at the start, (items traced and dropped, items dropped untraced) since the last
+load), ("refinements", items, refined pixels, lens pixels, cpu seconds), ("written",
+number, rays, cpu seconds, the item's cpu seconds, its busy wall seconds, items queued
+behind it), ("cancelled",) once no item of the render will be written, ("error", text).
 """
 
 import os
+import queue
 import threading
 import time
 import traceback
@@ -46,6 +49,9 @@ class WorkerState:
         self.renderer = None
         self.segments = []  # segments to unmap once nothing views them
         self.scene_segment = self.film_segment = None
+        # Items of cancelled renders since the last load: traced and dropped, and
+        # dropped untraced (queued behind the cancel).
+        self.dropped = self.skipped = 0
 
     def load(self, scene_spec, scene_key, tracing_key, film_spec):
         cpu = time.process_time()
@@ -68,8 +74,9 @@ class WorkerState:
         self.renderer.accel.stats.rays.clear()
         self.segments = close_when_unused([s for s in self.segments if s is not None])
         slices = self.tracing.slices
+        dropped, self.dropped, self.skipped = (self.dropped, self.skipped), 0, 0
         return ("ready", time.perf_counter() - start, built,
-                None if slices is None else (slices.count, slices.capped), cpu)
+                None if slices is None else (slices.count, slices.capped), cpu, dropped)
 
     def film(self, spec):
         """The render's Film and mask from their segment: the one this worker maps when
@@ -103,48 +110,75 @@ class WorkerState:
         return renderer.trace_refinement(Refinement(Band(*band), pixels, lens, strata_depth))
 
 
+class Inbox:
+    """The connection's messages, received on a thread of their own so that a cancel is
+    answered while an item traces (the scheduler keeps two items queued per worker and
+    must know at once which of them were written). `lock` orders every write into the film
+    and every send: a cancel answered under it comes after the last "written" and before
+    any write it stops."""
+
+    def __init__(self, conn):
+        self.conn = conn
+        self.lock = threading.Lock()
+        self.cancelled = False  # set by a cancel, cleared where its marker is taken
+        self.messages = queue.SimpleQueue()
+        threading.Thread(target=self.listen, name="lumina-inbox", daemon=True).start()
+
+    def listen(self):
+        while True:
+            try:
+                message = self.conn.recv()
+            except (EOFError, OSError):  # the pool closed the connection
+                os._exit(0)
+            if message[0] == "stop":  # nothing to finish: the film is the scheduler's
+                os._exit(0)
+            if message[0] == "cancel":
+                with self.lock:
+                    self.cancelled = True
+                    self.conn.send(("cancelled",))
+            self.messages.put(message)
+
+    def send(self, message):
+        with self.lock:
+            self.conn.send(message)
+
+
 def serve(conn):
     """Answer messages until the connection closes or "stop" comes."""
-    state = WorkerState()
-    following = None
+    inbox, state = Inbox(conn), WorkerState()
     while True:
+        message = inbox.messages.get()
         try:
-            message = following if following is not None else conn.recv()
-            following = None
-            if message[0] == "stop":
-                return
-            if message[0] == "load":
-                conn.send(state.load(*message[1:]))
+            if message[0] == "cancel":  # what follows is the next render's
+                with inbox.lock:
+                    inbox.cancelled = False
+            elif message[0] == "load":
+                inbox.send(state.load(*message[1:]))
             elif message[0] == "refinements":
-                conn.send(state.refinements(*message[1:]))
+                inbox.send(state.refinements(*message[1:]))
+            elif inbox.cancelled:
+                state.skipped += 1  # queued behind a cancel: never traced
             else:
-                following = work(conn, state, message)
-        except (EOFError, OSError):
-            return
+                work(inbox, state, message)
         except Exception:  # the scheduler reports it and renders the rest itself
-            try:
-                conn.send(("error", traceback.format_exc()))
-            except OSError:
-                return
+            inbox.send(("error", traceback.format_exc()))
 
 
-def work(conn, state, message):
-    """Trace one item, ask whether to write it (a cancelled render says drop), write it;
-    return the next item the answer carried, or None."""
+def work(inbox, state, message):
+    """Trace one item, then write it unless the render was cancelled meanwhile (the write
+    and the cancel's answer take the same lock: a cancelled render never sees a late
+    write)."""
     kind, number, *item = message
     cpu, start = time.process_time(), time.perf_counter()
     write = state.trace(kind, number, *item)
-    traced = time.perf_counter() - start
-    conn.send(("traced", number))
-    decision, following = conn.recv()
-    if decision == "write":
-        start = time.perf_counter()
+    with inbox.lock:
+        if inbox.cancelled:
+            state.dropped += 1
+            return
         write()
-        busy = traced + time.perf_counter() - start  # the round trip is not the item's
         now = time.process_time()
-        conn.send(("written", number, dict(state.renderer.accel.stats.rays), now,
-                   now - cpu, busy))
-    return following
+        inbox.conn.send(("written", number, dict(state.renderer.accel.stats.rays), now,
+                         now - cpu, time.perf_counter() - start, inbox.messages.qsize()))
 
 
 def worker_main(address, authkey, parent):

@@ -14,9 +14,11 @@ segment per export, and only when its content changed (a digest of it); a worker
 BVH while the geometry's digest is the same (F12 after F12, animation frames that only
 move the camera or change materials).
 
-A worker asks before it writes ("traced" -> "write" / "drop"), so a cancelled render never
-sees a late write. A worker that dies or fails ends the pool: the items it had are traced
-again by threads in this process, after a report.
+Each worker holds two items (the one it traces and the next, queued), so it never waits
+for this process between items. A cancel is answered at once by a thread of the worker's
+own, under the lock its writes take: a cancelled render never sees a late write, and what
+the worker had queued is dropped untraced. A worker that dies or fails ends the pool: the
+items it had are traced again by threads in this process, after a report.
 """
 
 import atexit
@@ -39,6 +41,9 @@ TRACER_DIR = Path(__file__).resolve().parent
 START_TIMEOUT = 30.0
 # Seconds between checks of should_stop while items are in flight.
 POLL = 0.02
+# Items a worker holds at once (the one it traces and the next, queued): it never waits
+# for this process between two items (a round trip that idled 5-10 % of small scenes).
+DEPTH = 2
 # Name the tracer package is imported under in a worker.
 WORKER_PACKAGE = "lumina_tracer"
 
@@ -101,7 +106,8 @@ def scene_keys(scene):
 class ItemTime:
     """One item as the pool saw it: its pass (0 the first, 1 the refinements), the worker
     (index in the pool), when this process sent it and heard it written (perf_counter), and
-    the worker's CPU and busy (trace + write, without the round trips) seconds for it."""
+    the worker's CPU and busy (trace + write) seconds for it, and how many messages were
+    queued in the worker when it wrote it (the next item, when the pipeline is full)."""
 
     stage: int
     worker: int
@@ -110,6 +116,7 @@ class ItemTime:
     written: float
     cpu: float
     busy: float
+    queued: int = 0
 
 
 @dataclass
@@ -130,20 +137,21 @@ class Timeline:
         self.items, self.passes = [], []
         self.choice_wall = self.choice_cpu = 0.0
         self.choosers = 0  # how many workers shared the choice
+        self.held = 0  # the most items one worker held at once (sent, not yet written)
+        # Items of the last cancelled render the workers dropped: (traced, untraced).
+        self.dropped = (0, 0)
 
 
 class Worker:
     def __init__(self, index, process, conn):
         self.index, self.process, self.conn = index, process, conn
-        self.stale = False  # still tracing an item of a cancelled render
         self.rays = {}  # rays of the current render, as the worker last counted them
         self.cpu_start = self.cpu = 0.0
-        self.sent = self.following_sent = 0.0  # when its item, and the next, were sent
 
 
-def in_flight(busy):
-    """The item numbers a dispatch's busy workers hold (traced and to come)."""
-    return [n for entry in busy.values() for n in entry[1:3] if n is not None]
+def in_flight(held):
+    """The item numbers a dispatch's workers hold (sent, not yet written)."""
+    return [n for numbers in held.values() for n in numbers]
 
 
 def accept_workers(listener, count, processes, timeout):
@@ -228,7 +236,7 @@ class WorkerPool:
             raise WorkerLost(f"a worker process stopped ({error})") from None
 
     def _load(self, scene, film_share):
-        self._drain()
+        self._settle()
         packed, key, tracing_key = scene_keys(scene)
         share = SharedArrays(packed) if key != self.scene_key else None
         try:
@@ -243,6 +251,7 @@ class WorkerPool:
         self.scene_key = key
         self.timeline = Timeline()
         self.built = [reply[2] for reply in replies]  # which workers built a BVH
+        self.timeline.dropped = tuple(sum(r[5][i] for r in replies) for i in (0, 1))
         for w, reply in zip(self.workers, replies):
             w.rays, w.cpu, w.cpu_start = {}, 0.0, reply[4]
         return max(reply[1] for reply in replies)
@@ -296,74 +305,79 @@ class WorkerPool:
                              f"\n{reply[1]}", items)
         return reply
 
-    def _drain(self):
-        """Let workers still tracing a cancelled render's item finish it, unwritten."""
-        for w in self.workers:
-            if w.stale:
-                self._receive(w)
-                w.conn.send(("drop", None))
-                w.stale = False
+    def _settle(self):
+        """Unmap what no render views any longer. A worker that was still tracing a
+        cancelled render's item answers the next message once that trace is done (and
+        dropped): nothing to wait for here."""
         self.films = close_when_unused(self.films)
 
     def dispatch(self, items, message, finished, should_stop):
         """Trace items[number] for each number in the deque `items` (`message(number)` is
-        what a worker is sent); finished(number) runs when a worker has written one.
-        Returns True when should_stop() cut it short; raises WorkerLost."""
-        idle, busy = list(self.workers), {}  # conn -> [worker, number, following, writing]
+        what a worker is sent), each worker holding up to DEPTH of them so it traces the
+        next while this process takes the last one's "written"; finished(number) runs when
+        a worker has written one. Returns True when should_stop() cut it short; raises
+        WorkerLost."""
+        held = {w.conn: {} for w in self.workers}  # conn -> {number: when sent}
         timing = PassTime(time.perf_counter())
         self.timeline.passes.append(timing)
         cpu = time.thread_time()
         try:
-            return self._dispatch(items, message, finished, should_stop, idle, busy)
+            return self._dispatch(items, message, finished, should_stop, held)
         except OSError as error:  # a send to a worker that is gone
             codes = [w.process.poll() for w in self.workers]
             raise WorkerLost(f"a worker process stopped (exit codes {codes}: {error})",
-                             in_flight(busy)) from None
+                             in_flight(held)) from None
         finally:
             timing.end, timing.cpu = time.perf_counter(), time.thread_time() - cpu
 
-    def _dispatch(self, items, message, finished, should_stop, idle, busy):
-        while items or busy:
+    def _dispatch(self, items, message, finished, should_stop, held):
+        workers = {w.conn: w for w in self.workers}
+        while items or in_flight(held):
             if should_stop is not None and should_stop():
-                self._cancel(busy, finished)
+                self._cancel(held, finished)
                 return True
-            while items and idle:
-                worker, number = idle.pop(), items.popleft()
-                busy[worker.conn] = [worker, number, None, False]
-                worker.sent = time.perf_counter()
-                worker.conn.send(message(number))
-            for conn in wait(list(busy), timeout=POLL):
-                entry = busy[conn]
-                reply = self._receive(entry[0], in_flight(busy))
-                if reply[0] == "traced":
-                    entry[2] = items.popleft() if items else None
-                    entry[3] = True
-                    conn.send(("write", None if entry[2] is None else message(entry[2])))
-                    entry[0].following_sent = time.perf_counter()
-                    continue
-                self._written(entry[0], reply)
-                entry[0].sent = entry[0].following_sent
-                finished(entry[1])
-                if entry[2] is None:
-                    idle.append(busy.pop(conn)[0])
-                else:
-                    entry[1:] = [entry[2], None, False]
+            self._top_up(items, message, held)
+            for conn in wait([c for c in held if held[c]], timeout=POLL):
+                reply = self._receive(workers[conn], in_flight(held))
+                self._written(workers[conn], reply, held[conn].pop(reply[1]))
+                finished(reply[1])
         return False
 
-    def _written(self, worker, reply):
+    def _top_up(self, items, message, held):
+        """Send the next items: one to each worker with none, then (while at least a
+        second round is left, so the pass's last items still go to whoever is free
+        first) a second to each worker holding one."""
+        for depth in range(1, DEPTH + 1):
+            if depth > 1 and len(items) < len(held):
+                return
+            for conn, numbers in held.items():
+                if items and len(numbers) < depth:
+                    number = items.popleft()
+                    numbers[number] = time.perf_counter()
+                    conn.send(message(number))
+        timeline = self.timeline
+        timeline.held = max(timeline.held, max(len(n) for n in held.values()))
+
+    def _written(self, worker, reply, sent):
         worker.rays, worker.cpu = reply[2], reply[3] - worker.cpu_start
         timeline = self.timeline
         timeline.items.append(ItemTime(len(timeline.passes) - 1, worker.index, reply[1],
-                                       worker.sent, time.perf_counter(), reply[4], reply[5]))
+                                       sent, time.perf_counter(), reply[4], reply[5],
+                                       reply[6]))
 
-    def _cancel(self, busy, finished):
-        """Stop: a worker still tracing keeps at it (its item is dropped when the pool is
-        next used); one told to write finishes writing (milliseconds), and that is shown."""
-        for worker, number, following, writing in busy.values():
-            if writing:
-                self._written(worker, self._receive(worker, in_flight(busy)))
-                finished(number)
-            worker.stale = not writing or following is not None
+    def _cancel(self, held, finished):
+        """Stop: each worker holding items drops them (one it is tracing when that trace
+        ends, those queued untraced) and answers at once; an item it wrote before the
+        cancel reached it is shown."""
+        workers = {w.conn: w for w in self.workers}
+        waiting = [conn for conn in held if held[conn]]
+        for conn in waiting:
+            conn.send(("cancel",))
+        for conn in waiting:
+            while (reply := self._receive(workers[conn], in_flight(held)))[0] != "cancelled":
+                self._written(workers[conn], reply, held[conn].pop(reply[1]))
+                finished(reply[1])
+            held[conn].clear()
 
     def close(self):
         """Stop the workers (killing any that does not exit at once) and unmap the films."""

@@ -132,6 +132,40 @@ def test_esc_stops_within_half_a_second_and_the_next_render_is_whole(pool):
     assert_same_film(pooled(adaptive_boxes(), pool), render_scene(adaptive_boxes()))
 
 
+def test_esc_drops_the_queued_items_untraced_and_never_writes_late(pool):
+    scene = slow_scene()
+    scene.settings.chunk_rays = 1 << 20  # guided bands of 0.25-1M rays: several a worker
+    renderer = PoolRenderer(scene, pool)
+    asked = []
+
+    def should_stop():
+        if not asked and time.perf_counter() - start > 0.2:
+            asked.append(time.perf_counter())
+        return bool(asked)
+    start = time.perf_counter()
+    renderer.run(should_stop=should_stop)
+    assert renderer.cancelled and time.perf_counter() - asked[0] < 0.5
+    assert pool.timeline.held == 2 and len(renderer.bands) > 4  # each held its next
+    assert renderer.done == [] and renderer.film.count.max() == 0
+    again = pooled(adaptive_boxes(), pool)  # answered once the cancelled traces end
+    # Each worker traced one item to the end and dropped it, and dropped the queued one
+    # without tracing it; neither wrote into the cancelled film since.
+    assert pool.timeline.dropped == (2, 2)
+    assert renderer.film.count.max() == 0
+    assert_same_film(again, render_scene(adaptive_boxes()))
+
+
+def test_each_worker_holds_its_next_item_while_it_traces(pool):
+    renderer = pooled(adaptive_boxes(700), pool)
+    timeline = pool.timeline
+    assert len(renderer.bands) > 8 and timeline.held == 2
+    # The next item was already waiting in the worker when it wrote most of them (all
+    # but the last of each worker and pass, when nothing is left to queue).
+    waited = sum(item.queued > 0 for item in timeline.items)
+    assert waited >= len(timeline.items) // 2, [i.queued for i in timeline.items]
+    assert_same_film(renderer, render_scene(adaptive_boxes(700)))
+
+
 def test_a_killed_worker_is_reported_and_the_frame_finishes_on_threads():
     scene = adaptive_boxes(1000)
     pool = WorkerPool(2)
