@@ -141,8 +141,9 @@ def amdahl(serial, cores):
 def scheduled_speedup(timeline, workers):
     """The 2 / 1 speed-up the items' CPU seconds allow, whatever the load: each pass's
     items in the order they were sent, each to the worker free first, the passes one after
-    the other with the refinement choice between them (shared by its choosers), against
-    one worker tracing and choosing everything. No round trips, no memory contention."""
+    the other with the refinement choice between them, against
+    one worker tracing and choosing everything. No round trips, no memory contention.
+    The choice's serial part is what no item overlapped (Timeline.choice_serial)."""
     parallel = 0.0
     for stage in range(len(timeline.passes)):
         free = [0.0] * workers
@@ -150,7 +151,7 @@ def scheduled_speedup(timeline, workers):
                            key=lambda i: i.sent):
             free[free.index(min(free))] += item.cpu
         parallel += max(free)
-    parallel += timeline.choice_cpu / max(1, timeline.choosers)
+    parallel += timeline.choice_serial
     return (sum(i.cpu for i in timeline.items) + timeline.choice_cpu) / parallel
 
 

@@ -28,7 +28,12 @@ from .bands import (
     thread_count,
 )
 from .shared import pack
-from .workers import WorkerLost
+from .workers import EarlyChoice, WorkerLost
+
+
+# Spans of rows per worker whose refinements are chosen as the first pass goes
+# (EarlyChoice): the last span's choice is all that waits for the pass's end.
+CHOICE_SPANS = 4
 
 
 def row_spans(bands, count):
@@ -77,6 +82,7 @@ class PoolRenderer(BandRenderer):
         self.pool = pool
         self.report = report if report is not None else print
         self.local = None  # the BandRenderer of this process's threads, after a fall back
+        self.choice = None  # the first pass's EarlyChoice, complete, when it had one
         self.accel = PooledRays(pool)
         share, self.film, self.moving = pool.share_film(pack((self.film, self.moving)))
         try:
@@ -105,13 +111,16 @@ class PoolRenderer(BandRenderer):
         same film: the same items); this process's own choice after a fall back."""
         if self.local is not None:
             return super().refinements()
-        spans = (row_spans(self.bands, self.pool.count) if self.local_choice else (None,))
-        try:
-            items, self.refined_pixels, self.lens_pixels = self.pool.refinements(
-                [astuple(band) for band in self.bands], spans)
-        except WorkerLost as lost:
-            self._fall_back(lost)
-            return super().refinements()
+        if self.choice is not None:  # chosen while the first pass was traced
+            items, self.refined_pixels, self.lens_pixels = self.choice.result(
+                self.pool.timeline)
+        else:
+            try:
+                items, self.refined_pixels, self.lens_pixels = self.pool.refinements(
+                    [astuple(band) for band in self.bands], (None,))
+            except WorkerLost as lost:
+                self._fall_back(lost)
+                return super().refinements()
         items = [Refinement(self.bands[n], pixels, lens, depth)
                  for n, pixels, lens, depth in items]
         items.sort(key=lambda item: -len(item.pixels))  # largest first, over every span
@@ -120,13 +129,24 @@ class PoolRenderer(BandRenderer):
         group = max(1, int(self.scene.settings.chunk_rays) // (self.n * self.n))
         return guided_refinements(items, self.pool.count, max(1, group // 8))
 
+    def early_choice(self):
+        """An EarlyChoice for the first pass when the refinements' choice is local: spans
+        of CHOICE_SPANS x workers parts of the rows, so the last, chosen after the pass,
+        is a small share of the choice; else None (one chooser after the pass)."""
+        if not (self.refines and self.local_choice):
+            return None
+        spans = row_spans(self.bands, CHOICE_SPANS * self.pool.count)
+        return EarlyChoice([astuple(band) for band in self.bands], spans)
+
     def _pass(self, items, on_band, should_stop):
         finished = self.finisher(items, on_band)
         numbers = deque(range(len(items)))
         if self.local is None:
+            choice = self.early_choice() if items is self.bands else None
             try:
                 self.cancelled = self.pool.dispatch(numbers, self._messages(items), finished,
-                                                    should_stop)
+                                                    should_stop, choice)
+                self.choice = choice
                 return
             except WorkerLost as lost:
                 self._fall_back(lost)

@@ -138,9 +138,12 @@ class Inbox:
                     self.conn.send(("cancelled",))
             self.messages.put(message)
 
-    def send(self, message):
+    def send(self, message, unless_cancelled=False):
+        """Send under the lock; unless_cancelled: not if a cancel came meanwhile (it was
+        answered: the scheduler no longer reads this render's replies)."""
         with self.lock:
-            self.conn.send(message)
+            if not (unless_cancelled and self.cancelled):
+                self.conn.send(message)
 
 
 def serve(conn):
@@ -154,10 +157,10 @@ def serve(conn):
                     inbox.cancelled = False
             elif message[0] == "load":
                 inbox.send(state.load(*message[1:]))
-            elif message[0] == "refinements":
-                inbox.send(state.refinements(*message[1:]))
             elif inbox.cancelled:
-                state.skipped += 1  # queued behind a cancel: never traced
+                state.skipped += message[0] != "refinements"  # queued behind a cancel
+            elif message[0] == "refinements":
+                inbox.send(state.refinements(*message[1:]), unless_cancelled=True)
             else:
                 work(inbox, state, message)
         except Exception:  # the scheduler reports it and renders the rest itself

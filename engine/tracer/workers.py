@@ -30,6 +30,7 @@ import sys
 import threading
 import time
 import weakref
+from collections import deque
 from dataclasses import dataclass
 from multiprocessing.connection import Listener, wait
 from pathlib import Path
@@ -136,10 +137,61 @@ class Timeline:
     def __init__(self):
         self.items, self.passes = [], []
         self.choice_wall = self.choice_cpu = 0.0
-        self.choosers = 0  # how many workers shared the choice
+        self.choice_serial = 0.0  # the choice's CPU seconds no item overlapped
+        self.choosers = 0  # how many workers (or spans) shared the choice
+        self.choices_early = 0  # spans chosen before the first pass ended (EarlyChoice)
         self.held = 0  # the most items one worker held at once (sent, not yet written)
         # Items of the last cancelled render the workers dropped: (traced, untraced).
         self.dropped = (0, 0)
+
+
+def chosen(replies):
+    """The workers' "refinements" replies as one choice: ([(band number, pixels, lens,
+    strata_depth)], refined pixels, lens pixels)."""
+    return ([item for reply in replies for item in reply[1]],
+            sum(reply[2] for reply in replies), sum(reply[3] for reply in replies))
+
+
+class EarlyChoice:
+    """The refinement choice overlapped with the first pass, when a part of the frame's
+    choice reads that part alone (BandRenderer.local_choice): the bands are cut into spans
+    ((first, end) band numbers), and a span goes to a worker as soon as its bands and the
+    band on each side are written (edges read one row across each border). The
+    refinements still start after the whole first pass (they change the rows a
+    neighbouring span's choice reads), but wait only for the last spans' choice."""
+
+    def __init__(self, bands, spans):
+        self.bands = bands  # (x0, y0, x1, y1) each
+        self.spans = [span for span in spans if span[1] > span[0]]
+        self.written = [False] * len(bands)
+        self.unsent = list(range(len(self.spans)))
+        self.replies = {}  # span index -> the worker's "refinements" reply
+        self.sent = {}  # conn -> deque of span indices it was sent, in order
+        self.last_band = None  # when the pass's last band was written (perf_counter)
+
+    def ready(self):
+        """Span indices whose bands and neighbours are written, now marked sent."""
+        out = [s for s in self.unsent
+               if all(self.written[max(0, self.spans[s][0] - 1):self.spans[s][1] + 1])]
+        self.unsent = [s for s in self.unsent if s not in out]
+        return out
+
+    @property
+    def done(self):
+        return len(self.replies) == len(self.spans)
+
+    def result(self, timeline):
+        """chosen() of every span in frame order; the timeline's choice figures: its wall
+        and serial CPU are what ran after the last band was written."""
+        replies = [self.replies[s] for s in range(len(self.spans))]
+        late = [reply for reply in replies if reply[5] > self.last_band]
+        timeline.choice_cpu = sum(reply[4] for reply in replies)
+        timeline.choice_serial = sum(reply[4] for reply in late)
+        timeline.choice_wall = max([reply[5] for reply in late], default=self.last_band) \
+            - self.last_band
+        timeline.choosers = len(replies)
+        timeline.choices_early = len(replies) - len(late)
+        return chosen(replies)
 
 
 class Worker:
@@ -287,12 +339,12 @@ class WorkerPool:
         except OSError as error:
             raise WorkerLost(f"a worker process stopped ({error})") from None
         replies = [self._receive(worker) for worker in workers]
-        self.timeline.choice_wall = time.perf_counter() - start
-        self.timeline.choice_cpu = sum(reply[4] for reply in replies)
-        self.timeline.choosers = len(replies)
-        items = [item for reply in replies for item in reply[1]]
-        return (items, sum(reply[2] for reply in replies),
-                sum(reply[3] for reply in replies))
+        timeline = self.timeline
+        timeline.choice_wall = time.perf_counter() - start
+        timeline.choice_cpu = sum(reply[4] for reply in replies)
+        timeline.choice_serial = timeline.choice_cpu / len(replies)
+        timeline.choosers = len(replies)
+        return chosen(replies)
 
     def _receive(self, worker, items=()):
         try:
@@ -311,18 +363,19 @@ class WorkerPool:
         dropped): nothing to wait for here."""
         self.films = close_when_unused(self.films)
 
-    def dispatch(self, items, message, finished, should_stop):
+    def dispatch(self, items, message, finished, should_stop, choice=None):
         """Trace items[number] for each number in the deque `items` (`message(number)` is
         what a worker is sent), each worker holding up to DEPTH of them so it traces the
         next while this process takes the last one's "written"; finished(number) runs when
-        a worker has written one. Returns True when should_stop() cut it short; raises
-        WorkerLost."""
+        a worker has written one. choice: an EarlyChoice of a first pass, sent out span by
+        span as the bands are written and complete when this returns. Returns True when
+        should_stop() cut it short; raises WorkerLost."""
         held = {w.conn: {} for w in self.workers}  # conn -> {number: when sent}
         timing = PassTime(time.perf_counter())
         self.timeline.passes.append(timing)
         cpu = time.thread_time()
         try:
-            return self._dispatch(items, message, finished, should_stop, held)
+            return self._dispatch(items, message, finished, should_stop, held, choice)
         except OSError as error:  # a send to a worker that is gone
             codes = [w.process.poll() for w in self.workers]
             raise WorkerLost(f"a worker process stopped (exit codes {codes}: {error})",
@@ -330,18 +383,35 @@ class WorkerPool:
         finally:
             timing.end, timing.cpu = time.perf_counter(), time.thread_time() - cpu
 
-    def _dispatch(self, items, message, finished, should_stop, held):
+    def _dispatch(self, items, message, finished, should_stop, held, choice):
         workers = {w.conn: w for w in self.workers}
-        while items or in_flight(held):
+        choosing = choice.sent if choice is not None else {}
+        while items or in_flight(held) or any(choosing.values()):
             if should_stop is not None and should_stop():
-                self._cancel(held, finished)
+                self._cancel(held, finished, choosing)
                 return True
             self._top_up(items, message, held)
-            for conn in wait([c for c in held if held[c]], timeout=POLL):
+            for conn in wait([c for c in held if held[c] or choosing.get(c)], timeout=POLL):
                 reply = self._receive(workers[conn], in_flight(held))
+                if reply[0] == "refinements":
+                    choice.replies[choosing[conn].popleft()] = reply + (time.perf_counter(),)
+                    continue
                 self._written(workers[conn], reply, held[conn].pop(reply[1]))
                 finished(reply[1])
+                if choice is not None:
+                    choice.written[reply[1]] = True
+            if choice is not None:
+                self._send_choices(choice, held, items)
         return False
+
+    def _send_choices(self, choice, held, items):
+        """The spans whose bands are written, each to the worker holding fewest items."""
+        if not items and not in_flight(held) and choice.last_band is None:
+            choice.last_band = time.perf_counter()
+        for span in choice.ready():
+            conn = min(held, key=lambda c: len(held[c]) + len(choice.sent.get(c, ())))
+            conn.send(("refinements", choice.bands, choice.spans[span]))
+            choice.sent.setdefault(conn, deque()).append(span)
 
     def _top_up(self, items, message, held):
         """Send the next items: one to each worker with none, then (while at least a
@@ -365,19 +435,21 @@ class WorkerPool:
                                        sent, time.perf_counter(), reply[4], reply[5],
                                        reply[6]))
 
-    def _cancel(self, held, finished):
+    def _cancel(self, held, finished, choosing):
         """Stop: each worker holding items drops them (one it is tracing when that trace
         ends, those queued untraced) and answers at once; an item it wrote before the
-        cancel reached it is shown."""
+        cancel reached it is shown, a choice it sent is ignored."""
         workers = {w.conn: w for w in self.workers}
-        waiting = [conn for conn in held if held[conn]]
+        waiting = [conn for conn in held if held[conn] or choosing.get(conn)]
         for conn in waiting:
             conn.send(("cancel",))
         for conn in waiting:
             while (reply := self._receive(workers[conn], in_flight(held)))[0] != "cancelled":
-                self._written(workers[conn], reply, held[conn].pop(reply[1]))
-                finished(reply[1])
+                if reply[0] == "written":
+                    self._written(workers[conn], reply, held[conn].pop(reply[1]))
+                    finished(reply[1])
             held[conn].clear()
+            choosing.pop(conn, None)
 
     def close(self):
         """Stop the workers (killing any that does not exit at once) and unmap the films."""

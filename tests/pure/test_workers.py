@@ -105,14 +105,15 @@ def test_workers_keep_their_bvh_while_the_geometry_is_unchanged(pool):
     assert pool.built == [True, True]
 
 
-def slow_scene():
-    """One work item of about a million camera rays: seconds of tracing."""
+def slow_scene(size=512, chunk_rays=1 << 22):
+    """UNIFORM 4 x 4 samples: by default one work item of about a million camera rays,
+    seconds of tracing."""
     scene = scenes_pure.boxes_point_lights()
     scene.camera = scenes_pure.perspective_camera((3.9, -4.6, 3.1), (0.0, 0.2, 0.4),
-                                                  lens=32.0, size=(512, 512))
+                                                  lens=32.0, size=(size, size))
     scene.settings.antialiasing = "UNIFORM"
     scene.settings.samples = 4
-    scene.settings.chunk_rays = 1 << 22
+    scene.settings.chunk_rays = chunk_rays
     return scene
 
 
@@ -156,14 +157,15 @@ def test_esc_drops_the_queued_items_untraced_and_never_writes_late(pool):
 
 
 def test_each_worker_holds_its_next_item_while_it_traces(pool):
-    renderer = pooled(adaptive_boxes(700), pool)
+    # 24 bands of 16k-32k camera rays (tens of milliseconds each, the small scenes' size).
+    renderer = pooled(slow_scene(192, 1 << 15), pool)
     timeline = pool.timeline
     assert len(renderer.bands) > 8 and timeline.held == 2
     # The next item was already waiting in the worker when it wrote most of them (all
     # but the last of each worker and pass, when nothing is left to queue).
     waited = sum(item.queued > 0 for item in timeline.items)
     assert waited >= len(timeline.items) // 2, [i.queued for i in timeline.items]
-    assert_same_film(renderer, render_scene(adaptive_boxes(700)))
+    assert_same_film(renderer, render_scene(slow_scene(192, 1 << 20)))
 
 
 def test_a_killed_worker_is_reported_and_the_frame_finishes_on_threads():
@@ -283,7 +285,9 @@ def test_two_workers_hand_out_guided_bands_and_time_every_item():
     assert {i.worker for i in timeline.items} == {0, 1}
     assert all(i.cpu > 0 and 0 < i.busy and i.sent <= i.written for i in timeline.items)
     assert timeline.choice_wall > 0 and timeline.passes[0].cpu > 0
-    assert timeline.choosers == 2  # each worker chose the refinements of half the rows
+    # The refinements were chosen span by span, the first ones while bands were traced.
+    assert timeline.choosers > 2 and timeline.choices_early > 0
+    assert timeline.choice_serial < timeline.choice_cpu
 
 
 def test_workers_run_their_numeric_libraries_on_one_thread():
