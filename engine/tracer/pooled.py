@@ -30,7 +30,6 @@ from .bands import (
 from .shared import pack
 from .workers import EarlyChoice, WorkerLost
 
-
 # Spans of rows per worker whose refinements are chosen as the first pass goes
 # (EarlyChoice): the last span's choice is all that waits for the pass's end.
 CHOICE_SPANS = 4
