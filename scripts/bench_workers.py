@@ -77,7 +77,7 @@ def pooled_render(tracer, data, pool):
 def serial_measures(timeline, workers, build):
     """The load-independent part of a 2-worker render: items and their worker CPU seconds,
     this process's CPU per item, each worker's idle fraction (1 - its busy seconds over the
-    run's wall), each pass's tail (the seconds only the last worker still traces), and the
+    run's wall), each pass's tail (between the first and the last worker's last write), the
     refinement choice (wall, a worker's CPU) between the passes, and the share of items
     whose successor already waited in the worker when it was written (pipelining)."""
     items, passes = timeline.items, timeline.passes
@@ -87,7 +87,7 @@ def serial_measures(timeline, workers, build):
     for stage, p in enumerate(passes):
         last = [max((i.written for i in items if i.stage == stage and i.worker == w),
                     default=p.start) for w in range(workers)]
-        tails.append(p.end - min(last))
+        tails.append(max(last) - min(last))
     cpu = [i.cpu for i in items]
     return {"scheduled": scheduled_speedup(timeline, workers),
             "items": [sum(i.stage == s for i in items) for s in range(len(passes))],
@@ -151,6 +151,9 @@ def scheduled_speedup(timeline, workers):
                            key=lambda i: i.sent):
             free[free.index(min(free))] += item.cpu
         parallel += max(free)
+    # The choice overlapped by items shares the workers' time; what no item overlapped
+    # waits alone.
+    parallel += (timeline.choice_cpu - timeline.choice_serial) / workers
     parallel += timeline.choice_serial
     return (sum(i.cpu for i in timeline.items) + timeline.choice_cpu) / parallel
 

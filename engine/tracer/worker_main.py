@@ -13,7 +13,8 @@ not yet written; ("stop",). Messages out: ("ready", build seconds, built, slices
 seconds at the start, (items traced and dropped, items dropped untraced) since the last
 load), ("refinements", items, refined pixels, lens pixels, cpu seconds), ("written",
 number, rays, cpu seconds, the item's cpu seconds, its busy wall seconds, items queued
-behind it), ("cancelled",) once no item of the render will be written, ("error", text).
+behind it, when its trace began: perf_counter, one clock for the machine), ("cancelled",)
+once no item of the render will be written, ("error", text).
 """
 
 import os
@@ -181,7 +182,8 @@ def work(inbox, state, message):
         write()
         now = time.process_time()
         inbox.conn.send(("written", number, dict(state.renderer.accel.stats.rays), now,
-                         now - cpu, time.perf_counter() - start, inbox.messages.qsize()))
+                         now - cpu, time.perf_counter() - start, inbox.messages.qsize(),
+                         start))
 
 
 def worker_main(address, authkey, parent):

@@ -118,6 +118,7 @@ class ItemTime:
     cpu: float
     busy: float
     queued: int = 0
+    began: float = 0.0  # when the worker began tracing it (perf_counter: one clock a machine)
 
 
 @dataclass
@@ -397,6 +398,7 @@ class WorkerPool:
                     choice.replies[choosing[conn].popleft()] = reply + (time.perf_counter(),)
                     continue
                 self._written(workers[conn], reply, held[conn].pop(reply[1]))
+                self._top_up(items, message, held)  # before finished(): Blender's writes
                 finished(reply[1])
                 if choice is not None:
                     choice.written[reply[1]] = True
@@ -432,8 +434,7 @@ class WorkerPool:
         worker.rays, worker.cpu = reply[2], reply[3] - worker.cpu_start
         timeline = self.timeline
         timeline.items.append(ItemTime(len(timeline.passes) - 1, worker.index, reply[1],
-                                       sent, time.perf_counter(), reply[4], reply[5],
-                                       reply[6]))
+                                       sent, time.perf_counter(), *reply[4:8]))
 
     def _cancel(self, held, finished, choosing):
         """Stop: each worker holding items drops them (one it is tracing when that trace
