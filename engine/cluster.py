@@ -24,7 +24,7 @@ from .tracer.workers import WORKER_PACKAGE
 
 TRACER_DIR = Path(__file__).resolve().parent / "tracer"
 CONNECT_SECONDS = 5.0
-POLL = 0.01  # seconds between looks at the finished results and should_stop
+POLL = 0.05
 
 
 def remote_module():
@@ -127,33 +127,26 @@ class ClusterRenderer(BandRenderer):
                                   number, detail, pure=False)
 
     def _pass(self, items, on_band, should_stop):
-        from distributed import as_completed
+        from distributed import wait
 
         finished = self.finisher(items, on_band)
         futures = {self._task(items, n): n for n in range(len(items))}
-        # Every task is submitted (the scheduler keeps each worker's next one queued), and
-        # the results are fetched by the client's event loop as each task ends
-        # (with_results), not one round trip at a time on this thread.
-        completed = as_completed(futures, with_results=True)
         while futures:
             if should_stop is not None and should_stop():
                 self.client.cancel(list(futures))
                 self.cancelled = True
                 return
-            batch = completed.next_batch(block=False)
-            if not batch:
-                time.sleep(POLL)
-            for future, result in batch:
+            try:
+                done, _ = wait(list(futures), timeout=POLL, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                continue
+            for future in done:
                 number = futures.pop(future)
-                if future.status != "finished":
-                    future.result()  # raises the task's error
-                self._put(items, number, *result)
+                parts, rays = future.result()
+                item = items[number]
+                pixels = (self.film.band(item.y0, item.y1) if items is self.bands
+                          else item.pixels)
+                put_film_parts(self.film, pixels, parts, self.moving)
+                for kind, count in rays.items():
+                    self.stats.add(kind, count, 0.0)
                 finished(number)
-
-    def _put(self, items, number, parts, rays):
-        """A task's film parts into this process's film, its rays into the statistics."""
-        item = items[number]
-        pixels = self.film.band(item.y0, item.y1) if items is self.bands else item.pixels
-        put_film_parts(self.film, pixels, parts, self.moving)
-        for kind, count in rays.items():
-            self.stats.add(kind, count, 0.0)

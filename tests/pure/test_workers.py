@@ -117,18 +117,24 @@ def slow_scene(size=512, chunk_rays=1 << 22):
     return scene
 
 
-def test_esc_stops_within_half_a_second_and_the_next_render_is_whole(pool):
-    renderer = PoolRenderer(slow_scene(), pool)
+def stopped_run(renderer, after):
+    """Run `renderer` with Esc pressed `after` seconds in; the seconds from Esc until run()
+    returned."""
     asked = []
 
     def should_stop():
-        if not asked and time.perf_counter() - start > 0.3:
+        if not asked and time.perf_counter() - start > after:
             asked.append(time.perf_counter())
         return bool(asked)
     start = time.perf_counter()
     renderer.run(should_stop=should_stop)
     assert renderer.cancelled and asked
-    assert time.perf_counter() - asked[0] < 0.5
+    return time.perf_counter() - asked[0]
+
+
+def test_esc_stops_within_half_a_second_and_the_next_render_is_whole(pool):
+    renderer = PoolRenderer(slow_scene(), pool)
+    assert stopped_run(renderer, 0.3) < 0.5
     assert renderer.done == [] and renderer.film.count.max() == 0  # the late item is dropped
     assert_same_film(pooled(adaptive_boxes(), pool), render_scene(adaptive_boxes()))
 
@@ -137,15 +143,7 @@ def test_esc_drops_the_queued_items_untraced_and_never_writes_late(pool):
     scene = slow_scene()
     scene.settings.chunk_rays = 1 << 20  # guided bands of 0.25-1M rays: several a worker
     renderer = PoolRenderer(scene, pool)
-    asked = []
-
-    def should_stop():
-        if not asked and time.perf_counter() - start > 0.2:
-            asked.append(time.perf_counter())
-        return bool(asked)
-    start = time.perf_counter()
-    renderer.run(should_stop=should_stop)
-    assert renderer.cancelled and time.perf_counter() - asked[0] < 0.5
+    assert stopped_run(renderer, 0.2) < 0.5
     assert pool.timeline.held == 2 and len(renderer.bands) > 4  # each held its next
     assert renderer.done == [] and renderer.film.count.max() == 0
     again = pooled(adaptive_boxes(), pool)  # answered once the cancelled traces end
