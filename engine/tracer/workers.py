@@ -45,6 +45,11 @@ POLL = 0.02
 # Items a worker holds at once (the one it traces and the next, queued): it never waits
 # for this process between two items (a round trip that idled 5-10 % of small scenes).
 DEPTH = 2
+# Items whose trace and write take longer than this (seconds, on average) go one at a
+# time: the round trip is then a fraction of a percent, and an item committed to a busy
+# worker early could leave the other idle at the end of the pass (deep glass's items take
+# 1-5 s).
+PIPELINE_SECONDS = 0.25
 # Name the tracer package is imported under in a worker.
 WORKER_PACKAGE = "lumina_tracer"
 
@@ -114,6 +119,7 @@ class ItemTime:
     worker: int
     number: int
     sent: float
+    depth: int  # the items its worker held once it was sent (2: queued behind one)
     written: float
     cpu: float
     busy: float
@@ -371,7 +377,7 @@ class WorkerPool:
         a worker has written one. choice: an EarlyChoice of a first pass, sent out span by
         span as the bands are written and complete when this returns. Returns True when
         should_stop() cut it short; raises WorkerLost."""
-        held = {w.conn: {} for w in self.workers}  # conn -> {number: when sent}
+        held = {w.conn: {} for w in self.workers}  # conn -> {number: (when sent, depth)}
         timing = PassTime(time.perf_counter())
         self.timeline.passes.append(timing)
         cpu = time.thread_time()
@@ -419,22 +425,31 @@ class WorkerPool:
         """Send the next items: one to each worker with none, then (while at least a
         second round is left, so the pass's last items still go to whoever is free
         first) a second to each worker holding one."""
-        for depth in range(1, DEPTH + 1):
+        for depth in range(1, self._depth() + 1):
             if depth > 1 and len(items) < len(held):
-                return
+                break
             for conn, numbers in held.items():
                 if items and len(numbers) < depth:
                     number = items.popleft()
-                    numbers[number] = time.perf_counter()
+                    numbers[number] = (time.perf_counter(), len(numbers) + 1)
                     conn.send(message(number))
         timeline = self.timeline
         timeline.held = max(timeline.held, max(len(n) for n in held.values()))
+
+    def _depth(self):
+        """DEPTH while the render's items are short (the mean trace + write of the current
+        pass's written items, or of the last pass's before one is, under
+        PIPELINE_SECONDS), else one item at a time."""
+        stage = len(self.timeline.passes) - 1
+        busy = ([i.busy for i in self.timeline.items if i.stage == stage]
+                or [i.busy for i in self.timeline.items])
+        return DEPTH if not busy or sum(busy) / len(busy) < PIPELINE_SECONDS else 1
 
     def _written(self, worker, reply, sent):
         worker.rays, worker.cpu = reply[2], reply[3] - worker.cpu_start
         timeline = self.timeline
         timeline.items.append(ItemTime(len(timeline.passes) - 1, worker.index, reply[1],
-                                       sent, time.perf_counter(), *reply[4:8]))
+                                       *sent, time.perf_counter(), *reply[4:8]))
 
     def _cancel(self, held, finished, choosing):
         """Stop: each worker holding items drops them (one it is tracing when that trace

@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 
+from engine.tracer import workers
 from engine.tracer.attributes import prototype_corner_attributes
 from engine.tracer.bands import (
     Band,
@@ -139,7 +140,8 @@ def test_esc_stops_within_half_a_second_and_the_next_render_is_whole(pool):
     assert_same_film(pooled(adaptive_boxes(), pool), render_scene(adaptive_boxes()))
 
 
-def test_esc_drops_the_queued_items_untraced_and_never_writes_late(pool):
+def test_esc_drops_the_queued_items_untraced_and_never_writes_late(pool, monkeypatch):
+    monkeypatch.setattr(workers, "PIPELINE_SECONDS", np.inf)  # queue even items of seconds
     scene = slow_scene()
     scene.settings.chunk_rays = 1 << 20  # guided bands of 0.25-1M rays: several a worker
     renderer = PoolRenderer(scene, pool)
@@ -163,6 +165,16 @@ def test_each_worker_holds_its_next_item_while_it_traces(pool):
     # but the last of each worker and pass, when nothing is left to queue).
     waited = sum(item.queued > 0 for item in timeline.items)
     assert waited >= len(timeline.items) // 2, [i.queued for i in timeline.items]
+    assert sum(item.depth == 2 for item in timeline.items) >= len(timeline.items) // 2
+    assert_same_film(renderer, render_scene(slow_scene(192, 1 << 20)))
+
+
+def test_items_of_seconds_go_one_at_a_time(pool, monkeypatch):
+    monkeypatch.setattr(workers, "PIPELINE_SECONDS", 0.0)  # every item counts as long
+    renderer = pooled(slow_scene(192, 1 << 15), pool)
+    # Two each at the start (nothing measured yet), then one at a time.
+    depths = [item.depth for item in sorted(pool.timeline.items, key=lambda i: i.sent)]
+    assert depths[:4] == [1, 1, 2, 2] and set(depths[4:]) == {1}
     assert_same_film(renderer, render_scene(slow_scene(192, 1 << 20)))
 
 
