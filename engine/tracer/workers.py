@@ -45,7 +45,7 @@ POLL = 0.02
 # Items a worker holds at once (the one it traces and the next, queued): it never waits
 # for this process between two items (a round trip that idled 5-10 % of small scenes).
 DEPTH = 2
-# Items whose trace and write take longer than this (seconds, on average) go one at a
+# Items whose trace and write take more CPU seconds than this, on average, go one at a
 # time: the round trip is then a fraction of a percent, and an item committed to a busy
 # worker early could leave the other idle at the end of the pass (deep glass's items take
 # 1-5 s).
@@ -437,13 +437,13 @@ class WorkerPool:
         timeline.held = max(timeline.held, max(len(n) for n in held.values()))
 
     def _depth(self):
-        """DEPTH while the render's items are short (the mean trace + write of the current
-        pass's written items, or of the last pass's before one is, under
-        PIPELINE_SECONDS), else one item at a time."""
+        """DEPTH while the render's items are short (the mean CPU seconds, which the load
+        does not change, of the current pass's written items, or of the last pass's before
+        one is, under PIPELINE_SECONDS), else one item at a time."""
         stage = len(self.timeline.passes) - 1
-        busy = ([i.busy for i in self.timeline.items if i.stage == stage]
-                or [i.busy for i in self.timeline.items])
-        return DEPTH if not busy or sum(busy) / len(busy) < PIPELINE_SECONDS else 1
+        cpu = ([i.cpu for i in self.timeline.items if i.stage == stage]
+               or [i.cpu for i in self.timeline.items])
+        return DEPTH if not cpu or sum(cpu) / len(cpu) < PIPELINE_SECONDS else 1
 
     def _written(self, worker, reply, sent):
         worker.rays, worker.cpu = reply[2], reply[3] - worker.cpu_start
