@@ -77,8 +77,9 @@ def pooled_render(tracer, data, pool):
 def serial_measures(timeline, workers, build):
     """The load-independent part of a 2-worker render: items and their worker CPU seconds,
     this process's CPU per item, each worker's idle fraction (1 - its busy seconds over the
-    run's wall), each pass's tail (the seconds only the last worker still traces), and the
-    refinement choice (wall, a worker's CPU) between the passes."""
+    run's wall), each pass's tail (between the first and the last worker's last write), the
+    refinement choice (wall, a worker's CPU) between the passes, and the share of items
+    whose successor already waited in the worker when it was written (pipelining)."""
     items, passes = timeline.items, timeline.passes
     run = passes[-1].end - passes[0].start
     busy = [sum(i.busy for i in items if i.worker == w) for w in range(workers)]
@@ -86,14 +87,15 @@ def serial_measures(timeline, workers, build):
     for stage, p in enumerate(passes):
         last = [max((i.written for i in items if i.stage == stage and i.worker == w),
                     default=p.start) for w in range(workers)]
-        tails.append(p.end - min(last))
+        tails.append(max(last) - min(last))
     cpu = [i.cpu for i in items]
     return {"scheduled": scheduled_speedup(timeline, workers),
             "items": [sum(i.stage == s for i in items) for s in range(len(passes))],
             "item_cpu_mean": sum(cpu) / len(cpu), "item_cpu_max": max(cpu),
             "main_cpu_per_item": sum(p.cpu for p in passes) / len(items),
             "idle": [1.0 - b / run for b in busy], "tails": tails, "run": run,
-            "choice": (timeline.choice_wall, timeline.choice_cpu), "build": build}
+            "choice": (timeline.choice_wall, timeline.choice_cpu), "build": build,
+            "queued": sum(i.queued > 0 for i in items) / len(items)}
 
 
 def thread_render(tracer, data, threads):
@@ -139,8 +141,9 @@ def amdahl(serial, cores):
 def scheduled_speedup(timeline, workers):
     """The 2 / 1 speed-up the items' CPU seconds allow, whatever the load: each pass's
     items in the order they were sent, each to the worker free first, the passes one after
-    the other with the refinement choice between them (shared by its choosers), against
-    one worker tracing and choosing everything. No round trips, no memory contention."""
+    the other with the refinement choice between them, against
+    one worker tracing and choosing everything. No round trips, no memory contention.
+    The choice's serial part is what no item overlapped (Timeline.choice_serial)."""
     parallel = 0.0
     for stage in range(len(timeline.passes)):
         free = [0.0] * workers
@@ -148,7 +151,10 @@ def scheduled_speedup(timeline, workers):
                            key=lambda i: i.sent):
             free[free.index(min(free))] += item.cpu
         parallel += max(free)
-    parallel += timeline.choice_cpu / max(1, timeline.choosers)
+    # The choice overlapped by items shares the workers' time; what no item overlapped
+    # waits alone.
+    parallel += (timeline.choice_cpu - timeline.choice_serial) / workers
+    parallel += timeline.choice_serial
     return (sum(i.cpu for i in timeline.items) + timeline.choice_cpu) / parallel
 
 
@@ -195,7 +201,8 @@ def print_scene_rows(rows, idle_mib):
 def print_serial_head():
     print_head(("scene", "scheduled 2 / 1 from CPU", "items (bands + refinements)",
                 "item CPU mean / max s",
-                "Blender CPU per item ms", "idle per worker", "tail s (bands, refinements)",
+                "Blender CPU per item ms", "idle per worker", "next item queued",
+                "tail s (bands, refinements)",
                 "refinement choice s (wall / workers' CPU)", "build s (CPU / wall)", "run s"))
 
 
@@ -205,7 +212,8 @@ def print_serial_row(name, m):
     tails = ", ".join(f"{t:.3f}" for t in m["tails"])
     print(f"| {name} | {m['scheduled']:.2f}x | {items} | {m['item_cpu_mean']:.3f} / "
           f"{m['item_cpu_max']:.3f} | "
-          f"{m['main_cpu_per_item'] * 1e3:.2f} | {idle} | {tails} | {m['choice'][0]:.3f} / "
+          f"{m['main_cpu_per_item'] * 1e3:.2f} | {idle} | {m['queued']:.0%} | {tails} | "
+          f"{m['choice'][0]:.3f} / "
           f"{m['choice'][1]:.3f} | {m['build'][0]:.3f} / {m['build'][1]:.3f} | "
           f"{m['run']:.3f} |", flush=True)
 

@@ -14,9 +14,11 @@ segment per export, and only when its content changed (a digest of it); a worker
 BVH while the geometry's digest is the same (F12 after F12, animation frames that only
 move the camera or change materials).
 
-A worker asks before it writes ("traced" -> "write" / "drop"), so a cancelled render never
-sees a late write. A worker that dies or fails ends the pool: the items it had are traced
-again by threads in this process, after a report.
+Each worker holds two items (the one it traces and the next, queued), so it never waits
+for this process between items. A cancel is answered at once by a thread of the worker's
+own, under the lock its writes take: a cancelled render never sees a late write, and what
+the worker had queued is dropped untraced. A worker that dies or fails ends the pool: the
+items it had are traced again by threads in this process, after a report.
 """
 
 import atexit
@@ -28,6 +30,7 @@ import sys
 import threading
 import time
 import weakref
+from collections import deque
 from dataclasses import dataclass
 from multiprocessing.connection import Listener, wait
 from pathlib import Path
@@ -39,6 +42,14 @@ TRACER_DIR = Path(__file__).resolve().parent
 START_TIMEOUT = 30.0
 # Seconds between checks of should_stop while items are in flight.
 POLL = 0.02
+# Items a worker holds at once (the one it traces and the next, queued): it never waits
+# for this process between two items (a round trip that idled 5-10 % of small scenes).
+DEPTH = 2
+# Items whose trace and write take more CPU seconds than this, on average, go one at a
+# time: the round trip is then a fraction of a percent, and an item committed to a busy
+# worker early could leave the other idle at the end of the pass (deep glass's items take
+# 1-5 s).
+PIPELINE_SECONDS = 0.25
 # Name the tracer package is imported under in a worker.
 WORKER_PACKAGE = "lumina_tracer"
 
@@ -101,15 +112,19 @@ def scene_keys(scene):
 class ItemTime:
     """One item as the pool saw it: its pass (0 the first, 1 the refinements), the worker
     (index in the pool), when this process sent it and heard it written (perf_counter), and
-    the worker's CPU and busy (trace + write, without the round trips) seconds for it."""
+    the worker's CPU and busy (trace + write) seconds for it, and how many messages were
+    queued in the worker when it wrote it (the next item, when the pipeline is full)."""
 
     stage: int
     worker: int
     number: int
     sent: float
+    depth: int  # the items its worker held once it was sent (2: queued behind one)
     written: float
     cpu: float
     busy: float
+    queued: int = 0
+    began: float = 0.0  # when the worker began tracing it (perf_counter: one clock a machine)
 
 
 @dataclass
@@ -129,21 +144,73 @@ class Timeline:
     def __init__(self):
         self.items, self.passes = [], []
         self.choice_wall = self.choice_cpu = 0.0
-        self.choosers = 0  # how many workers shared the choice
+        self.choice_serial = 0.0  # the choice's CPU seconds no item overlapped
+        self.choosers = 0  # how many workers (or spans) shared the choice
+        self.choices_early = 0  # spans chosen before the first pass ended (EarlyChoice)
+        self.held = 0  # the most items one worker held at once (sent, not yet written)
+        # Items of the last cancelled render the workers dropped: (traced, untraced).
+        self.dropped = (0, 0)
+
+
+def chosen(replies):
+    """The workers' "refinements" replies as one choice: ([(band number, pixels, lens,
+    strata_depth)], refined pixels, lens pixels)."""
+    return ([item for reply in replies for item in reply[1]],
+            sum(reply[2] for reply in replies), sum(reply[3] for reply in replies))
+
+
+class EarlyChoice:
+    """The refinement choice overlapped with the first pass, when a part of the frame's
+    choice reads that part alone (BandRenderer.local_choice): the bands are cut into spans
+    ((first, end) band numbers), and a span goes to a worker as soon as its bands and the
+    band on each side are written (edges read one row across each border). The
+    refinements still start after the whole first pass (they change the rows a
+    neighbouring span's choice reads), but wait only for the last spans' choice."""
+
+    def __init__(self, bands, spans):
+        self.bands = bands  # (x0, y0, x1, y1) each
+        self.spans = [span for span in spans if span[1] > span[0]]
+        self.written = [False] * len(bands)
+        self.unsent = list(range(len(self.spans)))
+        self.replies = {}  # span index -> the worker's "refinements" reply
+        self.sent = {}  # conn -> deque of span indices it was sent, in order
+        self.last_band = None  # when the pass's last band was written (perf_counter)
+
+    def ready(self):
+        """Span indices whose bands and neighbours are written, now marked sent."""
+        out = [s for s in self.unsent
+               if all(self.written[max(0, self.spans[s][0] - 1):self.spans[s][1] + 1])]
+        self.unsent = [s for s in self.unsent if s not in out]
+        return out
+
+    @property
+    def done(self):
+        return len(self.replies) == len(self.spans)
+
+    def result(self, timeline):
+        """chosen() of every span in frame order; the timeline's choice figures: its wall
+        and serial CPU are what ran after the last band was written."""
+        replies = [self.replies[s] for s in range(len(self.spans))]
+        late = [reply for reply in replies if reply[5] > self.last_band]
+        timeline.choice_cpu = sum(reply[4] for reply in replies)
+        timeline.choice_serial = sum(reply[4] for reply in late)
+        timeline.choice_wall = max([reply[5] for reply in late], default=self.last_band) \
+            - self.last_band
+        timeline.choosers = len(replies)
+        timeline.choices_early = len(replies) - len(late)
+        return chosen(replies)
 
 
 class Worker:
     def __init__(self, index, process, conn):
         self.index, self.process, self.conn = index, process, conn
-        self.stale = False  # still tracing an item of a cancelled render
         self.rays = {}  # rays of the current render, as the worker last counted them
         self.cpu_start = self.cpu = 0.0
-        self.sent = self.following_sent = 0.0  # when its item, and the next, were sent
 
 
-def in_flight(busy):
-    """The item numbers a dispatch's busy workers hold (traced and to come)."""
-    return [n for entry in busy.values() for n in entry[1:3] if n is not None]
+def in_flight(held):
+    """The item numbers a dispatch's workers hold (sent, not yet written)."""
+    return [n for numbers in held.values() for n in numbers]
 
 
 def accept_workers(listener, count, processes, timeout):
@@ -228,7 +295,7 @@ class WorkerPool:
             raise WorkerLost(f"a worker process stopped ({error})") from None
 
     def _load(self, scene, film_share):
-        self._drain()
+        self._settle()
         packed, key, tracing_key = scene_keys(scene)
         share = SharedArrays(packed) if key != self.scene_key else None
         try:
@@ -243,6 +310,7 @@ class WorkerPool:
         self.scene_key = key
         self.timeline = Timeline()
         self.built = [reply[2] for reply in replies]  # which workers built a BVH
+        self.timeline.dropped = tuple(sum(r[5][i] for r in replies) for i in (0, 1))
         for w, reply in zip(self.workers, replies):
             w.rays, w.cpu, w.cpu_start = {}, 0.0, reply[4]
         return max(reply[1] for reply in replies)
@@ -278,12 +346,12 @@ class WorkerPool:
         except OSError as error:
             raise WorkerLost(f"a worker process stopped ({error})") from None
         replies = [self._receive(worker) for worker in workers]
-        self.timeline.choice_wall = time.perf_counter() - start
-        self.timeline.choice_cpu = sum(reply[4] for reply in replies)
-        self.timeline.choosers = len(replies)
-        items = [item for reply in replies for item in reply[1]]
-        return (items, sum(reply[2] for reply in replies),
-                sum(reply[3] for reply in replies))
+        timeline = self.timeline
+        timeline.choice_wall = time.perf_counter() - start
+        timeline.choice_cpu = sum(reply[4] for reply in replies)
+        timeline.choice_serial = timeline.choice_cpu / len(replies)
+        timeline.choosers = len(replies)
+        return chosen(replies)
 
     def _receive(self, worker, items=()):
         try:
@@ -296,74 +364,108 @@ class WorkerPool:
                              f"\n{reply[1]}", items)
         return reply
 
-    def _drain(self):
-        """Let workers still tracing a cancelled render's item finish it, unwritten."""
-        for w in self.workers:
-            if w.stale:
-                self._receive(w)
-                w.conn.send(("drop", None))
-                w.stale = False
+    def _settle(self):
+        """Unmap what no render views any longer. A worker that was still tracing a
+        cancelled render's item answers the next message once that trace is done (and
+        dropped): nothing to wait for here."""
         self.films = close_when_unused(self.films)
 
-    def dispatch(self, items, message, finished, should_stop):
+    def dispatch(self, items, message, finished, should_stop, choice=None):
         """Trace items[number] for each number in the deque `items` (`message(number)` is
-        what a worker is sent); finished(number) runs when a worker has written one.
-        Returns True when should_stop() cut it short; raises WorkerLost."""
-        idle, busy = list(self.workers), {}  # conn -> [worker, number, following, writing]
+        what a worker is sent), each worker holding up to DEPTH of them so it traces the
+        next while this process takes the last one's "written"; finished(number) runs when
+        a worker has written one. choice: an EarlyChoice of a first pass, sent out span by
+        span as the bands are written and complete when this returns. Returns True when
+        should_stop() cut it short; raises WorkerLost."""
+        held = {w.conn: {} for w in self.workers}  # conn -> {number: (when sent, depth)}
         timing = PassTime(time.perf_counter())
         self.timeline.passes.append(timing)
         cpu = time.thread_time()
         try:
-            return self._dispatch(items, message, finished, should_stop, idle, busy)
+            return self._dispatch(items, message, finished, should_stop, held, choice)
         except OSError as error:  # a send to a worker that is gone
             codes = [w.process.poll() for w in self.workers]
             raise WorkerLost(f"a worker process stopped (exit codes {codes}: {error})",
-                             in_flight(busy)) from None
+                             in_flight(held)) from None
         finally:
             timing.end, timing.cpu = time.perf_counter(), time.thread_time() - cpu
 
-    def _dispatch(self, items, message, finished, should_stop, idle, busy):
-        while items or busy:
+    def _dispatch(self, items, message, finished, should_stop, held, choice):
+        workers = {w.conn: w for w in self.workers}
+        choosing = choice.sent if choice is not None else {}
+        while items or in_flight(held) or any(choosing.values()):
             if should_stop is not None and should_stop():
-                self._cancel(busy, finished)
+                self._cancel(held, finished, choosing)
                 return True
-            while items and idle:
-                worker, number = idle.pop(), items.popleft()
-                busy[worker.conn] = [worker, number, None, False]
-                worker.sent = time.perf_counter()
-                worker.conn.send(message(number))
-            for conn in wait(list(busy), timeout=POLL):
-                entry = busy[conn]
-                reply = self._receive(entry[0], in_flight(busy))
-                if reply[0] == "traced":
-                    entry[2] = items.popleft() if items else None
-                    entry[3] = True
-                    conn.send(("write", None if entry[2] is None else message(entry[2])))
-                    entry[0].following_sent = time.perf_counter()
+            self._top_up(items, message, held)
+            for conn in wait([c for c in held if held[c] or choosing.get(c)], timeout=POLL):
+                reply = self._receive(workers[conn], in_flight(held))
+                if reply[0] == "refinements":
+                    choice.replies[choosing[conn].popleft()] = reply + (time.perf_counter(),)
                     continue
-                self._written(entry[0], reply)
-                entry[0].sent = entry[0].following_sent
-                finished(entry[1])
-                if entry[2] is None:
-                    idle.append(busy.pop(conn)[0])
-                else:
-                    entry[1:] = [entry[2], None, False]
+                self._written(workers[conn], reply, held[conn].pop(reply[1]))
+                self._top_up(items, message, held)  # before finished(): Blender's writes
+                finished(reply[1])
+                if choice is not None:
+                    choice.written[reply[1]] = True
+            if choice is not None:
+                self._send_choices(choice, held, items)
         return False
 
-    def _written(self, worker, reply):
+    def _send_choices(self, choice, held, items):
+        """The spans whose bands are written, each to the worker holding fewest items."""
+        if not items and not in_flight(held) and choice.last_band is None:
+            choice.last_band = time.perf_counter()
+        for span in choice.ready():
+            conn = min(held, key=lambda c: len(held[c]) + len(choice.sent.get(c, ())))
+            conn.send(("refinements", choice.bands, choice.spans[span]))
+            choice.sent.setdefault(conn, deque()).append(span)
+
+    def _top_up(self, items, message, held):
+        """Send the next items: one to each worker with none, then (while at least a
+        second round is left, so the pass's last items still go to whoever is free
+        first) a second to each worker holding one."""
+        for depth in range(1, self._depth() + 1):
+            if depth > 1 and len(items) < len(held):
+                break
+            for conn, numbers in held.items():
+                if items and len(numbers) < depth:
+                    number = items.popleft()
+                    numbers[number] = (time.perf_counter(), len(numbers) + 1)
+                    conn.send(message(number))
+        timeline = self.timeline
+        timeline.held = max(timeline.held, max(len(n) for n in held.values()))
+
+    def _depth(self):
+        """DEPTH while the render's items are short (the mean CPU seconds, which the load
+        does not change, of the current pass's written items, or of the last pass's before
+        one is, under PIPELINE_SECONDS), else one item at a time."""
+        stage = len(self.timeline.passes) - 1
+        cpu = ([i.cpu for i in self.timeline.items if i.stage == stage]
+               or [i.cpu for i in self.timeline.items])
+        return DEPTH if not cpu or sum(cpu) / len(cpu) < PIPELINE_SECONDS else 1
+
+    def _written(self, worker, reply, sent):
         worker.rays, worker.cpu = reply[2], reply[3] - worker.cpu_start
         timeline = self.timeline
         timeline.items.append(ItemTime(len(timeline.passes) - 1, worker.index, reply[1],
-                                       worker.sent, time.perf_counter(), reply[4], reply[5]))
+                                       *sent, time.perf_counter(), *reply[4:8]))
 
-    def _cancel(self, busy, finished):
-        """Stop: a worker still tracing keeps at it (its item is dropped when the pool is
-        next used); one told to write finishes writing (milliseconds), and that is shown."""
-        for worker, number, following, writing in busy.values():
-            if writing:
-                self._written(worker, self._receive(worker, in_flight(busy)))
-                finished(number)
-            worker.stale = not writing or following is not None
+    def _cancel(self, held, finished, choosing):
+        """Stop: each worker holding items drops them (one it is tracing when that trace
+        ends, those queued untraced) and answers at once; an item it wrote before the
+        cancel reached it is shown, a choice it sent is ignored."""
+        workers = {w.conn: w for w in self.workers}
+        waiting = [conn for conn in held if held[conn] or choosing.get(conn)]
+        for conn in waiting:
+            conn.send(("cancel",))
+        for conn in waiting:
+            while (reply := self._receive(workers[conn], in_flight(held)))[0] != "cancelled":
+                if reply[0] == "written":
+                    self._written(workers[conn], reply, held[conn].pop(reply[1]))
+                    finished(reply[1])
+            held[conn].clear()
+            choosing.pop(conn, None)
 
     def close(self):
         """Stop the workers (killing any that does not exit at once) and unmap the films."""

@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 
+from engine.tracer import workers
 from engine.tracer.attributes import prototype_corner_attributes
 from engine.tracer.bands import (
     Band,
@@ -105,31 +106,76 @@ def test_workers_keep_their_bvh_while_the_geometry_is_unchanged(pool):
     assert pool.built == [True, True]
 
 
-def slow_scene():
-    """One work item of about a million camera rays: seconds of tracing."""
+def slow_scene(size=512, chunk_rays=1 << 22):
+    """UNIFORM 4 x 4 samples: by default one work item of about a million camera rays,
+    seconds of tracing."""
     scene = scenes_pure.boxes_point_lights()
     scene.camera = scenes_pure.perspective_camera((3.9, -4.6, 3.1), (0.0, 0.2, 0.4),
-                                                  lens=32.0, size=(512, 512))
+                                                  lens=32.0, size=(size, size))
     scene.settings.antialiasing = "UNIFORM"
     scene.settings.samples = 4
-    scene.settings.chunk_rays = 1 << 22
+    scene.settings.chunk_rays = chunk_rays
     return scene
 
 
-def test_esc_stops_within_half_a_second_and_the_next_render_is_whole(pool):
-    renderer = PoolRenderer(slow_scene(), pool)
+def stopped_run(renderer, after):
+    """Run `renderer` with Esc pressed `after` seconds in; the seconds from Esc until run()
+    returned."""
     asked = []
 
     def should_stop():
-        if not asked and time.perf_counter() - start > 0.3:
+        if not asked and time.perf_counter() - start > after:
             asked.append(time.perf_counter())
         return bool(asked)
     start = time.perf_counter()
     renderer.run(should_stop=should_stop)
     assert renderer.cancelled and asked
-    assert time.perf_counter() - asked[0] < 0.5
+    return time.perf_counter() - asked[0]
+
+
+def test_esc_stops_within_half_a_second_and_the_next_render_is_whole(pool):
+    renderer = PoolRenderer(slow_scene(), pool)
+    assert stopped_run(renderer, 0.3) < 0.5
     assert renderer.done == [] and renderer.film.count.max() == 0  # the late item is dropped
     assert_same_film(pooled(adaptive_boxes(), pool), render_scene(adaptive_boxes()))
+
+
+def test_esc_drops_the_queued_items_untraced_and_never_writes_late(pool, monkeypatch):
+    monkeypatch.setattr(workers, "PIPELINE_SECONDS", np.inf)  # queue even items of seconds
+    scene = slow_scene()
+    scene.settings.chunk_rays = 1 << 20  # guided bands of 0.25-1M rays: several a worker
+    renderer = PoolRenderer(scene, pool)
+    assert stopped_run(renderer, 0.2) < 0.5
+    assert pool.timeline.held == 2 and len(renderer.bands) > 4  # each held its next
+    assert renderer.done == [] and renderer.film.count.max() == 0
+    again = pooled(adaptive_boxes(), pool)  # answered once the cancelled traces end
+    # Each worker traced one item to the end and dropped it, and dropped the queued one
+    # without tracing it; neither wrote into the cancelled film since.
+    assert pool.timeline.dropped == (2, 2)
+    assert renderer.film.count.max() == 0
+    assert_same_film(again, render_scene(adaptive_boxes()))
+
+
+def test_each_worker_holds_its_next_item_while_it_traces(pool):
+    # 24 bands of 16k-32k camera rays (tens of milliseconds each, the small scenes' size).
+    renderer = pooled(slow_scene(192, 1 << 15), pool)
+    timeline = pool.timeline
+    assert len(renderer.bands) > 8 and timeline.held == 2
+    # The next item was already waiting in the worker when it wrote most of them (all
+    # but the last of each worker and pass, when nothing is left to queue).
+    waited = sum(item.queued > 0 for item in timeline.items)
+    assert waited >= len(timeline.items) // 2, [i.queued for i in timeline.items]
+    assert sum(item.depth == 2 for item in timeline.items) >= len(timeline.items) // 2
+    assert_same_film(renderer, render_scene(slow_scene(192, 1 << 20)))
+
+
+def test_items_of_seconds_go_one_at_a_time(pool, monkeypatch):
+    monkeypatch.setattr(workers, "PIPELINE_SECONDS", 0.0)  # every item counts as long
+    renderer = pooled(slow_scene(192, 1 << 15), pool)
+    # Two each at the start (nothing measured yet), then one at a time.
+    depths = [item.depth for item in sorted(pool.timeline.items, key=lambda i: i.sent)]
+    assert depths[:4] == [1, 1, 2, 2] and set(depths[4:]) == {1}
+    assert_same_film(renderer, render_scene(slow_scene(192, 1 << 20)))
 
 
 def test_a_killed_worker_is_reported_and_the_frame_finishes_on_threads():
@@ -249,7 +295,9 @@ def test_two_workers_hand_out_guided_bands_and_time_every_item():
     assert {i.worker for i in timeline.items} == {0, 1}
     assert all(i.cpu > 0 and 0 < i.busy and i.sent <= i.written for i in timeline.items)
     assert timeline.choice_wall > 0 and timeline.passes[0].cpu > 0
-    assert timeline.choosers == 2  # each worker chose the refinements of half the rows
+    # The refinements were chosen span by span, the first ones while bands were traced.
+    assert timeline.choosers > 2 and timeline.choices_early > 0
+    assert timeline.choice_serial < timeline.choice_cpu
 
 
 def test_workers_run_their_numeric_libraries_on_one_thread():
