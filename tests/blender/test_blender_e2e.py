@@ -231,10 +231,14 @@ def test_cancel_mid_render_then_render_again(lumina, tmp_path, monkeypatch):
     assert 1 <= renderer.finished_bands <= threads + 1
     band_rows = renderer.bands[0].size[1]
     assert cancelled_stats["rays"]["camera"] == renderer.finished_bands * band_rows * 1920
-    # The finished bands are kept: the bottom rows are rendered, the rest never was.
+    # The finished bands are kept: their rows are rendered, the rest never was (which bands
+    # finish first depends on the workers: each holds two, so not always the bottom ones).
     assert image.shape == (1080, 1920, 4)
     rendered_rows = np.flatnonzero(image[..., :3].max(axis=(1, 2)) > 0.0)
-    assert rendered_rows.min() == 1080 - renderer.finished_bands * band_rows
+    assert len(renderer.done) == renderer.finished_bands
+    finished_rows = sorted(row for band in renderer.done  # film rows count from the bottom
+                           for row in range(1080 - band.y1, 1080 - band.y0))
+    assert rendered_rows.tolist() == finished_rows
 
     monkeypatch.setattr(bands.BandRenderer, "run", original_run)
     scene.render.resolution_percentage = 25
