@@ -15,7 +15,7 @@ All vectors are (3, N) rows (engine/tracer/vec.py).
 
 import numpy as np
 
-from .vec import dot, normalize
+from .vec import dot, gather, normalize
 
 # Values per corner of each kind of key.
 ATTRIBUTE_WIDTHS = {"uv": 2, "color": 4, "attribute": 4, "tangent": 4, "generated": 3,
@@ -252,8 +252,7 @@ def triangle_attributes(scene, si, keys, rows, instanced, out):
             continue
         if kind == "uvgradient":
             out[key][:, rows] = (triangle_uv_gradients(scene, values, prim, si.instance[rows])
-                                 if instanced else np.take(face_uv_gradients(scene, stored),
-                                                           prim, axis=1))
+                                 if instanced else gather(face_uv_gradients(scene, stored), prim))
             continue
         if instanced and kind == "tangent":
             at = instance_tangents(scene.instances, si.instance[rows], values, prim, b)
@@ -270,7 +269,7 @@ def triangle_uv_gradients(scene, uvs, prim, instance):
     SceneData's faces, or where instance >= 0 of the prototypes' table, placed)."""
     from .surface import triangle_corners  # flat and instanced corners in world space
     from .textures import uv_gradients
-    return uv_gradients(np.take(corner_table(uvs), prim, axis=1),
+    return uv_gradients(gather(corner_table(uvs), prim),
                         *triangle_corners(scene, prim, instance))
 
 

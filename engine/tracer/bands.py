@@ -231,6 +231,11 @@ class BandRenderer:
         per_pixel = self.n * self.n if self.mode == "UNIFORM" else 1
         return max(1, self.scene.settings.chunk_rays // per_pixel)
 
+    @property
+    def refinement_pixels(self):
+        """Pixels of a full refinement item: about chunk_rays camera rays, n x n a pixel."""
+        return max(1, int(self.scene.settings.chunk_rays) // (self.n * self.n))
+
     def render_band(self, band):
         """First pass of a band: centre rays, or every stratum under UNIFORM."""
         self.trace_band(band)()
@@ -326,7 +331,7 @@ class BandRenderer:
         """Work items of the adaptive pass: the edge pixels of each band, in groups whose
         n x n strata make about chunk_rays rays. span: (first, end) band numbers to choose
         for alone (local_choice: worker processes share the choice), else every band."""
-        film, settings = self.film, self.scene.settings
+        film = self.film
         bands = self.bands if span is None else self.bands[span[0]:span[1]]
         edges = self.edges(bands)
         if self.moving is not None:
@@ -340,7 +345,7 @@ class BandRenderer:
             self.refined_pixels = int(np.count_nonzero(edges | defocus))
         else:
             self.refined_pixels = int(edges.sum())
-        group = max(1, int(settings.chunk_rays) // (self.n * self.n))
+        group = self.refinement_pixels
         items = []
         for band in bands:
             rows = film.band(band.y0, band.y1)

@@ -246,10 +246,7 @@ def offset_ray_origin(p, p_error, n, w):
     np.maximum(d, float32_ulp_floor(biggest.astype(np.float32)), out=d)
     # d > 0 here, so times -1 is -d exactly; arithmetic, because numpy's masked and
     # np.where forms branch per element on a random mask (3-10x the cost).
-    sign = (dot(w, n) < 0.0).astype(d.dtype)
-    sign *= -2.0
-    sign += 1.0
-    d *= sign
+    d *= signs(dot(w, n) < 0.0, d.dtype)
     offset = d * n
     # In float64 whatever p's type, then rounded once: the same origin for a hit whether
     # its batch holds float32 (triangle) or float64 (sphere) points.

@@ -125,8 +125,8 @@ class PoolRenderer(BandRenderer):
         items.sort(key=lambda item: -len(item.pixels))  # largest first, over every span
         if self.pool.count == 1:
             return items
-        group = max(1, int(self.scene.settings.chunk_rays) // (self.n * self.n))
-        return guided_refinements(items, self.pool.count, max(1, group // 8))
+        return guided_refinements(items, self.pool.count,
+                                  max(1, self.refinement_pixels // 8))
 
     def early_choice(self):
         """An EarlyChoice for the first pass when the refinements' choice is local: spans

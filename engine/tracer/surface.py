@@ -219,7 +219,7 @@ def triangle_corners(scene, prim, instance):
         for i in range(3):
             corners[i][:, flat] = scene.vertices[faces[:, i]].T
     if len(placed):
-        rows = np.take(prototype_table(scene).corners, prim[placed], axis=1)
+        rows = gather(prototype_table(scene).corners, prim[placed])
         local = rows.T.reshape(-1, 3, 3).astype(np.float64)  # (N, 3 corners, 3)
         m = scene.instances.object_to_world[instance[placed]]
         world = np.einsum("nij,ncj->cin", m[:, :3, :3], local) + m[:, :3, 3].T[None]

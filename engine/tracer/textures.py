@@ -34,6 +34,8 @@ import threading
 
 import numpy as np
 
+from .vec import cross, dot, gather
+
 INTERPOLATIONS = ("Linear", "Closest", "Cubic", "Smart")
 EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
 ALPHA_MODES = ("STRAIGHT", "PREMUL", "CHANNEL_PACKED", "NONE")
@@ -307,9 +309,9 @@ class Texture:
             return self.probes_rgba(uv, minor, major, length, *lookup_args)
         out = np.empty((4, len(minor)))
         at, rest = np.flatnonzero(point), np.flatnonzero(~point)
-        out[:, at] = self.lookup_linear(self.texels, gather_columns(uv, at), *lookup_args)
+        out[:, at] = self.lookup_linear(self.texels, gather(uv, at), *lookup_args)
         if len(rest):
-            out[:, rest] = self.probes_rgba(gather_columns(uv, rest), minor[rest],
+            out[:, rest] = self.probes_rgba(gather(uv, rest), minor[rest],
                                             major[:, rest], length[rest], *lookup_args)
         return out
 
@@ -326,7 +328,7 @@ class Texture:
         owner = np.repeat(np.arange(len(probes)), probes)
         k = np.arange(len(owner)) - first[owner]
         offset = (k + 0.5) / probes[owner] - 0.5
-        at = (gather_columns(uv, owner) + offset * gather_columns(major, owner))
+        at = (gather(uv, owner) + offset * gather(major, owner))
         rgba = self.mip_rgba(at.astype(np.float32), lod[owner], *lookup_args)
         return np.add.reduceat(rgba, first, axis=1) / probes
 
@@ -341,7 +343,7 @@ class Texture:
         out = np.empty((4, uv.shape[1]), np.float64)
         for level in np.unique(lower):  # a loop over mip levels, at most 16
             rows = np.flatnonzero(lower == level)
-            at = gather_columns(uv, rows)
+            at = gather(uv, rows)
             rgba = self.lookup_linear(levels[level], at, interpolation, extension, associate,
                                       opaque)
             out[:, rows] = rgba
@@ -446,10 +448,6 @@ def unassociate(colour, alpha):
     alone, so a transparent texel stays black rather than 0 / 0)."""
     partial = (alpha != 0.0) & (alpha != 1.0)
     return np.where(partial, colour / np.where(partial, alpha, 1.0), colour)
-
-
-def gather_columns(a, rows):
-    return np.take(a, rows, axis=-1)
 
 
 # --- mip maps ---------------------------------------------------------------------------
@@ -603,7 +601,7 @@ def jacobian_footprint(cone_width, directions, normals, jacobian):
     d = np.asarray(directions, np.float64)
     n = np.asarray(normals, np.float64)
     w = np.abs(np.asarray(cone_width, np.float64))
-    cos = d[0] * n[0] + d[1] * n[1] + d[2] * n[2]
+    cos = dot(d, n)
     along = d - cos * n
     along_length = np.sqrt(np.sum(along * along, axis=0))
     head_on = along_length < 1e-9
@@ -611,19 +609,13 @@ def jacobian_footprint(cone_width, directions, normals, jacobian):
     if head_on.any():  # any direction in the plane: the footprint is round
         turned = np.flatnonzero(head_on)
         along[:, turned] = tangent_of(n[:, turned])
-    across = np.stack([n[1] * along[2] - n[2] * along[1], n[2] * along[0] - n[0] * along[2],
-                       n[0] * along[1] - n[1] * along[0]])
+    across = cross(n, along)
     along *= w / np.maximum(np.abs(cos), MIN_CONE_COSINE)
     across *= w
     jacobian = np.asarray(jacobian, np.float64)
-    major = np.stack([dot_rows(jacobian[i], along) for i in (0, 1)])
-    minor = np.hypot(dot_rows(jacobian[0], across), dot_rows(jacobian[1], across))
+    major = np.stack([dot(jacobian[i], along) for i in (0, 1)])
+    minor = np.hypot(dot(jacobian[0], across), dot(jacobian[1], across))
     return minor, major
-
-
-def dot_rows(a, b):
-    """(N,) dot products of the columns of two (3, N) arrays."""
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def uv_gradients(uv_rows, p0, p1, p2):

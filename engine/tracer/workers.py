@@ -183,10 +183,6 @@ class EarlyChoice:
         self.unsent = [s for s in self.unsent if s not in out]
         return out
 
-    @property
-    def done(self):
-        return len(self.replies) == len(self.spans)
-
     def result(self, timeline):
         """chosen() of every span in frame order; the timeline's choice figures: its wall
         and serial CPU are what ran after the last band was written."""
