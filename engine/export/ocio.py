@@ -4,179 +4,54 @@ that joins the two references, and the transforms of engine/export/colour_transf
 built into one whole-array function per input colour space to scene linear.
 
 No bpy here (engine/colour_management.py finds the config Blender uses). The YAML is read
-by a small parser of what such configs hold: block mappings and sequences by indentation,
-tags (!<ColorSpace>), flow mappings and lists on one line, quoted and block (|) scalars.
+by PyYAML's safe loader: the extension ships PyYAML 6.0.5 (a Dask dependency) in its
+wheels for all four platforms and both Pythons (blender_manifest.toml, wheels/pyyaml-*);
+Blender's own Python does not bundle it.
 """
 
 import os
 
 import numpy as np
+import yaml
 
 from . import colour_transforms as ct
 from .colour_transforms import Unsupported
 
-# --- the YAML subset ------------------------------------------------------------------------
+# --- the YAML ------------------------------------------------------------------------------
 
 
-def strip_comment(line):
-    """The line without a # comment (a # outside quotes, at the start or after a space)."""
-    quote = None
-    for i, ch in enumerate(line):
-        if quote:
-            quote = None if ch == quote else quote
-        elif ch in "\"'":
-            quote = ch
-        elif ch == "#" and (i == 0 or line[i - 1] in " \t"):
-            return line[:i].rstrip()
-    return line.rstrip()
+# libyaml's scanner when the wheel has it (every shipped one does: 13 ms for Blender's
+# config against 110 ms in pure Python); the same SafeConstructor either way.
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class ConfigLoader(SAFE_LOADER):
+    """PyYAML's safe loader that also reads OpenColorIO's local tags (!<ColorSpace>,
+    !<MatrixTransform>, ...), which SafeLoader rejects: see tagged_node."""
+
+
+def tagged_node(loader, tag, node):
+    """A tagged node as a dict with its tag under '!': a mapping's own keys, or a scalar or
+    sequence under 'value' (an empty scalar: no keys)."""
+    if isinstance(node, yaml.MappingNode):
+        value = loader.construct_mapping(node, deep=True)
+    elif isinstance(node, yaml.SequenceNode):
+        value = {"value": loader.construct_sequence(node, deep=True)}
+    else:
+        scalar = loader.construct_scalar(node)
+        value = {"value": scalar} if scalar else {}
+    value["!"] = tag
+    return value
+
+
+# The prefix "" catches every tag SafeLoader has no constructor of its own for.
+ConfigLoader.add_multi_constructor("", tagged_node)
 
 
 def parse_yaml(text):
-    """The document of a config as dicts, lists and strings; a tagged node is a dict with
+    """The document of a config as dicts, lists and scalars; a tagged node is a dict with
     its tag under '!'."""
-    lines = []
-    raw = text.splitlines()
-    i = 0
-    while i < len(raw):
-        line = strip_comment(raw[i])
-        stripped = line.lstrip()
-        pair = key_of(stripped) if stripped else None
-        if pair and pair[1] in ("|", ">", "|-", ">-"):
-            indent = len(line) - len(stripped)
-            i += 1  # a block scalar: its more-indented lines are its text
-            body = []
-            while i < len(raw) and (not raw[i].strip() or
-                                    len(raw[i]) - len(raw[i].lstrip()) > indent):
-                body.append(raw[i].strip())
-                i += 1
-            lines.append((indent, f"{pair[0]}: {quoted(' '.join(b for b in body if b))}"))
-            continue
-        while stripped and flow_depth(stripped) > 0 and i + 1 < len(raw):
-            i += 1  # a flow collection continued on the next line
-            stripped += " " + strip_comment(raw[i]).strip()
-        if stripped:
-            lines.append((len(line) - len(line.lstrip()), stripped))
-        i += 1
-    value, _ = parse_block(lines, 0, lines[0][0] if lines else 0)
-    return value
-
-
-def quoted(text):
-    return '"' + text.replace('"', "'") + '"'
-
-
-def flow_depth(text):
-    depth, quote = 0, None
-    for ch in text:
-        if quote:
-            quote = None if ch == quote else quote
-        elif ch in "\"'":
-            quote = ch
-        elif ch in "[{":
-            depth += 1
-        elif ch in "]}":
-            depth -= 1
-    return depth
-
-
-def parse_block(lines, i, indent):
-    """(value, next line) of the block of lines at `indent` from line i."""
-    if lines[i][1].startswith("- ") or lines[i][1] == "-":
-        items = []
-        while i < len(lines) and lines[i][0] == indent and lines[i][1][:1] == "-":
-            content = lines[i][1][1:].strip()
-            item_indent = indent + 2
-            if content and not content.startswith(("!<", "{", "[", '"')) and key_of(content):
-                # "- key: value": a mapping whose first key sits on the dash's line
-                lines[i] = (item_indent, content)
-                value, i = parse_block(lines, i, item_indent)
-            else:
-                value, i = parse_value(content, lines, i + 1, indent)
-            items.append(value)
-        return items, i
-    mapping = {}
-    while i < len(lines) and lines[i][0] == indent and not lines[i][1].startswith("- "):
-        key, rest = key_of(lines[i][1]) or (lines[i][1], "")
-        value, i = parse_value(rest, lines, i + 1, indent, same_indent_list=True)
-        mapping[key] = value
-    return mapping, i
-
-
-def key_of(text):
-    """(key, rest) of 'key: rest' (the key possibly quoted), or None."""
-    if text[:1] in "\"'":
-        end = text.find(text[0], 1)
-        if end > 0 and text[end + 1:end + 2] == ":":
-            return text[1:end], text[end + 2:].strip()
-        return None
-    for i, ch in enumerate(text):
-        if ch == ":" and (i + 1 == len(text) or text[i + 1] == " "):
-            return text[:i].strip(), text[i + 1:].strip()
-        if ch in "[{\"'":
-            return None
-    return None
-
-
-def parse_value(rest, lines, i, indent, same_indent_list=False):
-    """(value, next line) of what follows a key or a dash: inline, or the block below."""
-    tag = None
-    if rest.startswith("!<"):
-        end = rest.index(">")
-        tag, rest = rest[2:end], rest[end + 1:].strip()
-    if rest:
-        value = parse_flow(rest)
-    elif i < len(lines) and (lines[i][0] > indent or (
-            same_indent_list and lines[i][0] == indent and lines[i][1][:1] == "-")):
-        value, i = parse_block(lines, i, lines[i][0])
-    else:
-        value = {} if tag else ""
-    if tag is not None:
-        value = dict(value) if isinstance(value, dict) else {"value": value}
-        value["!"] = tag
-    return value, i
-
-
-def parse_flow(text):
-    value, end = flow_value(text, 0)
-    return value
-
-
-def flow_value(text, i):
-    while i < len(text) and text[i] == " ":
-        i += 1
-    if i >= len(text):
-        return "", i
-    if text[i] == "[":
-        items, i = [], i + 1
-        while True:
-            while text[i] in " ,":
-                i += 1
-            if text[i] == "]":
-                return items, i + 1
-            value, i = flow_value(text, i)
-            items.append(value)
-    if text[i] == "{":
-        mapping, i = {}, i + 1
-        while True:
-            while text[i] in " ,":
-                i += 1
-            if text[i] == "}":
-                return mapping, i + 1
-            key, i = flow_scalar(text, i, ":")
-            value, i = flow_value(text, i + 1)
-            mapping[key] = value
-    return flow_scalar(text, i, ",]}")
-
-
-def flow_scalar(text, i, stops):
-    """(scalar, index of the character that ended it)."""
-    if text[i] in "\"'":
-        end = text.index(text[i], i + 1)
-        return text[i + 1:end], end + 1
-    j = i
-    while j < len(text) and text[j] not in stops:
-        j += 1
-    return text[i:j].strip(), j
+    return yaml.load(text, Loader=ConfigLoader) or {}
 
 
 # --- LUT files ------------------------------------------------------------------------------
@@ -258,6 +133,13 @@ def channel_values(value):
     return numbers(value)[:3] if isinstance(value, list) else float(value)
 
 
+def search_folders(value):
+    """The config's search_path: "a:b", or (OCIO 2.1) a list of folders; empty: none."""
+    if isinstance(value, list):
+        return [str(p) for p in value if p]
+    return [p for p in str(value or "").split(":") if p]
+
+
 def numbers(values):
     return [float(v) for v in values]
 
@@ -269,7 +151,7 @@ class Config:
     def __init__(self, document, directory):
         self.directory = directory
         self.search_path = [os.path.join(directory, p) for p in
-                            str(document.get("search_path", "")).split(":") if p] or [directory]
+                            search_folders(document.get("search_path"))] or [directory]
         self.roles = {k: str(v) for k, v in (document.get("roles") or {}).items()}
         self.spaces = {}  # name -> (the space's mapping, 'scene' or 'display')
         self.names = {}  # lower-case name or alias -> name

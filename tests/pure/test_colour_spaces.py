@@ -232,3 +232,31 @@ def test_byte_conversion_tables_and_half_floats(config):
     assert np.all(np.abs(cut) <= np.abs(x)) and cut[3] == 65504.0
     assert np.all(cut.astype(np.float16).astype(np.float64) == cut)  # exact halves
     np.testing.assert_allclose(cut, x.clip(-65504, 65504), rtol=2.0 ** -10, atol=2.0 ** -24)
+
+
+def test_config_yaml_beyond_the_old_subset(tmp_path):
+    """PyYAML reads what the hand-written parser did not: a search_path given as a list
+    (OCIO 2.1), flow collections over several lines, anchors; an empty value is no
+    search path (the config's folder)."""
+    (tmp_path / "luts").mkdir()
+    (tmp_path / "luts" / "half.spimtx").write_text(
+        "0.5 0 0 0\n0 0.5 0 0\n0 0 0.5 0\n")
+    text = """
+ocio_profile_version: 2.1
+search_path: [missing, luts]
+roles: {scene_linear: lin}
+colorspaces:
+  - !<ColorSpace> &lin
+    name: lin
+  - !<ColorSpace>
+    name: halved
+    to_scene_reference: !<FileTransform> {src: half.spimtx,
+                                          interpolation: linear}
+"""
+    (tmp_path / "config.ocio").write_text(text)
+    config = Config.read(str(tmp_path / "config.ocio"))
+    assert config.search_path == [str(tmp_path / "missing"), str(tmp_path / "luts")]
+    np.testing.assert_allclose(config.to_scene_linear("halved")(rgb(0.2, 0.5, 1)),
+                               rgb(0.1, 0.25, 0.5))
+    (tmp_path / "config.ocio").write_text(text.replace("[missing, luts]", ""))
+    assert Config.read(str(tmp_path / "config.ocio")).search_path == [str(tmp_path)]
