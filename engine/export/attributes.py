@@ -223,19 +223,23 @@ class CornerAttributeReader:
         self.count = len(local["faces"])
 
     def read(self, keys):
-        out = {}
-        # Tangents last: a disposable mesh may be rebuilt as triangles to compute them.
-        for key in sorted(keys, key=lambda k: (attribute_kind(k) == "tangent", k)):
-            values = self.read_key(key)
-            if values is None:
-                values = np.zeros((self.count, 3, attribute_width(key)), np.float32)
-            values = np.ascontiguousarray(values, np.float32)
-            if not np.isfinite(values).all():
-                self.report.warn(f"mesh '{self.name}' has non-finite values (NaN or inf) in "
-                                 f"'{key}': 0 is used there")
-                values = np.nan_to_num(values, nan=0.0, posinf=0.0, neginf=0.0)
-            out[key] = values
-        return out
+        tangent_keys = sorted(k for k in keys if attribute_kind(k) == "tangent")
+        values = {key: self.read_key(key) for key in sorted(set(keys) - set(tangent_keys))}
+        # Tangents last, all at once: a disposable mesh is rebuilt as triangles for them.
+        values.update(self.tangents(tangent_keys))
+        return {key: self.checked(key, values[key]) for key in sorted(keys)}
+
+    def checked(self, key, values):
+        """(T, 3, k) float32 values of `key`: zeros where the mesh has none, 0 for
+        non-finite ones (with a warning)."""
+        if values is None:
+            values = np.zeros((self.count, 3, attribute_width(key)), np.float32)
+        values = np.ascontiguousarray(values, np.float32)
+        if not np.isfinite(values).all():
+            self.report.warn(f"mesh '{self.name}' has non-finite values (NaN or inf) in "
+                             f"'{key}': 0 is used there")
+            values = np.nan_to_num(values, nan=0.0, posinf=0.0, neginf=0.0)
+        return values
 
     def missing(self, what, used_instead="zeros are used"):
         self.report.warn(f"mesh '{self.name}' has no {what}, which its material reads: "
@@ -245,8 +249,6 @@ class CornerAttributeReader:
         kind, name = attribute_kind(key), key.partition(":")[2]
         if kind == "uv":
             return self.uv(name)
-        if kind == "tangent":
-            return self.tangents(name)
         if kind == "color":
             return self.colour(name)
         if kind == "attribute":
@@ -297,19 +299,31 @@ class CornerAttributeReader:
         domain = "POINT" if attribute.domain == "EDGE" else attribute.domain
         return corner_gather(as_rgba(values), self.local, domain)
 
-    def tangents(self, name):
-        """MikkTSpace over the mesh's triangles as Cycles computes it (triangle_tangents, in
-        a scratch mesh); without one, mesh.calc_tangents over the faces (quads differ from
-        Cycles), and where Blender refuses that (n-gons), per-triangle UV gradients."""
-        layer_name = self.uv_name(name)
-        if layer_name is None:
-            self.missing(f"UV map '{name}'" if name else "UV map",
-                         "the normal map has no tangents and zeros are used")
-            return None
-        if self.scratch is not None:
+    def tangents(self, keys):
+        """{tangent key: (T, 3, 4) or None}: MikkTSpace over the mesh's triangles as Cycles
+        computes it (triangle_tangents, in one scratch mesh for every UV map, whose UVs are
+        read first: the scratch may be this mesh itself); without one, mesh.calc_tangents
+        over the faces (quads differ from Cycles), and where Blender refuses that
+        (n-gons), per-triangle UV gradients."""
+        layers = {}  # key -> its UV map
+        for key in keys:
+            name = key.partition(":")[2]
+            layers[key] = self.uv_name(name)
+            if layers[key] is None:
+                self.missing(f"UV map '{name}'" if name else "UV map",
+                             "the normal map has no tangents and zeros are used")
+        maps = sorted({layer for layer in layers.values() if layer is not None})
+        if maps and self.scratch is not None:
+            uvs = {layer: self.uv(layer) for layer in maps}
             with self.scratch() as scratch:
                 if scratch is not None:
-                    return triangle_tangents(scratch, self.local, self.uv(layer_name))
+                    per_map = triangle_tangents(scratch, self.local, uvs)
+                    return {key: per_map.get(layer) for key, layer in layers.items()}
+        per_map = {layer: self.face_tangents(layer) for layer in maps}
+        return {key: per_map.get(layer) for key, layer in layers.items()}
+
+    def face_tangents(self, layer_name):
+        """MikkTSpace over the mesh's own faces, or UV gradients where it has n-gons."""
         mesh = self.mesh
         try:
             mesh.calc_tangents(uvmap=layer_name)
@@ -389,13 +403,14 @@ def triangle_mesh_scratch(mesh, owner, disposable):
 SCRATCH_UV = "Lumina tangents"
 
 
-def triangle_tangents(scratch, local, uv):
-    """(T, 3, 4) MikkTSpace tangents and bitangent signs of read_mesh_triangles' triangles
-    as Cycles computes them (intern/cycles/scene/mesh.cpp mikk_compute_tangents: three
-    corners a face, the triangles' own UVs, and the normals Cycles shades with, corner or
-    vertex normals where smooth, the triangle's where flat): `scratch` is rebuilt as those
-    triangles, the normals set as free custom normals, and Blender's calc_tangents runs
-    on it (on faces of four or more corners it would run MikkTSpace on the faces)."""
+def triangle_tangents(scratch, local, uvs):
+    """{UV map: (T, 3, 4) MikkTSpace tangents and bitangent signs} of read_mesh_triangles'
+    triangles as Cycles computes them (intern/cycles/scene/mesh.cpp mikk_compute_tangents:
+    three corners a face, the triangles' own UVs, and the normals Cycles shades with,
+    corner or vertex normals where smooth, the triangle's where flat), for each map's
+    (T, 3, 2) corner UVs in `uvs`: `scratch` is rebuilt once as those triangles, the
+    normals set as free custom normals, and Blender's calc_tangents runs on it once per
+    map (on faces of four or more corners it would run MikkTSpace on the faces)."""
     positions, faces = local["positions"], local["faces"]
     nt = len(faces)
     scratch.clear_geometry()
@@ -409,12 +424,17 @@ def triangle_tangents(scratch, local, uv):
     # would add 1.8 s). The attribute added last keeps its RNA pointer valid.
     normals = scratch.attributes.new("custom_normal", "FLOAT_VECTOR", "CORNER")
     normals.data.foreach_set("vector", corner_normals_of(local).astype(np.float32).ravel())
-    layer = scratch.uv_layers.new(name=SCRATCH_UV)
-    layer.uv.foreach_set("vector", np.ascontiguousarray(uv, np.float32).ravel())
-    scratch.calc_tangents(uvmap=SCRATCH_UV)
-    tangent = np.empty(9 * nt, np.float32)
-    sign = np.empty(3 * nt, np.float32)
-    scratch.loops.foreach_get("tangent", tangent)
-    scratch.loops.foreach_get("bitangent_sign", sign)
-    scratch.free_tangents()
-    return np.concatenate([tangent.reshape(nt, 3, 3), sign.reshape(nt, 3, 1)], axis=2)
+    scratch.uv_layers.new(name=SCRATCH_UV)
+    out = {}
+    for name, uv in uvs.items():
+        scratch.uv_layers[SCRATCH_UV].uv.foreach_set(
+            "vector", np.ascontiguousarray(uv, np.float32).ravel())
+        scratch.calc_tangents(uvmap=SCRATCH_UV)
+        tangent = np.empty(9 * nt, np.float32)
+        sign = np.empty(3 * nt, np.float32)
+        scratch.loops.foreach_get("tangent", tangent)
+        scratch.loops.foreach_get("bitangent_sign", sign)
+        scratch.free_tangents()
+        out[name] = np.concatenate([tangent.reshape(nt, 3, 3), sign.reshape(nt, 3, 1)],
+                                   axis=2)
+    return out

@@ -281,6 +281,86 @@ def test_tangents_are_blender_s_mikktspace_per_corner_in_world_space():
     assert report.warnings == []
 
 
+def two_normal_maps(name):
+    """A material whose Normal Map nodes read the tangents of UV maps "UVMap" and "Second"
+    (the two added, so both reach the BSDF's normal)."""
+    material, tree, bsdf = node_material(name)
+    maps = []
+    for uv_map in ("UVMap", "Second"):
+        node = tree.nodes.new("ShaderNodeNormalMap")
+        node.uv_map = uv_map
+        maps.append(node)
+    add = tree.nodes.new("ShaderNodeVectorMath")
+    tree.links.new(maps[0].outputs[0], add.inputs[0])
+    tree.links.new(maps[1].outputs[0], add.inputs[1])
+    feed(tree, add, bsdf, "Normal")
+    return material
+
+
+def two_uv_grid():
+    """A triangulated, bent grid with two different UV maps (the second rotated and
+    warped), so each map's MikkTSpace tangents differ."""
+    grid_object = grid("Grid", two_normal_maps("TwoTangents"), size=4)
+    mesh = grid_object.data
+    bpy.context.view_layer.objects.active = grid_object
+    grid_object.select_set(True)
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="SELECT")
+    bpy.ops.mesh.quads_convert_to_tris()
+    bpy.ops.object.mode_set(mode="OBJECT")
+    positions = np.array([mesh.vertices[loop.vertex_index].co[:2] for loop in mesh.loops])
+    uvs = {"UVMap": positions / 4.0,
+           "Second": np.stack([positions[:, 1] * 0.3 + 0.05 * positions[:, 0] ** 2,
+                               -positions[:, 0] * 0.2], axis=1)}
+    for name, uv in uvs.items():
+        mesh.uv_layers.new(name=name).uv.foreach_set("vector", uv.ravel())
+    mesh.update()
+    return grid_object
+
+
+def blender_tangents(mesh, uv_map):
+    mesh.calc_tangents(uvmap=uv_map)
+    tangents = per_corner(mesh, lambda i: tuple(mesh.loops[i].tangent)
+                          + (mesh.loops[i].bitangent_sign,))
+    mesh.free_tangents()
+    return tangents
+
+
+def test_two_tangent_maps_each_match_blender_s_on_their_own_uv_map():
+    """Two Normal Map nodes on different UV maps: each exported tangent is Blender's
+    calc_tangents(uvmap=...) of that map, for a mesh object (a to_mesh() scratch copy) and
+    for a disposable to_mesh() mesh rebuilt in place (a curve's or text's), where the
+    second map used to be read after the first rebuild had dropped the UV layers."""
+    scenes.reset_scene()
+    grid_object = two_uv_grid()
+    camera_and_light()
+    bpy.context.view_layer.update()
+    expected = {name: blender_tangents(grid_object.data, name) for name in ("UVMap", "Second")}
+    assert not np.allclose(expected["UVMap"], expected["Second"], atol=0.1)
+    data, report = export()
+    assert report.warnings == []
+    for name, tangents in expected.items():
+        np.testing.assert_allclose(data.corner_attributes["tangent:" + name], tangents,
+                                   atol=1e-5, err_msg=name)
+    addon = ensure_lumina()
+    evaluated = grid_object.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    disposable = evaluated.to_mesh()
+    try:
+        local = addon.engine.export.meshes.read_mesh_triangles(disposable)
+        report = addon.engine.export.ExportReport()
+        read = addon.engine.export.attributes.read_corner_attributes(
+            disposable, local, {"uv:Second", "tangent:UVMap", "tangent:Second"}, report,
+            "Grid", disposable=True)
+    finally:
+        evaluated.to_mesh_clear()
+    assert report.warnings == []
+    for name, tangents in expected.items():
+        np.testing.assert_allclose(read["tangent:" + name], tangents, atol=1e-5, err_msg=name)
+    mesh = grid_object.data
+    np.testing.assert_allclose(read["uv:Second"], per_corner(
+        mesh, lambda i: mesh.uv_layers["Second"].uv[i].vector), atol=1e-6)
+
+
 def test_n_gons_get_mikktspace_tangents_over_their_triangles():
     """Cycles runs MikkTSpace on its triangles, n-gons' included; so does the export (a
     scratch mesh of the triangles), with no warning."""
