@@ -48,8 +48,10 @@ def box_corners(low, high):
 
 
 def placed_corners(low, high, object_to_world):
-    """(P, 8, 3) world corners of object boxes (low, high (P, 3)) under their matrices."""
+    """(P, 8, 3) world corners of object boxes (low, high (P, 3)) under their matrices
+    (the instances' proxies, instances.proxy_corners, and the intrusions' pairs)."""
     m = object_to_world
+    # Batched matmul: einsum took 2 s for 100 000 boxes.
     return box_corners(low, high) @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
 
 
@@ -75,7 +77,8 @@ def intrusions(low, high, object_to_world, world_to_object):
     intrusion is the whole box (no shortcuts; a scatter that dense has hardly a lone box).
     The pairs are taken PAIR_CHUNK at a time (their corners are 24 floats each)."""
     n = len(low)
-    first, second = overlapping_pairs(*world_boxes(low, high, object_to_world))
+    first, second = overlapping_pairs(*world_boxes(low, high, object_to_world),
+                                      SWEEP_MAX_RUN)
     if first is None or len(first) > MAX_PAIRS_PER_BOX * n:
         return low.copy(), high.copy()
     in_low, in_high = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
@@ -110,9 +113,11 @@ def reach_into(corners, rows, into, low, high):
             np.minimum(local.max(axis=2).T, high[into]))
 
 
-def overlapping_pairs(low, high, max_run=SWEEP_MAX_RUN):
-    """(first, second) indices of every pair of overlapping boxes (low, high (I, 3));
-    (None, None) when more than max_run boxes share one x interval. Sort and sweep along
+def overlapping_pairs(low, high, max_run=None):
+    """(first, second) indices of every pair of overlapping boxes (low, high (I, 3)), boxes
+    that touch included; (None, None) when more than max_run (None: no limit) boxes share
+    one x interval. The instance boxes' intrusions and the spheres' isolated proxies
+    (spheres.isolated_proxies) both start from it. Sort and sweep along
     x: only pairs whose x intervals overlap are compared, one whole-array test per
     distance k in the sorted order."""
     n = len(low)
@@ -120,7 +125,7 @@ def overlapping_pairs(low, high, max_run=SWEEP_MAX_RUN):
     # Sorted by low x, the boxes i + 1 ... reach[i] - 1 start before box i ends in x.
     reach = np.searchsorted(low[order, 0], high[order, 0], side="right")
     longest = int((reach - np.arange(n)).max(initial=1))
-    if longest > max_run:
+    if max_run is not None and longest > max_run:
         return None, None
     lo, hi = low[order], high[order]
     firsts, seconds = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
@@ -137,50 +142,37 @@ def overlapping_pairs(low, high, max_run=SWEEP_MAX_RUN):
     return np.concatenate(firsts), np.concatenate(seconds)
 
 
-def box_span(low, high, o, d):
-    """Ray parameters (near, far) where each (3, P) ray o + t d enters and leaves its box
-    [low, high] ((3, P) or (3, 1)); far < near: a miss. An axis the ray runs parallel to
-    bounds nothing (0 * inf is NaN, which fmin and fmax pass over): the caller checks
-    where the span lies."""
-    near = np.full(o.shape[1], -np.inf)
-    far = np.full(o.shape[1], np.inf)
+def slab_crossings(low, high, o, d):
+    """(nearer, farther) (3, P): per axis, the ray parameters where each (3, P) ray
+    o + t d crosses the two planes of its box [low, high] ((3, P), (3, 1) or one box
+    (3,)) on that axis, the nearer first. An axis the ray runs parallel to gives -inf and
+    inf with the origin inside its slab, the same infinity twice outside it, and NaN with
+    the origin on a face (0 * inf), which np.minimum / np.maximum keep."""
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / d
-        for k in range(3):
-            a = (low[k] - o[k]) * inv[k]
-            b = (high[k] - o[k]) * inv[k]
-            np.fmax(near, np.fmin(a, b), out=near)
-            np.fmin(far, np.fmax(a, b), out=far)
+        a = (np.reshape(low, (3, -1)) - o) * inv
+        b = (np.reshape(high, (3, -1)) - o) * inv
+    return np.minimum(a, b), np.maximum(a, b)
+
+
+def box_span(low, high, o, d):
+    """Ray parameters (near, far) where each (3, P) ray o + t d enters and leaves its box
+    [low, high] ((3, P), (3, 1) or one box (3,)): the slab test; far < near: a miss. An
+    axis the ray runs parallel to bounds nothing with the origin inside its slab (on a
+    face too: fmax / fmin pass over slab_crossings' NaN) and misses with it outside."""
+    nearer, farther = slab_crossings(low, high, o, d)
+    near = np.fmax(np.fmax(np.fmax(nearer[0], nearer[1]), nearer[2]), -np.inf)
+    far = np.fmin(np.fmin(np.fmin(farther[0], farther[1]), farther[2]), np.inf)
+    far[near == np.inf] = -np.inf  # outside a parallel slab: far may be inf too
     return near, far
 
 
 def segment_meets(low, high, o, d, t0, t1):
     """Whether the stretch [t0, t1] of each (3, P) ray o + t d meets its box [low, high]
     ((3, P); an empty box, low > high, is met by none). NaN (an axis the ray runs
-    parallel to, its origin on a face: 0 * inf) propagates through minimum and maximum
+    parallel to, its origin on a face: 0 * inf) propagates through maximum and minimum
     and counts as met: the answer errs on the side of a query."""
-    near, far = t0.copy(), t1.copy()
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / d
-        for k in range(3):
-            a = (low[k] - o[k]) * inv[k]
-            b = (high[k] - o[k]) * inv[k]
-            near = np.maximum(near, np.minimum(a, b))
-            far = np.minimum(far, np.maximum(a, b))
+    nearer, farther = slab_crossings(low, high, o, d)
+    near = np.maximum(np.maximum(np.maximum(t0, nearer[0]), nearer[1]), nearer[2])
+    far = np.minimum(np.minimum(np.minimum(t1, farther[0]), farther[1]), farther[2])
     return ~(near > far) & (low <= high).all(axis=0)
-
-
-def slab_span(low, high, o, d):
-    """Ray parameters (near, far) where each (3, N) ray enters and leaves the box
-    [low, high] ((3,)) (the slab test; far < near: a miss). An axis the ray runs
-    parallel to bounds nothing with the origin inside its slab and misses with it outside."""
-    low, high = low[:, None], high[:, None]
-    moving = d != 0.0
-    step = np.where(moving, d, 1.0)
-    # Parallel: (-inf, inf) inside the slab, (inf, inf) outside (near = inf: a miss).
-    t0 = np.where(moving, (low - o) / step,
-                  np.where((o >= low) & (o <= high), -np.inf, np.inf))
-    t1 = np.where(moving, (high - o) / step, np.inf)
-    near = np.minimum(t0, t1).max(axis=0)
-    far = np.maximum(t0, t1).min(axis=0)
-    return near, np.where(near == np.inf, -np.inf, far)

@@ -26,8 +26,8 @@ from .box_neighbours import (
     box_span,
     intrusions,
     padded_boxes,
+    placed_corners,
     segment_meets,
-    slab_span,
 )
 from .geometry import flat_corner_normals, merge_corner_attributes, merge_instances
 from .spheres import (
@@ -54,9 +54,8 @@ T_INFINITY = np.float32(1e30)
 # cost grows with it; a scatter that dense has hardly an isolated proxy anyway).
 ISOLATION_MAX_RUN = 64
 
-# The 8 corners of a unit box (bit i of the corner index: max on axis i) and its 12
-# triangles, wound counter-clockwise seen from outside (so Embree's Ng points outwards).
-BOX_CORNERS = np.array([[(c >> i) & 1 for i in range(3)] for c in range(8)], np.float64)
+# The 12 triangles of a box whose corner c is box_neighbours.box_corners' (bit i of c: max
+# on axis i), wound counter-clockwise seen from outside (so Embree's Ng points outwards).
 BOX_FACES = np.array([(0, 2, 1), (1, 2, 3), (4, 5, 6), (5, 7, 6),  # z = 0, z = 1
                       (0, 1, 4), (1, 5, 4), (2, 6, 3), (3, 6, 7),  # y = 0, y = 1
                       (0, 4, 2), (2, 4, 6), (1, 3, 5), (3, 7, 5)], np.int32)  # x = 0, 1
@@ -194,7 +193,7 @@ class InstanceSet:
             start[best.t[pos] >= self.back_up] = 0.0
         # No proxy lies outside the box round them all: a ray that misses it, or leaves
         # it behind its origin, walks not at all, and a walk ends where its ray leaves it.
-        near, far = slab_span(*self.bounds, gather(o, pos), gather(d, pos))
+        near, far = box_span(*self.bounds, gather(o, pos), gather(d, pos))
         live = np.flatnonzero((far >= np.maximum(near, 0.0)) & (near < best.t[pos]))
         pos, start, far = pos[live], start[live], far[live]
         traced = self._walk(o, d, pos, start, far, best, first_hit, blocked_only)
@@ -513,13 +512,9 @@ def proxy_corners(prototypes, instances):
     """(I, 8, 3) float64 world corners of each instance's object-space bounding box,
     grown for float32 (spheres.inflate_for_float32)."""
     low, high = prototype_bounds(prototypes)
-    lo, hi = low[instances.prototype], high[instances.prototype]
-    local = lo[:, None, :] + BOX_CORNERS[None] * (hi - lo)[:, None, :]
-    m = instances.object_to_world
-    # Batched matmul: einsum took 2 s for 100 000 boxes.
-    world = local @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]
-    centres = world.mean(axis=1)
-    return inflate_for_float32(world, centres)
+    p = instances.prototype
+    world = placed_corners(low[p], high[p], instances.object_to_world)
+    return inflate_for_float32(world, world.mean(axis=1))
 
 
 def instance_face_material(scene, instance, prim, table):

@@ -377,31 +377,22 @@ def proxy_bounds(world):
 
 
 def isolated_proxies(world, max_run=None):
-    """Per sphere: True when its proxy's bounding sphere overlaps no other one's. Sort and
-    sweep along x: only pairs whose x intervals overlap are compared (10 000 spheres in
-    about 0.1 s, where all pairs took 6 s and 1.5 GB). max_run: when more than that many
-    proxies share an x interval (a dense scatter: 100 000 instances took 61 s here), none
-    is called isolated, which only costs the walk its shortcuts."""
-    n = len(world)
+    """Per sphere: True when its proxy's bounding sphere overlaps no other one's. The
+    candidates are the pairs whose bounding spheres' boxes overlap (box_neighbours'
+    sweep along x: 10 000 spheres in about 0.1 s, where all pairs took 6 s and 1.5 GB).
+    max_run: when more than that many proxies share an x interval (a dense scatter:
+    100 000 instances took 61 s here), none is called isolated, which only costs the walk
+    its shortcuts."""
+    from .box_neighbours import overlapping_pairs  # (box_neighbours imports this module)
     centre, radius = proxy_bounds(world)
-    isolated = np.ones(n, bool)
-    order = np.argsort(centre[:, 0] - radius)
-    c, r = centre[order], radius[order]
-    low, high = c[:, 0] - r, c[:, 0] + r
-    # Sorted by low x, the candidates of i are i+1 .. reach[i]-1 (their low x is below i's
-    # high x): compare pairs (i, i + k) for every k up to the longest such run.
-    reach = np.searchsorted(low, high, side="left")
-    overlaps = np.zeros(n, bool)
-    longest = int((reach - np.arange(n)).max(initial=1))
-    if max_run is not None and longest > max_run:
-        return np.zeros(n, bool)
-    for k in range(1, longest):
-        i = np.flatnonzero(np.arange(n) + k < reach)
-        j = i + k
-        touch = np.linalg.norm(c[i] - c[j], axis=1) < r[i] + r[j]
-        overlaps[i[touch]] = True
-        overlaps[j[touch]] = True
-    isolated[order] = ~overlaps
+    reach = radius[:, None]
+    first, second = overlapping_pairs(centre - reach, centre + reach, max_run)
+    if first is None:
+        return np.zeros(len(world), bool)
+    touch = np.linalg.norm(centre[first] - centre[second], axis=1) < radius[first] + radius[second]
+    isolated = np.ones(len(world), bool)
+    isolated[first[touch]] = False
+    isolated[second[touch]] = False
     return isolated
 
 

@@ -294,12 +294,18 @@ def test_triangle_corners_of_instanced_hits_are_the_flattened_corners():
     np.testing.assert_allclose(*(np.sort(c, axis=0) for c in corners), atol=1e-5)
 
 
-def test_slab_span_of_the_proxies_box():
-    from engine.tracer.instances import slab_span
+def test_box_span_of_one_box_and_of_a_box_per_ray():
+    """box_span (the proxies' box round them all, and each walking ray's exit box): the
+    slab test, with parallel axes bounding nothing inside (on a face too) and missing
+    outside, the same for one (3,) box and a (3, P) box per ray."""
+    from engine.tracer.box_neighbours import box_span
     low, high = np.zeros(3), np.ones(3)
     o = np.array([[-1.0, 0.5, 0.5], [0.5, 0.5, 0.5], [0.5, 2.0, 0.5], [0.0, 0.5, 0.5]]).T
     d = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]).T
-    near, far = slab_span(low, high, o, d)
+    near, far = box_span(low, high, o, d)
+    per_ray = box_span(np.repeat(low[:, None], 4, axis=1), np.repeat(high[:, None], 4, axis=1),
+                       o, d)
+    np.testing.assert_array_equal(per_ray, (near, far))
     np.testing.assert_allclose(near[:2], [1.0, -0.5])
     np.testing.assert_allclose(far[:2], [2.0, 0.5])
     assert far[2] < near[2]  # parallel to x outside the y slab: a miss
