@@ -319,20 +319,10 @@ class GraphCompiler:
         for i in kept:
             if i.op == "bump":
                 attributes |= i.params[0].attributes
-        if textures:
-            attributes.add(footprint_gradient_key(attributes))
         return ShaderProgram(
             name=self.material.name, constants=list(b.constants), instructions=kept,
             outputs=outputs, normal=normal, attributes=frozenset(attributes),
             textures=tuple(b.textures[t] for t in textures), needs=frozenset(b.needs))
-
-
-def footprint_gradient_key(attributes):
-    """The "uvgradient:" key of the UV map textures' footprints are measured on (the one
-    tracer/surface.py's uv_footprint_at picks: the first UV map read, else the active),
-    for the Image Texture node's anisotropic lookups (shader_program.op_image)."""
-    uv = min((k for k in attributes if k.startswith("uv:")), default="uv:")
-    return "uvgradient:" + uv[len("uv:"):]
 
 
 def is_varying(program):

@@ -648,10 +648,10 @@ class SceneData:
 
     def __getstate__(self):
         """The fields alone. Caches derived from them live in __dict__ too
-        (instances.prototype_table, uv_scale, attributes.prototype_corner_attributes): a
-        pickle for worker processes or a cluster (tracer/shared.py) neither carries nor
-        hashes them, the workers rebuild their own, and a copy whose fields then change
-        cannot keep a stale one."""
+        (instances.prototype_table, attributes.face_uv_gradients and
+        prototype_corner_attributes): a pickle for worker processes or a cluster
+        (tracer/shared.py) neither carries nor hashes them, the workers rebuild their own,
+        and a copy whose fields then change cannot keep a stale one."""
         names = {f.name for f in fields(self)}
         return {k: v for k, v in self.__dict__.items() if k in names}
 

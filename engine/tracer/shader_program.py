@@ -39,11 +39,28 @@ class ShaderProgram:
     attributes: frozenset = frozenset()  # corner-attribute keys the program reads
     textures: tuple = ()  # SceneData.textures indices it samples
     needs: frozenset = frozenset()  # hit quantities beyond attributes: "p", "wo", "ng", "ns"
+    # A textured program's "uvgradient:<map>" key: the Jacobian of the UV map its image
+    # lookups' footprints are measured on (footprint_gradient_key unless given), one of its
+    # attributes; None without textures.
+    uv_gradient: str = None
+
+    def __post_init__(self):
+        self.attributes = frozenset(self.attributes)
+        if self.textures:
+            self.uv_gradient = self.uv_gradient or footprint_gradient_key(self.attributes)
+            self.attributes |= {self.uv_gradient}
 
     def drives(self, row):
         """Whether the program sets `row` to a value that varies between hits."""
         register = self.outputs.get(row)
         return register is not None and self.constants[register] is None
+
+
+def footprint_gradient_key(attributes):
+    """The "uvgradient:" key of the UV map textures' footprints are measured on: the first
+    UV map read, else the active one."""
+    uv = min((k for k in attributes if k.startswith("uv:")), default="uv:")
+    return "uvgradient:" + uv[len("uv:"):]
 
 
 @dataclass
@@ -60,9 +77,8 @@ class HitInputs:
     textures: list = field(default_factory=list)
     # (N,) ray-cone width |w| at the hits (cones.cone_at_hits), or None: no cones, level 0.
     cone_width: np.ndarray = None
-    # () -> (N,) isotropic ray-cone footprint (textures.uv_footprint), for lookups on a UV
-    # map without the "uvgradient:" Jacobian; computed only if one asks (isotropic_footprint).
-    isotropic: object = None
+    # The program's ShaderProgram.uv_gradient (evaluate sets it with the textures).
+    uv_gradient: str = None
     # (3, 3, N) object-to-world normal matrices (inverse transpose), for object-space
     # normal maps; None when no program asks for them.
     object_normal_matrix: np.ndarray = None
@@ -71,20 +87,15 @@ class HitInputs:
     shift: object = None
     bump_offset: np.ndarray = None
     # What image_filter derived once for all image nodes of the batch (the footprint
-    # ellipse, the isotropic footprint): hit quantities, not per texture.
+    # ellipse): hit quantities, not per texture.
     shared: dict = field(default_factory=dict)
-
-    def isotropic_footprint(self):
-        if "isotropic" not in self.shared:
-            self.shared["isotropic"] = self.isotropic()
-        return self.shared["isotropic"]
 
 
 def evaluate(program, hits):
     """{row name: (k, N) float32} of the program at the hits, and the shading normal
     (3, N) or None."""
     registers = list(program.constants)
-    hits = replace(hits, textures=program.textures)
+    hits = replace(hits, textures=program.textures, uv_gradient=program.uv_gradient)
     for ins in program.instructions:
         values = OPS[ins.op](hits, ins.params, *[registers[a] for a in ins.args])
         for register, value in zip(ins.out, values):
@@ -161,18 +172,14 @@ def op_image(hits, params, vector):
 
 def image_filter(texture, hits):
     """Texture.sample's filtering arguments at the hits: the anisotropic footprint ellipse
-    of the ray cone's width through the UV map's Jacobian (the "uvgradient:" attribute the
-    compiler adds to textured programs; docs/materials.md "The checker target": 0.24-0.27x
-    the bilinear RMSE, where isotropic levels reach 0.51x), computed once per batch and
-    shared by the program's image nodes; isotropic levels for hits without it; nothing
-    (level 0, Cycles' lookup) without ray cones."""
+    of the ray cone's width through the UV map's Jacobian (the program's uv_gradient
+    attribute; docs/materials.md "The checker target": 0.24-0.27x the bilinear RMSE, where
+    isotropic levels reach 0.51x), computed once per batch and shared by the program's
+    image nodes; nothing (level 0, Cycles' lookup) without ray cones."""
     if hits.cone_width is None or not hasattr(texture, "level_of_detail"):
         return {}
-    gradient = next((v for k, v in hits.attributes.items() if k.startswith("uvgradient:")),
-                    None)
-    if gradient is None or hits.ng is None or hits.wo is None:
-        return {"lod": texture.level_of_detail(hits.isotropic_footprint())}
     if "ellipse" not in hits.shared:
+        gradient = hits.attributes[hits.uv_gradient]
         hits.shared["ellipse"] = jacobian_footprint(hits.cone_width, -hits.wo, hits.ng,
                                                     gradient.reshape(2, 3, -1))
     return {"footprint": hits.shared["ellipse"]}

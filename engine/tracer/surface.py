@@ -14,7 +14,6 @@ import numpy as np
 from .instances import prototype_table
 from .scene import Materials
 from .shader_program import HitInputs, evaluate
-from .textures import MIN_CONE_COSINE, uv_footprint
 from .vec import dot, gather, normalize, scatter
 
 # Bump's offsets along the surface: this fraction of the ray distance (about a pixel's
@@ -102,7 +101,6 @@ def hit_inputs(program, scene, si, rows):
     hits = inputs_at(program, scene, sub)
     if program.textures and cone_width is not None:
         hits.cone_width = gather(cone_width, rows)
-        hits.isotropic = lambda: uv_footprint_at(program, scene, sub, hits.cone_width)
     if any(i.op == "bump" for i in program.instructions):
         hits.bump_offset = np.maximum(BUMP_OFFSET * sub.t, BUMP_OFFSET_MIN).astype(np.float32)
         hits.shift = lambda dp: inputs_at(program, scene, shifted(scene, sub, dp))
@@ -122,53 +120,6 @@ def fields_read(program, cones):
             i.op in ("normal_map", "bump") for i in program.instructions):
         fields |= {"wo", "ng", "p"}
     return tuple(fields)
-
-
-def uv_footprint_at(program, scene, sub, cone_width):
-    """(N,) ray-cone footprint in UV units of each hit (textures.uv_footprint) on the UV map
-    the program reads (the active one unless it names another); 0 (mip level 0) on spheres
-    and where the mesh has no such UV map."""
-    key = min((k for k in program.attributes if k.startswith("uv:")), default="uv:")
-    footprint = np.zeros(len(sub.t), np.float64)
-    tri = np.flatnonzero(sub.prim >= 0)
-    if not len(tri):
-        return footprint
-    instance = instance_of(sub, tri)
-    ratio = np.zeros(len(tri), np.float64)
-    flat, placed = np.flatnonzero(instance < 0), np.flatnonzero(instance >= 0)
-    scale = uv_scale(scene, key)
-    if scale is not None and len(flat):
-        ratio[flat] = scale[sub.prim[tri[flat]]]
-    if len(placed):
-        ratio[placed] = instanced_uv_scale(scene, key, sub.prim[tri[placed]], instance[placed])
-    cos_theta = np.maximum(np.abs(dot(gather(sub.wo, tri), gather(sub.ns, tri))),
-                           MIN_CONE_COSINE)
-    footprint[tri] = np.abs(cone_width[tri]) / cos_theta * ratio
-    return footprint
-
-
-def instanced_uv_scale(scene, key, prim, instance):
-    """uv_scale of instanced hits: prototype-table rows `prim` placed by their instances
-    (an instance's matrix scales its world area, so there is no per-face table); 0 where
-    no prototype has the UV map."""
-    from .attributes import prototype_corner_attributes
-    uvs = prototype_corner_attributes(scene, key)
-    if uvs is None:
-        return np.zeros(len(prim), np.float64)
-    world = np.stack(triangle_corners(scene, prim, instance), axis=1).T  # (N, 3, 3)
-    return uv_footprint(np.ones(len(prim)), np.ones(len(prim)), uvs[prim], world)
-
-
-def uv_scale(scene, key):
-    """(F,) sqrt(UV area / world area) of every triangle (uv_footprint's scale from world
-    to texture units, eq. 20.4), computed once per scene and UV map; None without it."""
-    cache = scene.__dict__.setdefault("_uv_scale", {})
-    if key not in cache:
-        corners = scene.corner_attributes.get(key)
-        cache[key] = None if corners is None else uv_footprint(
-            np.ones(len(scene.faces)), np.ones(len(scene.faces)), corners,
-            scene.vertices[scene.faces])
-    return cache[key]
 
 
 def inputs_at(program, scene, sub):

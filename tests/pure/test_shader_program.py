@@ -177,6 +177,24 @@ def test_image_program_drives_diffuse_per_hit():
     assert np.allclose(image[:, 12, 12], (expected,) * 3, atol=1e-5)
 
 
+def test_a_textured_program_carries_its_uv_maps_gradient_key():
+    """ShaderProgram itself names the "uvgradient:" Jacobian its image lookups' footprints
+    use (the first UV map it reads, else the active one) and reads it, however it was
+    built: the anisotropic footprint is the only path (surface.py has no other)."""
+    texture = Texture.from_texels(np.zeros((2, 2, 3), np.uint8), LINEAR_TABLE)
+    program = image_program(texture)  # built by hand, no key given
+    assert program.uv_gradient == "uvgradient:" and "uvgradient:" in program.attributes
+    named = ShaderProgram("two maps", [None], [], {}, attributes={"uv:Zed", "uv:Alpha"},
+                          textures=(texture,))
+    assert named.uv_gradient == "uvgradient:Alpha"
+    assert named.attributes == {"uv:Zed", "uv:Alpha", "uvgradient:Alpha"}
+    plain = ShaderProgram("plain", [None], [], {}, attributes={"uv:"})
+    assert plain.uv_gradient is None and plain.attributes == {"uv:"}
+    # The compiler's programs are ShaderPrograms too: the same key, once.
+    again = ShaderProgram(**{**vars(program), "name": "again"})
+    assert again.attributes == program.attributes
+
+
 def normal_program(build):
     b = ProgramBuilder()
     normal = build(b)

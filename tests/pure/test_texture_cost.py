@@ -11,7 +11,7 @@ import pytest
 
 from engine.export.report import ExportReport
 from engine.export.shader_graph import GraphCompiler
-from engine.tracer import attributes, shader_program, surface, textures
+from engine.tracer import attributes, shader_program, textures
 from engine.tracer.attributes import corner_table, hit_attributes
 from engine.tracer.scene import Materials
 from engine.tracer.shading import ShadingPlan
@@ -87,7 +87,7 @@ def two_image_program(texture):
 
 def test_image_nodes_share_one_ellipse_from_the_carried_cone_width(monkeypatch):
     """A program's image nodes filter with one footprint ellipse per batch of hits, made
-    from the hits' cone width (no isotropic footprint, no recovery of the width), which
+    from the hits' cone width (no recovery of the width from the corners), which
     is the ellipse footprint_ellipse gives from the triangles' corners."""
     plane = CheckerPlane(repeat=8.0)
     program = two_image_program(plane.texture)
@@ -96,7 +96,6 @@ def test_image_nodes_share_one_ellipse_from_the_carried_cone_width(monkeypatch):
     ellipse = shader_program.jacobian_footprint
     monkeypatch.setattr(shader_program, "jacobian_footprint",
                         lambda *args: (made.append(1), ellipse(*args))[1])
-    monkeypatch.setattr(surface, "uv_footprint_at", forbidden)
     rows = material_rows_at_hits(ShadingPlan(plane.scene), plane.scene, plane.si)
     assert len(made) == 1
     footprint = plane.ellipse()

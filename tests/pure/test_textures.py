@@ -492,7 +492,7 @@ def test_the_image_node_meets_the_checker_target_where_isotropic_cones_miss_it()
 
 
 def test_the_image_node_filters_with_the_uv_maps_jacobian_at_its_hits():
-    """The compiler adds the "uvgradient:" key to textured programs; the Jacobian
+    """Textured programs carry the "uvgradient:" key (ShaderProgram.uv_gradient); the Jacobian
     hit_attributes derives from the UV map's corners, with the hits' cone width, gives the
     ellipse footprint_ellipse gives from the corners."""
     plane = CheckerPlane(repeat=8.0)
