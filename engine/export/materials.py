@@ -255,15 +255,17 @@ def checked(params, material):
     return params
 
 
-def read_material(material, report, frame=None):
+def read_material(material, report, frame=None, images=None):
     """A material's parameters, or the default material's with a warning when they cannot
     be read. A node tree the hand-read parameters do not cover (links into the shader, Mix
     / Add Shader) is compiled (engine/export/shader_graph.py): its constant rows replace
     the parameters, and "program" holds the ShaderProgram of the rows that vary per hit.
-    `frame`: the scene frame image sequences are read at (None: the frame Blender holds)."""
+    `frame`: the scene frame image sequences are read at (None: the frame Blender holds);
+    `images`: a list that gains the image of each Image Texture node compiled (the
+    viewport's cache reads a material sampling a sequence again at another frame)."""
     try:
         params = checked(with_node_program(material, material_parameters(material), report,
-                                           frame=frame), material)
+                                           frame=frame, images=images), material)
     except ValueError as error:
         report.warn(str(error))
         return dict(DEFAULT_MATERIAL, name=material.name)
@@ -277,10 +279,10 @@ def read_material(material, report, frame=None):
     return params
 
 
-def with_node_program(material, params, report, textures=None, frame=None):
+def with_node_program(material, params, report, textures=None, frame=None, images=None):
     """params updated from the compiled node tree (shader_graph.compile_material);
     textures(image_node, user) gives the Texture of an Image Texture node (default: the
-    export's cache, images.TEXTURES)."""
+    export's cache, images.TEXTURES, recording each node's image in `images`)."""
     from .images import TEXTURES
     from .shader_graph import compile_material
     settings = getattr(material, "lumina", None)
@@ -289,6 +291,8 @@ def with_node_program(material, params, report, textures=None, frame=None):
         return params
     if textures is None:
         def textures(node, user):
+            if images is not None:
+                images.append(node.image)
             return TEXTURES.texture(node.image, node.image_user, report, user, frame)
     compiled = compile_material(material, report, textures)
     if compiled is None:

@@ -200,6 +200,9 @@ class ExportCache:
         self.mesh_reads = 0
         self.material_reads = 0
         self.frame = None  # the scene frame of the latest sync (image sequences)
+        # original material address -> the frame it was read at, for the materials whose
+        # Image Texture nodes sample an image sequence (read again at another frame)
+        self.sequence_frames = {}
         self.geometry_builds = 0
         self.data = None
         self.last_changes = None
@@ -214,12 +217,30 @@ class ExportCache:
         self._world = None
 
     def material(self, material, report, changes):
-        """A material's parameters, read again only when `changes` names it."""
+        """A material's parameters, read again only when `changes` names it or, for one
+        that samples an image sequence, at another frame."""
         key = material.original.as_pointer()
-        if key not in self.materials or changes.material_changed(key):
-            self.materials[key] = read_material(material, report, self.frame)
+        if key not in self.materials or changes.material_changed(key) or \
+                self.sequence_frames.get(key, self.frame) != self.frame:
+            images = []
+            self.materials[key] = read_material(material, report, self.frame, images)
             self.material_reads += 1
+            if any(image is not None and image.source == "SEQUENCE" for image in images):
+                self.sequence_frames[key] = self.frame
+            else:
+                self.sequence_frames.pop(key, None)
         return self.materials[key]
+
+    def sequences_to_read(self, depsgraph, changes):
+        """The evaluated materials sampling an image sequence that were read at another
+        frame than this sync's: a frame change need not report them (Blender's depsgraph
+        does only for image users with Auto Refresh)."""
+        stale = {key for key, frame in self.sequence_frames.items() if frame != self.frame}
+        stale -= {m.original.as_pointer() for m in changes.materials}  # reported already
+        if not stale:
+            return []
+        return [d for d in depsgraph.ids
+                if d.id_type == "MATERIAL" and d.original.as_pointer() in stale]
 
     def sync(self, depsgraph, camera, updates=None, report=None):
         """The SceneData after these updates (None: read everything)."""
@@ -232,6 +253,8 @@ class ExportCache:
         self.last_changes = changes
         scene = depsgraph.scene
         self.frame = scene.frame_current  # image sequences' frame
+        if not changes.all_materials:
+            changes.materials.extend(self.sequences_to_read(depsgraph, changes))
         if not changes.walk and self.attribute_reads_changed(depsgraph, changes):
             changes.walk = True  # its meshes export other corner attributes now
         if changes.walk:
@@ -295,6 +318,8 @@ class ExportCache:
         self._material_index = collector.material_index
         self._material_rows = collector.material_rows
         self.materials = {key: self.materials[key] for key in self._material_index}
+        self.sequence_frames = {key: frame for key, frame in self.sequence_frames.items()
+                                if key in self.materials}
 
     def attribute_reads_changed(self, depsgraph, changes):
         """Whether a changed material reads other corner attributes (or object space) than

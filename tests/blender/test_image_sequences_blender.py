@@ -10,7 +10,7 @@ import numpy as np
 
 from engine.export import sequences
 from tests.support import shader_graphs as graphs
-from tests.support.cycles import ensure_lumina, fresh_scene, render_linear, set_cycles
+from tests.support.cycles import ensure_lumina, fresh_scene, render_linear, scenes, set_cycles
 
 COLOURS = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)]
 
@@ -99,3 +99,42 @@ def test_missing_frame_is_magenta_with_a_warning(tmp_path, export_reports):
     warnings = [w for r in export_reports for w in r.warnings]
     assert any("no file for frame 5" in w and "frame_0005.png" in w for w in warnings), \
         warnings
+
+
+def sequence_colour(data, name):
+    """The colour the material `name`'s program samples at the middle of its texture."""
+    program = data.materials.programs[data.materials.names.index(name)]
+    colour, _ = program.textures[0].sample(np.array([[0.5], [0.5]], np.float32))
+    return colour[:, 0]
+
+
+def test_the_viewport_reads_a_sequence_material_again_on_a_frame_change(tmp_path):
+    """The viewport's ExportCache keys a material that samples an image sequence on the
+    frame: view_update on a frame change (here from frame_change_post, whose
+    depsgraph.updates list nothing, as a frame change without Auto Refresh) reads that
+    material again at the new frame, and only that one; the same frame reads nothing."""
+    scene, _, _ = sequence_scene(tmp_path)
+    bpy.ops.mesh.primitive_plane_add(size=1.0, location=(3.0, 0.0, 0.0))
+    bpy.context.active_object.data.materials.append(scenes.diffuse_material("plain", (0.5,) * 3))
+    export = ensure_lumina().engine.export
+    scene.frame_set(1)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    camera = export.camera.export_camera(scene, depsgraph)
+    cache = export.ExportCache()
+    synced = [cache.sync(depsgraph, camera)]
+    np.testing.assert_allclose(sequence_colour(synced[0], "sequence"), COLOURS[0], atol=1e-4)
+    reads = cache.material_reads
+
+    def view_update(scene, depsgraph):
+        synced.append(cache.sync(depsgraph, camera, list(depsgraph.updates)))
+    bpy.app.handlers.frame_change_post.append(view_update)
+    try:
+        for frame, expected in ((2, COLOURS[1]), (3, COLOURS[2])):
+            scene.frame_set(frame)
+            np.testing.assert_allclose(sequence_colour(synced[-1], "sequence"), expected,
+                                       atol=1e-4, err_msg=f"frame {frame}")
+        assert cache.material_reads == reads + 2  # the sequence's material, not "plain"
+        scene.frame_set(3)
+        assert cache.material_reads == reads + 2
+    finally:
+        bpy.app.handlers.frame_change_post.remove(view_update)
