@@ -313,13 +313,14 @@ class CornerAttributeReader:
                 self.missing(f"UV map '{name}'" if name else "UV map",
                              "the normal map has no tangents and zeros are used")
         maps = sorted({layer for layer in layers.values() if layer is not None})
+        per_map = None
         if maps and self.scratch is not None:
             uvs = {layer: self.uv(layer) for layer in maps}
             with self.scratch() as scratch:
                 if scratch is not None:
                     per_map = triangle_tangents(scratch, self.local, uvs)
-                    return {key: per_map.get(layer) for key, layer in layers.items()}
-        per_map = {layer: self.face_tangents(layer) for layer in maps}
+        if per_map is None:
+            per_map = {layer: self.face_tangents(layer) for layer in maps}
         return {key: per_map.get(layer) for key, layer in layers.items()}
 
     def face_tangents(self, layer_name):
