@@ -17,6 +17,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .embree_native import NativeError, NativeInstanceSet, native_library, tell_fallback
 from .instances import InstanceSet, prototype_table
 from .scene import VISIBLE_CAMERA, VISIBLE_SHADOW, Instances, Spheres
 from .spheres import SphereSet
@@ -189,7 +190,7 @@ class Accelerator:
         hits.t = hits.t.astype(np.float64)
         rows, t, instance, prim, u, v, traced = self.instances.nearest_hits(
             origins, directions, np.minimum(hits.t, np.asarray(t_max, np.float64)))
-        self.stats.add("instance proxy", traced, 0.0)
+        self.stats.add(self.instances.ray_kind, traced, 0.0)
         hits.prim = hits.prim.astype(np.int32)
         hits.u, hits.v = hits.u.astype(np.float32), hits.v.astype(np.float32)
         hits.t[rows], hits.prim[rows], hits.instance[rows] = t, prim, instance
@@ -249,7 +250,8 @@ class Accelerator:
         o = np.ascontiguousarray(origins, np.float32)
         d = np.ascontiguousarray(directions, np.float32)
         blocked = self._occluded_triangles(o, d, t_max, kind, live)
-        for name, part in (("instance proxy", self.instances), ("sphere proxy", self.spheres)):
+        instance_kind = getattr(self.instances, "ray_kind", None)
+        for name, part in ((instance_kind, self.instances), ("sphere proxy", self.spheres)):
             if part is None or not len(blocked):
                 continue
             rows = np.flatnonzero(~blocked & (np.asarray(t_max) > 0))
@@ -347,9 +349,11 @@ def scene_instances(scene):
 
 
 def instance_set(scene, recorded, reuse=None):
-    """The InstanceSet of a scene's instances, or None when it has none. Its prototype
-    BVHs are a visibility view's parent's (the subset names it: shared_instances), or
-    reuse's when that was built for the very same prototypes."""
+    """The instance query of a scene's instances, or None when it has none: Embree's own
+    instancing (embree_native.NativeInstanceSet) where the library loads, else Lumina's
+    walk (instances.InstanceSet). Its prototype BVHs are a visibility view's parent's (the
+    subset names it: shared_instances), or reuse's when that was built for the very same
+    prototypes by the same kind of query."""
     instances = scene_instances(scene)
     if not len(instances):
         return None
@@ -357,4 +361,11 @@ def instance_set(scene, recorded, reuse=None):
     if shared is None and reuse is not None and reuse.same_prototypes(scene.prototypes):
         shared = reuse
     table = prototype_table(scene, None if shared is None else shared.table)
-    return InstanceSet(scene.prototypes, instances, recorded, shared, table)
+    lib = native_library()
+    if lib is not None and (shared is None or isinstance(shared, NativeInstanceSet)):
+        try:
+            return NativeInstanceSet(lib, scene.prototypes, instances, shared, table)
+        except NativeError as error:
+            tell_fallback(str(error))
+    walk_shared = shared if isinstance(shared, InstanceSet) else None
+    return InstanceSet(scene.prototypes, instances, recorded, walk_shared, table)

@@ -112,25 +112,97 @@ def prototype_table(scene, shared=None):
     return table
 
 
-class InstanceSet:
-    """The prototypes' BVHs and the instances' top-level proxy scene of a SceneData."""
+class PlacedInstances:
+    """What both instance queries share (the walk here, Embree's own instancing in
+    embree_native.py): the instances, their prototypes' table, the matrices as rows, and
+    the world-space hit rows and error bounds that shading reads."""
 
-    def __init__(self, prototypes, instances, recorded=None, shared=None, table=None):
-        """shared: an InstanceSet of the same prototypes whose BVHs and table this one
+    # How the instances are traced (the render's statistics), and the ray kind its
+    # queries are counted as.
+    kind = "instances"
+    ray_kind = "instance proxy"
+
+    def __init__(self, prototypes, instances, shared=None, table=None):
+        """shared: a set of the same kind and prototypes whose BVHs and table this one
         uses (a visibility view's subset of the instances); table: the prototypes'
         PrototypeTable when the caller has it (prototype_table)."""
         self.instances = instances
-        self.recorded = recorded  # the Accelerator's list of rays for the benchmark's floor
         if shared is not None:
-            self.table, self.scenes = shared.table, shared.scenes
+            self.table = shared.table
         else:
             self.table = table if table is not None else PrototypeTable(prototypes)
-            self.scenes = [committed_scene(p.vertices, p.faces) for p in prototypes]
         self.to_object = matrix_rows(instances.world_to_object)
         self.to_world = matrix_rows(instances.object_to_world)
         self.prototype = instances.prototype
         self.row_offset = self.table.offset[instances.prototype]
         self.mirrored = instances.mirrored
+
+    def same_prototypes(self, prototypes):
+        """Whether this set was built for these very Prototype objects."""
+        return self.table.made_of(prototypes)
+
+    def world_rows(self, instance, prim):
+        """(k, N) float32 hit-table rows (TriangleTable layout) of prototype rows `prim`
+        placed by instances `instance`, in world space exactly as flattening places them:
+        corners by the matrix in float64, rounded once; the normal from the world corners
+        (negated on mirrored instances, whose flattened winding is reversed); corner
+        normals by the inverse transpose, re-normalised."""
+        rows = np.take(self.table.table, prim, axis=1)
+        m = np.take(self.to_world, instance, axis=1)
+        zero = np.zeros((3, len(prim)))
+        for k in range(3):
+            corner = rows[3 * k:3 * k + 3].astype(np.float64)
+            rows[3 * k:3 * k + 3] = transform_rays(m, corner, zero)[0]
+        e1 = rows[3:6].astype(np.float64) - rows[0:3]
+        e2 = rows[6:9].astype(np.float64) - rows[0:3]
+        flip = np.where(self.mirrored[instance], -1.0, 1.0)
+        rows[9:12] = normalize(cross(e1, e2)) * flip
+        if self.table.corner_normals is not None:
+            inv = np.take(self.to_object, instance, axis=1)
+            for k in range(3):
+                rows[12 + 3 * k:15 + 3 * k] = normalize(
+                    inverse_transpose(inv, rows[12 + 3 * k:15 + 3 * k].astype(np.float64)))
+        return rows
+
+    def object_error(self, instance, prim, u, v):
+        """(3, N) world-space bound on where the shadow ray's object-space float32 origin
+        puts the surface: the object-space hit's pbrt-v4 bound gamma(7) sum |b_i p_i| plus
+        one float32 ulp of the object-space point (the origin is rounded there), carried to
+        world space by |M| (pbrt-v4 Transform of a Point3fi: |M| e), plus the float64
+        transform's own rounding."""
+        from .interaction import gamma
+        rows = np.take(self.table.corners, prim, axis=1).astype(np.float64)
+        b0 = 1.0 - u.astype(np.float64) - v
+        parts = [np.abs(b * rows[3 * k:3 * k + 3]) for k, b in enumerate((b0, u, v))]
+        p_obj = (b0 * rows[0:3] + u * rows[3:6] + v * rows[6:9])
+        error = gamma(7) * (parts[0] + parts[1] + parts[2]) \
+            + np.spacing(np.abs(p_obj).astype(np.float32)).astype(np.float64)
+        m = np.abs(np.take(self.to_world, instance, axis=1))
+        zero = np.zeros_like(error)
+        carried = transform_rays(m, zero, error)[1]  # |M| e
+        magnitude = transform_rays(m, np.abs(p_obj), zero)[0]  # |M| |p| + |T|
+        return carried + self.placement_rounding(instance, magnitude)
+
+    def placement_rounding(self, instance, magnitude):
+        """(3, N) world-space bound on what the query's own transform of the ray into
+        object space adds, at points of magnitude |M| |p| + |T|: the walk's float64
+        transform rounds by a few float64 ulps of it."""
+        return 8.0 * 2.0 ** -53 * magnitude
+
+
+class InstanceSet(PlacedInstances):
+    """The prototypes' BVHs and the instances' top-level proxy scene of a SceneData,
+    walked by Lumina (the fallback where Embree's own instancing cannot be loaded)."""
+
+    kind = "Lumina walk"
+
+    def __init__(self, prototypes, instances, recorded=None, shared=None, table=None):
+        super().__init__(prototypes, instances, shared, table)
+        self.recorded = recorded  # the Accelerator's list of rays for the benchmark's floor
+        if shared is not None:
+            self.scenes = shared.scenes
+        else:
+            self.scenes = [committed_scene(p.vertices, p.faces) for p in prototypes]
         world = proxy_corners(prototypes, instances)
         self.bounds = union_box(world)
         self.isolated = isolated_proxies(world, max_run=ISOLATION_MAX_RUN)
@@ -166,10 +238,6 @@ class InstanceSet:
             rows_of(low), rows_of(high))
         self.pad = pad
 
-    def same_prototypes(self, prototypes):
-        """Whether this set was built for these very Prototype objects."""
-        return self.table.made_of(prototypes)
-
     def nearest_hits(self, origins, directions, t_max, first_hit=False, blocked_only=False):
         """The rays of (3, N) origins and unit directions whose nearest instance hit lies
         within t_max (N,): their indices (ascending), t (float64), instance, prototype
@@ -201,6 +269,15 @@ class InstanceSet:
         rows = np.flatnonzero(best.instance >= 0)
         return (rows, best.t[rows], best.instance[rows], best.prim[rows], best.u[rows],
                 best.v[rows], traced)
+
+    def any_hit(self, origins, directions, t_max):
+        """True where an instance lies along (N, 3) float32 rows within t_max (shadow
+        rays), and the number of proxy rays traced."""
+        rows, *_, traced = self.nearest_hits(origins.T, directions.T, t_max, first_hit=True,
+                                             blocked_only=True)
+        blocked = np.zeros(len(origins), bool)
+        blocked[rows] = True
+        return blocked, traced
 
     def _walk(self, o, d, pos, start, far, best, first_hit, blocked_only):
         """Proxy faces along the rays `pos`, nearest first from `start` (ray parameters,
@@ -399,58 +476,6 @@ class InstanceSet:
         proto = self.prototype[inst]
         order = np.argsort(proto, kind="stable")
         return np.split(order, np.flatnonzero(np.diff(proto[order])) + 1)
-
-    def any_hit(self, origins, directions, t_max):
-        """True where an instance lies along (N, 3) float32 rows within t_max (shadow
-        rays), and the number of proxy rays traced."""
-        rows, *_, traced = self.nearest_hits(origins.T, directions.T, t_max, first_hit=True,
-                                             blocked_only=True)
-        blocked = np.zeros(len(origins), bool)
-        blocked[rows] = True
-        return blocked, traced
-
-    def world_rows(self, instance, prim):
-        """(k, N) float32 hit-table rows (TriangleTable layout) of prototype rows `prim`
-        placed by instances `instance`, in world space exactly as flattening places them:
-        corners by the matrix in float64, rounded once; the normal from the world corners
-        (negated on mirrored instances, whose flattened winding is reversed); corner
-        normals by the inverse transpose, re-normalised."""
-        rows = np.take(self.table.table, prim, axis=1)
-        m = np.take(self.to_world, instance, axis=1)
-        zero = np.zeros((3, len(prim)))
-        for k in range(3):
-            corner = rows[3 * k:3 * k + 3].astype(np.float64)
-            rows[3 * k:3 * k + 3] = transform_rays(m, corner, zero)[0]
-        e1 = rows[3:6].astype(np.float64) - rows[0:3]
-        e2 = rows[6:9].astype(np.float64) - rows[0:3]
-        flip = np.where(self.mirrored[instance], -1.0, 1.0)
-        rows[9:12] = normalize(cross(e1, e2)) * flip
-        if self.table.corner_normals is not None:
-            inv = np.take(self.to_object, instance, axis=1)
-            for k in range(3):
-                rows[12 + 3 * k:15 + 3 * k] = normalize(
-                    inverse_transpose(inv, rows[12 + 3 * k:15 + 3 * k].astype(np.float64)))
-        return rows
-
-    def object_error(self, instance, prim, u, v):
-        """(3, N) world-space bound on where the shadow ray's object-space float32 origin
-        puts the surface: the object-space hit's pbrt-v4 bound gamma(7) sum |b_i p_i| plus
-        one float32 ulp of the object-space point (the origin is rounded there), carried to
-        world space by |M| (pbrt-v4 Transform of a Point3fi: |M| e), plus the float64
-        transform's own rounding."""
-        from .interaction import gamma
-        rows = np.take(self.table.corners, prim, axis=1).astype(np.float64)
-        b0 = 1.0 - u.astype(np.float64) - v
-        parts = [np.abs(b * rows[3 * k:3 * k + 3]) for k, b in enumerate((b0, u, v))]
-        p_obj = (b0 * rows[0:3] + u * rows[3:6] + v * rows[6:9])
-        error = gamma(7) * (parts[0] + parts[1] + parts[2]) \
-            + np.spacing(np.abs(p_obj).astype(np.float32)).astype(np.float64)
-        m = np.abs(np.take(self.to_world, instance, axis=1))
-        zero = np.zeros_like(error)
-        carried = transform_rays(m, zero, error)[1]  # |M| e
-        magnitude = transform_rays(m, np.abs(p_obj), zero)[0]  # |M| |p| + |T|
-        return carried + 8.0 * 2.0 ** -53 * magnitude
-
 
 class Best:
     """The nearest instance hit found so far, per ray."""

@@ -1,6 +1,8 @@
 """Two-level instancing (docs/instancing.md): instanced scenes trace and shade as their
 flattened twins do (tracer/instances.py flatten_instances is the flattened path export
-takes), with mirrored, sheared and nested matrices."""
+takes), with mirrored, sheared and nested matrices. Every test runs twice: with Embree's
+own instancing (embree_native.py, what renders use where the library loads) and with
+Lumina's walk (instances.py, the fallback)."""
 
 import dataclasses
 
@@ -10,6 +12,7 @@ import pytest
 from engine.tracer.accel import Accelerator
 from engine.tracer.attributes import hit_attributes
 from engine.tracer.bands import render_scene
+from engine.tracer.embree_native import INSTANCING_VARIABLE, NativeInstanceSet
 from engine.tracer.instances import InstanceSet, flatten_instances
 from engine.tracer.integrate import object_ids
 from engine.tracer.interaction import offset_ray_origin, surface_interaction
@@ -27,6 +30,28 @@ from tests.support.scenes_pure import (
 # of the pixel values; everywhere else below 1e-5.
 PIXEL_TOLERANCE = 2e-4
 QUIET_FRACTION = 0.99
+
+
+@pytest.fixture(autouse=True, params=["native", "walk"])
+def instancing(request, monkeypatch):
+    """Which instance query the test's Accelerators build: Embree's or the walk."""
+    if request.param == "walk":
+        monkeypatch.setenv(INSTANCING_VARIABLE, "walk")
+    else:
+        monkeypatch.delenv(INSTANCING_VARIABLE, raising=False)
+    return request.param
+
+
+@pytest.fixture
+def walk(monkeypatch):
+    """The walk, whatever `instancing` says: tests that break it on purpose."""
+    monkeypatch.setenv(INSTANCING_VARIABLE, "walk")
+
+
+def test_the_instancing_parameter_picks_the_query(instancing):
+    accel = Accelerator(random_instance_scene(1, count=3))
+    expected = NativeInstanceSet if instancing == "native" else InstanceSet
+    assert type(accel.instances) is expected
 
 
 def random_rays(rng, n, low=(-3.0, -3.0, 0.05), high=(3.0, 3.0, 2.0)):
@@ -106,7 +131,7 @@ def test_surface_interactions_match_flattened_on_mirrored_and_sheared_instances(
     assert (si_a.instance >= 0).any() and (si_b.instance < 0).all()
 
 
-def test_keeping_the_first_candidate_instead_of_the_nearest_is_caught(monkeypatch):
+def test_keeping_the_first_candidate_instead_of_the_nearest_is_caught(walk, monkeypatch):
     """The top-level walk broken on purpose (each ray stops at the first instance it
     tests, as a shadow ray may) must fail the comparison above."""
     scene = random_instance_scene(2, count=24)

@@ -1,6 +1,7 @@
 """The instance walk's shortcuts (docs/instancing.md, "Leaving a lone box without a query"):
 a box that overlaps no other is left without a proxy query, and the hits stay those of the
-flattened twin."""
+flattened twin. Every test here traces with the walk (LUMINA_INSTANCING=walk), not Embree's
+own instancing."""
 
 import dataclasses
 
@@ -10,10 +11,16 @@ import pytest
 from engine.tracer import instances as instances_module
 from engine.tracer.accel import Accelerator
 from engine.tracer.box_neighbours import intrusions
+from engine.tracer.embree_native import INSTANCING_VARIABLE
 from engine.tracer.instances import InstanceSet, flatten_instances
 from engine.tracer.scene import Instances
 from tests.pure.test_instancing import assert_same_hits, random_rays
 from tests.support.scenes_pure import random_affine, random_instance_scene
+
+
+@pytest.fixture(autouse=True)
+def walk(monkeypatch):
+    monkeypatch.setenv(INSTANCING_VARIABLE, "walk")
 
 
 def grid_instance_scene(seed, side=9, spacing=0.8):
