@@ -186,6 +186,7 @@ def render_stats(renderer, report, encoder=None):
              "lens_pixels": renderer.lens_pixels,
              "output": renderer.scene.settings.output}
     stats.update(geometry_counts(renderer.scene))
+    stats["instancing"] = instancing_used(stats["rays"])
     if encoder is not None:
         stats["depth_range"] = encoder.range
         stats["depth_transfer"] = encoder.transfer
@@ -220,7 +221,16 @@ RAY_STAGES = (("shadow", "shadows"), ("shadow through glass", "shadows through g
               ("glossy reflection", "glossy reflection"),
               ("glossy refraction", "glossy refraction"),
               ("sphere proxy", "analytic spheres"), ("instance proxy", "instances"),
+              ("instance (Embree)", "instances"),
               ("transparent camera", "alpha"), ("transparent", "alpha"))
+
+
+def instancing_used(rays):
+    """How a render traced its instances, read from its ray statistics (workers' rays are
+    counted there too): Embree's own instancing, Lumina's walk (the fallback), or none."""
+    if rays.get("instance (Embree)", 0) > 0:
+        return "Embree instances"
+    return "Lumina walk" if rays.get("instance proxy", 0) > 0 else "none"
 
 
 def stages_that_ran(rays, refined_pixels, depth_map=False, lens_pixels=0):
@@ -243,5 +253,5 @@ def geometry_line(stats):
     line = f"{stats['unique_triangles']:,} triangles"
     if stats["instances"]:
         line += (f" ({stats['prototypes']} prototypes, {stats['instances']:,} instances of "
-                 f"{stats['instanced_triangles']:,} triangles)")
+                 f"{stats['instanced_triangles']:,} triangles, {stats['instancing']})")
     return line

@@ -334,6 +334,11 @@ class NativeInstanceSet(PlacedInstances):
         self.native = NativeInstances(self.native_prototypes, instances.object_to_world,
                                       instances.prototype)
 
+    @property
+    def scenes(self):
+        """The prototypes' Embree scenes (shared with views and the viewport's rebuilds)."""
+        return self.native_prototypes.scenes
+
     def nearest_hits(self, origins, directions, t_max):
         """The rays of (3, N) origins and unit directions whose nearest instance hit lies
         within t_max (N,): their indices (ascending), t (float64), instance, prototype

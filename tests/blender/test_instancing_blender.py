@@ -65,6 +65,9 @@ def test_render_stats_count_prototypes_instances_and_triangles(addon, monkeypatc
     assert stats["flat_triangles"] == 2
     assert stats["instanced_triangles"] == PEBBLES * PEBBLE_TRIANGLES
     assert "instances" in stats["stages"]
+    # Traced by Embree's own instancing (the libembree4 of the bundled embreex wheel).
+    assert stats["instancing"] == "Embree instances"
+    assert stats["rays"]["instance (Embree)"] > 0 and "instance proxy" not in stats["rays"]
 
 
 def test_default_rule_flattens_a_few_small_copies(addon):

@@ -1,0 +1,213 @@
+"""Embree's own instancing through embreex's libembree4 (engine/tracer/embree_native.py,
+docs/instancing.md "Native instancing"): the same hits as Lumina's walk and the flattened
+path, robust shadow-ray offsets on mirrored and sheared instances far from the origin,
+and the walk (with one message) when the library cannot be loaded."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from engine.tracer import embree_native
+from engine.tracer.accel import Accelerator
+from engine.tracer.embree_native import (
+    INSTANCING_VARIABLE,
+    LANES,
+    NativeInstanceSet,
+    load_library,
+)
+from engine.tracer.instances import InstanceSet, flatten_instances
+from engine.tracer.interaction import offset_ray_origin, surface_interaction
+from engine.tracer.scene import VISIBLE_ALL, VISIBLE_SHADOW, Instances, Prototype
+from tests.pure.test_instancing import random_rays
+from tests.pure.test_instancing_walk import grid_instance_scene
+from tests.support.scenes_pure import ground, point_light, random_affine, random_instance_scene
+
+
+@pytest.fixture(autouse=True)
+def native(monkeypatch):
+    monkeypatch.delenv(INSTANCING_VARIABLE, raising=False)
+    lib, why = load_library()
+    assert lib is not None, why  # the installed embreex wheel ships libembree4
+
+
+def both_queries(scene):
+    """The scene's instances as Embree's instancing and as the walk traces them."""
+    native = NativeInstanceSet(load_library()[0], scene.prototypes, scene.instances)
+    return native, InstanceSet(scene.prototypes, scene.instances)
+
+
+def nearest(query, o, d):
+    rows, t, instance, prim, u, v, _ = query.nearest_hits(o, d, np.full(o.shape[1], 1e30))
+    return rows, t, instance, prim, u, v
+
+
+@pytest.mark.parametrize("scene", [random_instance_scene(1), random_instance_scene(5),
+                                   grid_instance_scene(12, spacing=0.6)],
+                         ids=["random-1", "random-5-mirrored", "grid-overlapping"])
+def test_native_hits_are_the_walks(scene):
+    """The same rays hit, the same instance and prototype face, t and barycentrics to
+    float32 rounding (Embree transforms the ray in float32, the walk in float64). A ray
+    may differ where it grazes an edge: at most 1 in 2 000 allowed (measured: none of
+    20 000 in each scene here)."""
+    native, walk = both_queries(scene)
+    n = 20000
+    o, d = random_rays(np.random.default_rng(4), n)
+    a, b = nearest(native, o, d), nearest(walk, o, d)
+    assert len(b[0]) > n // 10
+    hit_a, hit_b = np.zeros(n, bool), np.zeros(n, bool)
+    hit_a[a[0]], hit_b[b[0]] = True, True
+    assert (hit_a != hit_b).sum() <= n // 2000
+    both = np.flatnonzero(hit_a & hit_b)
+    pa, pb = np.searchsorted(a[0], both), np.searchsorted(b[0], both)
+    same = (a[2][pa] == b[2][pb]) & (a[3][pa] == b[3][pb])
+    assert (~same).sum() <= n // 2000
+    # t: within 1e-5 but for grazing hits, where Embree's float32 object-space origin
+    # moves the hit along the ray by its rounding over the cosine (measured: 1 ray of
+    # 20 000 on the overlapping grid, 2.2e-5).
+    dt = np.abs(a[1][pa] - b[1][pb])
+    assert (dt <= 1e-5 + 1e-5 * b[1][pb]).mean() >= 0.999
+    assert dt.max() <= 1e-4
+    # Barycentrics the same way: median 5e-7, 99.9 % within 3e-5, 9 of 18 000 rays above
+    # 2e-5 on the grid (its small, far triangles), one at 3e-4 (that grazing ray).
+    for k in (4, 5):
+        du = np.abs(a[k][pa[same]] - b[k][pb[same]])
+        assert (du <= 2e-5).mean() >= 0.995 and du.max() <= 1e-3
+
+
+def test_native_shadow_rays_are_the_walks():
+    scene = random_instance_scene(2)
+    native, walk = both_queries(scene)
+    n = 20000
+    rng = np.random.default_rng(5)
+    o, d = random_rays(rng, n)
+    lengths = rng.uniform(0.05, 4.0, n)
+    blocked_a, traced = native.any_hit(o.T.copy(), d.T.copy(), lengths)
+    blocked_b, _ = walk.any_hit(o.T.copy(), d.T.copy(), lengths)
+    assert traced == n and 0.1 < blocked_a.mean() < 0.9
+    assert (blocked_a != blocked_b).sum() <= n // 2000  # measured: none
+    # Inactive rays (t_max < 0: Accelerator.occluded hands the walk none) stay unblocked.
+    lengths[::7] = -1.0
+    inactive, _ = native.any_hit(o.T.copy(), d.T.copy(), lengths)
+    assert not inactive[::7].any()
+    np.testing.assert_array_equal(inactive[1::7], blocked_a[1::7])
+
+
+@pytest.mark.parametrize("count", [1, LANES - 1, LANES, LANES + 1, 3 * LANES + 5])
+def test_partial_packets_answer_every_ray(count):
+    """Rays that do not fill the last packet of 16 are answered, its spare lanes ignored."""
+    scene = random_instance_scene(1, count=4, nested=0)
+    native, walk = both_queries(scene)
+    o, d = random_rays(np.random.default_rng(count), count)
+    np.testing.assert_array_equal(nearest(native, o, d)[0], nearest(walk, o, d)[0])
+
+
+def placed_plane_scene(matrix):
+    """A lit plane prototype modelled at (3000, -2000, 1000) placed back round the origin
+    by `matrix` @ (the move back): large object-space coordinates, as in
+    test_instancing's far plane, under a mirrored or sheared matrix."""
+    offset = np.array([3.0e3, -2.0e3, 1.0e3])
+    v, f = ground(1.5)
+    back = np.eye(4)
+    back[:3, 3] = -offset
+    scene = random_instance_scene(1)
+    instances = Instances((matrix @ back)[None], [0], object_id=[1], slot_materials=[[0]])
+    return dataclasses.replace(
+        scene, prototypes=[Prototype(v + offset, f, name="plane")], instances=instances,
+        lights=type(scene.lights).from_list([point_light((0.3, -0.5, 2.0), (1, 1, 1), 300.0)]),
+        vertices=np.zeros((0, 3)), faces=np.zeros((0, 3)), face_material=np.zeros(0),
+        face_object=np.zeros(0, np.int32))
+
+
+def shadow_rays_off_the_plane(mirrored, shear):
+    """(blocked above, blocked below): shadow rays leaving the lit side of a far-modelled
+    plane under a mirroring or shearing matrix, and leaving its other side towards it."""
+    m = random_affine(np.random.default_rng(9), mirrored=mirrored, shear=shear,
+                      scale=(0.8, 1.2))
+    scene = placed_plane_scene(m)
+    accel = Accelerator(scene)
+    assert isinstance(accel.instances, NativeInstanceSet)
+    normal = np.linalg.solve(m[:3, :3].T, [0.0, 0.0, 1.0])
+    normal /= np.linalg.norm(normal)
+    n = 4000
+    rng = np.random.default_rng(3)
+    o = rng.uniform(-0.8, 0.8, (n, 2)) @ m[:3, :2].T + 3.0 * normal  # above the plane
+    o, d = o.T.astype(np.float32), np.tile(-normal[:, None], (1, n)).astype(np.float32)
+    hits = accel.intersect(o, d, np.full(n, 1e30))
+    rows = np.flatnonzero(hits.hit)
+    assert len(rows) > n // 2
+    si = surface_interaction(scene, accel, hits, rows, o, d)
+    w = normal[:, None] + rng.normal(0, 0.3, (3, len(rows)))
+    w = (w / np.linalg.norm(w, axis=0)).astype(np.float32)
+    reach = np.full(len(rows), 10.0)
+    above = offset_ray_origin(si.p, si.p_error, si.ng, w)
+    below = offset_ray_origin(si.p, si.p_error, si.ng, -w)
+    return (accel.occluded(above.T.copy(), w.T.copy(), reach),
+            accel.occluded(below.T.copy(), w.T.copy(), reach))
+
+
+@pytest.mark.parametrize("mirrored, shear", [(True, 0.0), (False, 0.6), (True, 0.6)])
+def test_shadow_rays_leave_mirrored_and_sheared_instances(mirrored, shear):
+    """Robust offsets in world space: shadow rays leaving the lit side never meet the
+    plane, those leaving the other side always do (the error bound covers the
+    object-space rounding, where Embree meets the ray)."""
+    above, below = shadow_rays_off_the_plane(mirrored, shear)
+    assert not above.any()
+    assert below.all()
+
+
+def test_without_the_object_space_bound_shadow_rays_meet_their_own_plane(monkeypatch):
+    monkeypatch.setattr(NativeInstanceSet, "object_error",
+                        lambda self, instance, prim, u, v: np.zeros((3, len(prim))))
+    above, below = shadow_rays_off_the_plane(True, 0.6)
+    assert above.any() or not below.all()  # an origin left on the wrong side
+
+
+def test_a_library_that_cannot_be_found_falls_back_to_the_walk(monkeypatch, capsys):
+    monkeypatch.setattr(embree_native, "_LOADED", {})
+    monkeypatch.setattr(embree_native, "_TOLD", set())
+    monkeypatch.setattr(embree_native, "library_path", lambda site_dirs=None: None)
+    scene = random_instance_scene(3)
+    accel = Accelerator(scene)
+    assert type(accel.instances) is InstanceSet
+    Accelerator(scene)
+    out = capsys.readouterr().out
+    assert out.count("Embree's own instancing is not available") == 1
+    assert "no libembree4 next to the embreex package" in out
+    assert "two-level walk" in out
+    # And it still traces: the walk's hits are the flattened twin's.
+    o, d = random_rays(np.random.default_rng(1), 4000)
+    flat = Accelerator(flatten_instances(scene))
+    np.testing.assert_array_equal(accel.intersect(o, d, np.full(4000, 1e30)).hit,
+                                  flat.intersect(o, d, np.full(4000, 1e30)).hit)
+
+
+def test_a_library_that_fails_to_load_says_why(tmp_path):
+    bogus = tmp_path / "libembree4.so.4"
+    bogus.write_bytes(b"not a library")
+    lib, why = load_library(str(bogus))
+    assert lib is None and "libembree4.so.4" in why
+
+
+def test_library_path_finds_each_wheel_layout(tmp_path):
+    for relative in ("embreex.libs/libembree4-4aef3270.so.4", "embreex/.dylibs/libembree4.4.dylib",
+                     "embreex.libs/embree4.dll"):
+        site = tmp_path / relative.replace("/", "_")
+        (site / relative).parent.mkdir(parents=True)
+        (site / relative).write_bytes(b"")
+        assert embree_native.library_path([str(site)]) == str(site / relative)
+    assert embree_native.library_path([str(tmp_path / "empty")]) is None
+
+
+def test_views_and_reuse_share_the_native_prototypes():
+    """A visibility view's subset of the instances and the viewport's rebuild with the
+    same prototypes keep the parent's Embree prototype scenes."""
+    scene = random_instance_scene(3)
+    bits = np.full(len(scene.object_names), VISIBLE_ALL, np.uint8)
+    bits[1::2] = VISIBLE_SHADOW  # hidden from camera rays
+    viewed = dataclasses.replace(scene, object_visibility=bits)
+    accel = Accelerator(viewed)
+    view = accel.views["camera"].accel.instances
+    assert view.native_prototypes is accel.instances.native_prototypes
+    again = Accelerator(scene, reuse=accel.instances)
+    assert again.instances.native_prototypes is accel.instances.native_prototypes
