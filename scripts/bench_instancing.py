@@ -10,12 +10,17 @@ resident memory (VmHWM) is its own; times are best of the runs asked for.
    the floor: the bare depsgraph.object_instances loop reading object, data and matrix),
    memory above the empty scene, and an F12 render.
 4. Blender: the 1000-instance scene rendered by Lumina (F12) and by Cycles at 16 samples.
+5. --ab: Embree's own instancing (embree_native.py) against Lumina's walk (instances.py)
+   and the flattened twin, side by side in one process (interleaved rounds, best of the
+   runs, CPU seconds of a one-thread band loop and its wall seconds).
 
-    .venv/bin/python -m scripts.bench_instancing [--quick] [--runs 1] [--cycles]
+    .venv/bin/python -m scripts.bench_instancing [--quick] [--runs 1] [--cycles] [--ab]
 """
 
 import argparse
+import dataclasses
 import json
+import os
 import sys
 import time
 
@@ -136,6 +141,50 @@ def tracer_case(copies, flatten, width, height, runs, mesh_rings=MESH_RINGS,
     return {"copies": copies, "flatten": flatten, "triangles": len(mesh[1]),
             "scene_s": scene_seconds, "build_s": min(builds), "render_s": min(renders),
             "peak_mb": peak, "base_mb": base, "rays": rays, "pixels": f"{width}x{height}"}
+
+
+def ab_case(copies, width, height, runs):
+    """Native instancing, the walk and (up to 100 copies) the flattened twin rendered in
+    turn in this process, one thread: best CPU and wall seconds of each, and its rays."""
+    from engine.tracer.bands import BandRenderer
+    from engine.tracer.embree_native import INSTANCING_VARIABLE
+    scene = tracer_scene(copies, False, width, height)
+    scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, threads=1))
+    paths = {"native": (scene, ""), "walk": (scene, "walk")}
+    if copies <= 100:  # (1000 flattened copies would take 13.4 GB)
+        flat = tracer_scene(copies, True, width, height)
+        paths["flattened"] = (dataclasses.replace(flat, settings=scene.settings), "")
+    best = {name: {"cpu_s": np.inf, "wall_s": np.inf} for name in paths}
+    for _ in range(runs):
+        for name, (data, variable) in paths.items():
+            os.environ[INSTANCING_VARIABLE] = variable
+            renderer = BandRenderer(data)
+            cpu, wall = time.process_time(), time.perf_counter()
+            renderer.run()
+            b = best[name]
+            b["cpu_s"] = min(b["cpu_s"], time.process_time() - cpu)
+            b["wall_s"] = min(b["wall_s"], time.perf_counter() - wall)
+            b["build_s"], b["rays"] = renderer.build_seconds, dict(renderer.accel.stats.rays)
+            del renderer
+    os.environ.pop(INSTANCING_VARIABLE, None)
+    return {"copies": copies, "pixels": f"{width}x{height}", "runs": runs, "paths": best}
+
+
+def print_ab(results):
+    print("\nNative instancing against the walk and the flattened twin (one process, "
+          "interleaved, best of the runs; one thread)\n")
+    print("| copies | pixels | path | build s | band loop CPU s | wall s | instance rays |")
+    print("|---|---|---|---|---|---|---|")
+    for r in results:
+        for name, b in r["paths"].items():
+            instance_rays = b["rays"].get("instance (Embree)", b["rays"].get("instance proxy", 0))
+            print(f"| {r['copies']} | {r['pixels']} | {name} | {b['build_s']:.3f} | "
+                  f"{b['cpu_s']:.3f} | {b['wall_s']:.3f} | {instance_rays:,} |")
+        p = r["paths"]
+        line = f"- {r['copies']} copies: walk / native {p['walk']['cpu_s'] / p['native']['cpu_s']:.2f}"
+        if "flattened" in p:
+            line += f", native / flattened {p['native']['cpu_s'] / p['flattened']['cpu_s']:.2f}"
+        print(line + " (CPU)")
 
 
 # --- Blender cases ----------------------------------------------------------------------
@@ -267,13 +316,15 @@ def main():
     parser.add_argument("--runs", type=int, default=2)
     parser.add_argument("--cycles", action="store_true",
                         help="only the 1000-instance scene against Cycles")
+    parser.add_argument("--ab", action="store_true",
+                        help="only native instancing against the walk and the flattened twin")
     parser.add_argument("--case", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.case:
         case = json.loads(args.case)
         kind = case.pop("kind")
-        result = {"tracer": tracer_case, "scatter": scatter_case,
-                  "cycles": cycles_case}[kind](**case)
+        result = {"tracer": tracer_case, "scatter": scatter_case, "cycles": cycles_case,
+                  "ab": ab_case}[kind](**case)
         print(json.dumps(result))
         return
     if args.cycles:
@@ -282,6 +333,11 @@ def main():
         return
     runs = 1 if args.quick else args.runs
     size = (320, 180) if args.quick else (WIDTH, HEIGHT)
+    if args.ab:
+        print(f"# Native instancing ({machine_line()})")
+        print_ab([run_case(dict(kind="ab", copies=n, width=size[0], height=size[1],
+                                runs=max(runs, 3))) for n in (100, 1000)])
+        return
     copies = (1, 10, 100) if args.quick else (1, 100, 1000)
     print(f"# Instancing benchmark ({machine_line()})\n")
     print(f"Tracer, {size[0]}x{size[1]}, a {2 * MESH_SEGMENTS * (MESH_RINGS - 1):,}-triangle "

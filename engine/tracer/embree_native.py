@@ -26,13 +26,16 @@ from .instances import PlacedInstances
 from .spheres import transform_rays
 from .vec import aos
 
-LANES = 16
-# Float offsets (in lanes) of RTCRayHit16's fields.
+# Packet widths Embree 4 answers, widest first, with the device property that says the
+# CPU's kernels take it natively (rtcore_device.h: RTC_DEVICE_PROPERTY_NATIVE_RAY16/8/4_
+# SUPPORTED); a width without native kernels is emulated inside Embree.
+WIDTHS = ((16, 34), (8, 33), (4, 32))
+LANES = 16  # the widest packet (tests pad against it)
+# Offsets, in fields of `width` lanes, of RTCRayHitN's fields (the same for every width).
 RAY_FIELDS = 12  # org xyz, tnear, dir xyz, time, tfar, mask, id, flags
 HIT_U, HIT_V, HIT_PRIM, HIT_GEOM, HIT_INST = 15, 16, 17, 18, 19
 TFAR = 8
-PACKET_FLOATS = 32 * LANES  # 2048 bytes: room for the hit's instance stack
-PACKET_BYTES = 4 * PACKET_FLOATS
+PACKET_FIELDS = 32  # room for the hit's instance stack (up to 6 levels)
 ALIGN = 64
 
 GEOMETRY_TRIANGLE, GEOMETRY_INSTANCE = 0, 121
@@ -64,9 +67,11 @@ _SIGNATURES = {
     "rtcCommitGeometry": (None, [_VOID_P]),
     "rtcAttachGeometryByID": (None, [_VOID_P, _VOID_P, ctypes.c_uint]),
     "rtcReleaseGeometry": (None, [_VOID_P]),
-    "rtcIntersect16": (None, [_VOID_P, _VOID_P, _VOID_P, _VOID_P]),
-    "rtcOccluded16": (None, [_VOID_P, _VOID_P, _VOID_P, _VOID_P]),
+    "rtcGetDeviceProperty": (ctypes.c_ssize_t, [_VOID_P, ctypes.c_int]),
 }
+for _width, _ in WIDTHS:
+    for _query in ("rtcIntersect", "rtcOccluded"):
+        _SIGNATURES[f"{_query}{_width}"] = (None, [_VOID_P, _VOID_P, _VOID_P, _VOID_P])
 
 _LOADED = {}
 
@@ -199,7 +204,8 @@ class NativeInstances:
     """One Embree instance per placement (its float32 3x4 matrix) of the prototypes'
     scenes, under a top-level scene, answering queries in packets of 16 rays."""
 
-    def __init__(self, prototypes, object_to_world, prototype):
+    def __init__(self, prototypes, object_to_world, prototype, width=None):
+        """width: rays a packet (the widest the CPU's kernels take natively when None)."""
         self.prototypes = prototypes  # NativePrototypes: alive as long as this level
         device = prototypes.device
         lib = self.lib = device.lib
@@ -215,8 +221,11 @@ class NativeInstances:
             lib.rtcAttachGeometryByID(self.scene, geometry, i)
             lib.rtcReleaseGeometry(geometry)
         device.commit(self.scene)
-        self.valid = aligned_empty(LANES, np.int32)
+        self.width = width or native_width(lib, device.handle)
+        self.valid = aligned_empty(self.width, np.int32)
         self.valid[:] = -1
+        self.intersect = getattr(lib, f"rtcIntersect{self.width}")
+        self.occlude = getattr(lib, f"rtcOccluded{self.width}")
 
     def __del__(self):
         scene, self.scene = getattr(self, "scene", None), None
@@ -226,8 +235,8 @@ class NativeInstances:
     def _run(self, function, buffer):
         """One Embree call per packet (the chunk loop: about 0.9 us a packet)."""
         valid, scene = self.valid.ctypes.data, self.scene
-        base = buffer.ctypes.data
-        for address in range(base, base + len(buffer) * PACKET_BYTES, PACKET_BYTES):
+        base, step = buffer.ctypes.data, buffer.strides[0]
+        for address in range(base, base + len(buffer) * step, step):
             function(valid, scene, address, None)
 
     def nearest(self, origins, directions, t_max):
@@ -237,30 +246,40 @@ class NativeInstances:
         return tuple(np.concatenate(p) for p in zip(*parts))
 
     def _nearest_chunk(self, origins, directions, t_max):
-        buffer, n = packets(origins, directions, t_max)
+        w = self.width
+        buffer, n = packets(origins, directions, t_max, w)
         ints = buffer.view(np.uint32)
-        ints[:, HIT_GEOM * LANES:(HIT_GEOM + 1) * LANES] = INVALID_ID
-        ints[:, HIT_INST * LANES:(HIT_INST + 1) * LANES] = INVALID_ID
-        self._run(self.lib.rtcIntersect16, buffer)
-        instance = lane_field(ints, HIT_INST, n).astype(np.int64)
+        ints[:, HIT_GEOM * w:(HIT_GEOM + 1) * w] = INVALID_ID
+        ints[:, HIT_INST * w:(HIT_INST + 1) * w] = INVALID_ID
+        buffer[:, HIT_U * w:(HIT_V + 1) * w] = 0.0  # a miss's barycentrics: zero
+        self._run(self.intersect, buffer)
+        instance = lane_field(ints, HIT_INST, n, w).astype(np.int64)
         instance[instance == INVALID_ID] = -1
-        prim = np.where(instance >= 0, lane_field(ints, HIT_PRIM, n).astype(np.int64), -1)
-        return (lane_field(buffer, TFAR, n), prim, instance, lane_field(buffer, HIT_U, n),
-                lane_field(buffer, HIT_V, n))
+        prim = np.where(instance >= 0, lane_field(ints, HIT_PRIM, n, w).astype(np.int64), -1)
+        return (lane_field(buffer, TFAR, n, w), prim, instance, lane_field(buffer, HIT_U, n, w),
+                lane_field(buffer, HIT_V, n, w))
 
     def occluded(self, origins, directions, t_max):
         """True where an instance lies along (N, 3) float32 rays within t_max (Embree sets
         an occluded ray's tfar to -inf)."""
         parts = []
         for o, d, t in chunks(origins, directions, t_max):
-            buffer, n = packets(o, d, t)
-            self._run(self.lib.rtcOccluded16, buffer)
-            parts.append(np.isneginf(lane_field(buffer, TFAR, n)))
+            buffer, n = packets(o, d, t, self.width)
+            self._run(self.occlude, buffer)
+            parts.append(np.isneginf(lane_field(buffer, TFAR, n, self.width)))
         return np.concatenate(parts) if parts else np.zeros(0, bool)
 
 
-# Rays packed at a time: 4096 packets, 8 MB.
-CHUNK_RAYS = 4096 * LANES
+# Rays packed at a time (8 MB of packets).
+CHUNK_RAYS = 65536
+
+
+def native_width(lib, device):
+    """The widest packet the CPU's kernels take natively (16 with AVX-512, 8 with AVX2)."""
+    for width, prop in WIDTHS:
+        if lib.rtcGetDeviceProperty(device, prop) > 0:
+            return width
+    return WIDTHS[-1][0]
 
 
 def chunks(origins, directions, t_max):
@@ -270,25 +289,28 @@ def chunks(origins, directions, t_max):
             for i in range(0, max(n, 1), CHUNK_RAYS)]
 
 
-def lane_field(buffer, k, n):
-    """Field k (in lanes) of every packet, as a fresh (n,) array."""
-    return buffer[:, k * LANES:(k + 1) * LANES].reshape(-1)[:n].copy()
+def lane_field(buffer, k, n, width):
+    """Field k of every packet of `width` lanes, as a fresh (n,) array."""
+    return buffer[:, k * width:(k + 1) * width].reshape(-1)[:n].copy()
 
 
-def packets(origins, directions, t_max):
-    """(P, PACKET_FLOATS) float32 RTCRayHit16 packets of (N, 3) float32 rays, lanes past N
-    inactive (tfar below tnear), and N."""
+def packets(origins, directions, t_max, width):
+    """(P, PACKET_FIELDS * width) float32 RTCRayHitN packets of (N, 3) float32 rays, lanes
+    past N inactive (tfar below tnear), and N. Field by field through one padded column
+    (half the time of packing (N, 12) rows and transposing them)."""
     n = len(origins)
-    p = -(-n // LANES)
-    buffer = aligned_empty(p * PACKET_FLOATS).reshape(p, PACKET_FLOATS)
-    lanes = np.zeros((p * LANES, RAY_FIELDS), np.float32)
-    lanes[:n, 0:3] = origins
-    lanes[:n, 4:7] = directions
-    lanes[:n, TFAR] = t_max
-    lanes[n:, TFAR] = -1.0
-    lanes[:, 9] = np.array(INVALID_ID, np.uint32).view(np.float32)  # ray mask: every geometry
-    ray = buffer[:, :RAY_FIELDS * LANES].reshape(p, RAY_FIELDS, LANES)
-    ray[:] = lanes.reshape(p, LANES, RAY_FIELDS).transpose(0, 2, 1)
+    p = max(-(-n // width), 1)
+    buffer = aligned_empty(p * PACKET_FIELDS * width).reshape(p, PACKET_FIELDS * width)
+    ray = buffer[:, :RAY_FIELDS * width].reshape(p, RAY_FIELDS, width)
+    ray[:, (3, 7, 10, 11)] = 0.0  # tnear, time, id, flags
+    ray.view(np.uint32)[:, 9] = INVALID_ID  # the ray mask: every geometry
+    column = np.zeros(p * width, np.float32)
+    for k, values in ((0, origins[:, 0]), (1, origins[:, 1]), (2, origins[:, 2]),
+                      (4, directions[:, 0]), (5, directions[:, 1]), (6, directions[:, 2]),
+                      (TFAR, t_max)):
+        column[:n] = values
+        ray[:, k] = column.reshape(p, width)
+    ray[-1, TFAR, n - (p - 1) * width:] = -1.0  # (a whole packet when there is no ray)
     return buffer, n
 
 

@@ -93,13 +93,34 @@ def test_native_shadow_rays_are_the_walks():
     np.testing.assert_array_equal(inactive[1::7], blocked_a[1::7])
 
 
-@pytest.mark.parametrize("count", [1, LANES - 1, LANES, LANES + 1, 3 * LANES + 5])
+@pytest.mark.parametrize("count", [0, 1, 7, 8, 9, LANES - 1, LANES, LANES + 1, 3 * LANES + 5])
 def test_partial_packets_answer_every_ray(count):
     """Rays that do not fill the last packet of 16 are answered, its spare lanes ignored."""
     scene = random_instance_scene(1, count=4, nested=0)
     native, walk = both_queries(scene)
     o, d = random_rays(np.random.default_rng(count), count)
     np.testing.assert_array_equal(nearest(native, o, d)[0], nearest(walk, o, d)[0])
+
+
+def test_every_packet_width_answers_the_same():
+    """Packets of 4, 8 and 16 rays (the CPU's native width is chosen; the others are
+    emulated inside Embree) give the same hits and occlusion."""
+    from engine.tracer.embree_native import NativeInstances, NativePrototypes
+    scene = random_instance_scene(2)
+    prototypes = NativePrototypes(load_library()[0], scene.prototypes)
+    o, d = random_rays(np.random.default_rng(6), 3001)
+    o, d = o.T.copy(), d.T.copy()
+    reach = np.full(3001, 2.0, np.float32)
+    answers = []
+    for width in (4, 8, 16):
+        level = NativeInstances(prototypes, scene.instances.object_to_world,
+                                scene.instances.prototype, width=width)
+        answers.append((*level.nearest(o, d, np.full(3001, 1e30, np.float32)),
+                        level.occluded(o, d, reach)))
+    assert (answers[0][2] >= 0).mean() > 0.1 and answers[0][5].mean() > 0.05
+    for other in answers[1:]:
+        for a, b in zip(answers[0], other):
+            np.testing.assert_array_equal(a, b)
 
 
 def placed_plane_scene(matrix):
