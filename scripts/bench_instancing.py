@@ -181,7 +181,8 @@ def print_ab(results):
             print(f"| {r['copies']} | {r['pixels']} | {name} | {b['build_s']:.3f} | "
                   f"{b['cpu_s']:.3f} | {b['wall_s']:.3f} | {instance_rays:,} |")
         p = r["paths"]
-        line = f"- {r['copies']} copies: walk / native {p['walk']['cpu_s'] / p['native']['cpu_s']:.2f}"
+        ratio = p["walk"]["cpu_s"] / p["native"]["cpu_s"]
+        line = f"- {r['copies']} copies: walk / native {ratio:.2f}"
         if "flattened" in p:
             line += f", native / flattened {p['native']['cpu_s'] / p['flattened']['cpu_s']:.2f}"
         print(line + " (CPU)")
