@@ -15,6 +15,7 @@ resident memory (VmHWM) is its own; times are best of the runs asked for.
    runs, CPU seconds of a one-thread band loop and its wall seconds).
 
     .venv/bin/python -m scripts.bench_instancing [--quick] [--runs 1] [--cycles] [--ab]
+        [--crossover]
 """
 
 import argparse
@@ -250,6 +251,7 @@ def cycles_case(copies, width, height):
     """The 1000-instance scene in Blender (a GN instance of the bumpy sphere on the grid's
     points): Lumina F12 (default settings) and Cycles at 16 samples, wall times."""
     import bpy
+    from mathutils import Matrix
 
     from tests.support.blender import latest_render_stats, register_addon
     from tests.support.scenes import add_camera, add_light, lumina_scene
@@ -267,7 +269,9 @@ def cycles_case(copies, width, height):
     for i, m in enumerate(matrices):
         holder = bpy.data.objects.new(f"Bumpy.{i}", None)
         holder.instance_type, holder.instance_collection = "COLLECTION", holders
-        holder.matrix_world = [list(row) for row in m]
+        # A Matrix of rows: a nested list assigned to matrix_world is read as columns
+        # (every holder then sat at the origin, its translation in the bottom row).
+        holder.matrix_world = Matrix([list(row) for row in m])
         scene.collection.objects.link(holder)
     half = extent / 2.0 + 2.0
     bpy.ops.mesh.primitive_plane_add(size=2.0 * half)
@@ -317,6 +321,8 @@ def main():
     parser.add_argument("--runs", type=int, default=2)
     parser.add_argument("--cycles", action="store_true",
                         help="only the 1000-instance scene against Cycles")
+    parser.add_argument("--crossover", action="store_true",
+                        help="only the rule's crossover table")
     parser.add_argument("--ab", action="store_true",
                         help="only native instancing against the walk and the flattened twin")
     parser.add_argument("--case", help=argparse.SUPPRESS)
@@ -334,6 +340,10 @@ def main():
         return
     runs = 1 if args.quick else args.runs
     size = (320, 180) if args.quick else (WIDTH, HEIGHT)
+    if args.crossover:
+        print(f"# Instancing crossover ({machine_line()})")
+        crossover(args.quick)
+        return
     if args.ab:
         print(f"# Native instancing ({machine_line()})")
         print_ab([run_case(dict(kind="ab", copies=n, width=size[0], height=size[1],
