@@ -1,18 +1,19 @@
 """Embree's own instancing through the libembree4 that the embreex wheels ship
-(docs/instancing.md, "Native instancing").
+(docs/instancing.md, "Embree's own instancing").
 
 embreex's Python API builds triangle meshes only, but its wheels carry Embree 4 as a shared
 library whose C API has instance geometry (RTC_GEOMETRY_TYPE_INSTANCE): one BVH per
 prototype, one instance per placement with its 3x4 matrix, one top-level BVH over the
 instances, and Embree walks both levels itself. This module reaches that C API with ctypes:
 it finds the library next to the installed embreex package, builds the two levels, and
-answers nearest-hit and any-hit queries for rays in packets of 16 (rtcIntersect16 and
-rtcOccluded16 on 64-byte aligned structure-of-arrays packets: Embree 4 has no stream API,
-so the widest call takes 16 rays and the Python loop runs over packets).
+answers nearest-hit and any-hit queries in packets (rtcIntersectN and rtcOccludedN on
+64-byte aligned structure-of-arrays packets of the widest width the CPU's kernels take
+natively: 8 with AVX2, 16 with AVX-512). Embree 4 has no stream API, so the Python loop
+runs over packets.
 
-Struct layouts follow Embree 4's include/embree4/rtcore_ray.h (RTCRayHit16): the ray's 12
-fields of 16 lanes, then the hit's Ng (3), u, v, primID, geomID, instID[levels][16] (and
-instPrimID[levels][16] where instance arrays are built in). instID[0] sits at the same
+Struct layouts follow Embree 4's include/embree4/rtcore_ray.h (RTCRayHitN): the ray's 12
+fields of N lanes, then the hit's Ng (3), u, v, primID, geomID, instID[levels][N] (and
+instPrimID[levels][N] where instance arrays are built in). instID[0] sits at the same
 place whatever the level count, and the packet stride below leaves room for up to 6 levels.
 """
 
