@@ -10,12 +10,18 @@ resident memory (VmHWM) is its own; times are best of the runs asked for.
    the floor: the bare depsgraph.object_instances loop reading object, data and matrix),
    memory above the empty scene, and an F12 render.
 4. Blender: the 1000-instance scene rendered by Lumina (F12) and by Cycles at 16 samples.
+5. --ab: Embree's own instancing (embree_native.py) against Lumina's walk (instances.py)
+   and the flattened twin, side by side in one process (interleaved rounds, best of the
+   runs, CPU seconds of a one-thread band loop and its wall seconds).
 
-    .venv/bin/python -m scripts.bench_instancing [--quick] [--runs 1] [--cycles]
+    .venv/bin/python -m scripts.bench_instancing [--quick] [--runs 1] [--cycles] [--ab]
+        [--crossover]
 """
 
 import argparse
+import dataclasses
 import json
+import os
 import sys
 import time
 
@@ -138,6 +144,51 @@ def tracer_case(copies, flatten, width, height, runs, mesh_rings=MESH_RINGS,
             "peak_mb": peak, "base_mb": base, "rays": rays, "pixels": f"{width}x{height}"}
 
 
+def ab_case(copies, width, height, runs):
+    """Native instancing, the walk and (up to 100 copies) the flattened twin rendered in
+    turn in this process, one thread: best CPU and wall seconds of each, and its rays."""
+    from engine.tracer.bands import BandRenderer
+    from engine.tracer.embree_native import INSTANCING_VARIABLE
+    scene = tracer_scene(copies, False, width, height)
+    scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, threads=1))
+    paths = {"native": (scene, ""), "walk": (scene, "walk")}
+    if copies <= 100:  # (1000 flattened copies would take 13.4 GB)
+        flat = tracer_scene(copies, True, width, height)
+        paths["flattened"] = (dataclasses.replace(flat, settings=scene.settings), "")
+    best = {name: {"cpu_s": np.inf, "wall_s": np.inf} for name in paths}
+    for _ in range(runs):
+        for name, (data, variable) in paths.items():
+            os.environ[INSTANCING_VARIABLE] = variable
+            renderer = BandRenderer(data)
+            cpu, wall = time.process_time(), time.perf_counter()
+            renderer.run()
+            b = best[name]
+            b["cpu_s"] = min(b["cpu_s"], time.process_time() - cpu)
+            b["wall_s"] = min(b["wall_s"], time.perf_counter() - wall)
+            b["build_s"], b["rays"] = renderer.build_seconds, dict(renderer.accel.stats.rays)
+            del renderer
+    os.environ.pop(INSTANCING_VARIABLE, None)
+    return {"copies": copies, "pixels": f"{width}x{height}", "runs": runs, "paths": best}
+
+
+def print_ab(results):
+    print("\nNative instancing against the walk and the flattened twin (one process, "
+          "interleaved, best of the runs; one thread)\n")
+    print("| copies | pixels | path | build s | band loop CPU s | wall s | instance rays |")
+    print("|---|---|---|---|---|---|---|")
+    for r in results:
+        for name, b in r["paths"].items():
+            instance_rays = b["rays"].get("instance (Embree)", b["rays"].get("instance proxy", 0))
+            print(f"| {r['copies']} | {r['pixels']} | {name} | {b['build_s']:.3f} | "
+                  f"{b['cpu_s']:.3f} | {b['wall_s']:.3f} | {instance_rays:,} |")
+        p = r["paths"]
+        ratio = p["walk"]["cpu_s"] / p["native"]["cpu_s"]
+        line = f"- {r['copies']} copies: walk / native {ratio:.2f}"
+        if "flattened" in p:
+            line += f", native / flattened {p['native']['cpu_s'] / p['flattened']['cpu_s']:.2f}"
+        print(line + " (CPU)")
+
+
 # --- Blender cases ----------------------------------------------------------------------
 
 def blender_mesh(name, vertices, faces):
@@ -200,6 +251,7 @@ def cycles_case(copies, width, height):
     """The 1000-instance scene in Blender (a GN instance of the bumpy sphere on the grid's
     points): Lumina F12 (default settings) and Cycles at 16 samples, wall times."""
     import bpy
+    from mathutils import Matrix
 
     from tests.support.blender import latest_render_stats, register_addon
     from tests.support.scenes import add_camera, add_light, lumina_scene
@@ -217,7 +269,9 @@ def cycles_case(copies, width, height):
     for i, m in enumerate(matrices):
         holder = bpy.data.objects.new(f"Bumpy.{i}", None)
         holder.instance_type, holder.instance_collection = "COLLECTION", holders
-        holder.matrix_world = [list(row) for row in m]
+        # A Matrix of rows: a nested list assigned to matrix_world is read as columns
+        # (every holder then sat at the origin, its translation in the bottom row).
+        holder.matrix_world = Matrix([list(row) for row in m])
         scene.collection.objects.link(holder)
     half = extent / 2.0 + 2.0
     bpy.ops.mesh.primitive_plane_add(size=2.0 * half)
@@ -267,13 +321,17 @@ def main():
     parser.add_argument("--runs", type=int, default=2)
     parser.add_argument("--cycles", action="store_true",
                         help="only the 1000-instance scene against Cycles")
+    parser.add_argument("--crossover", action="store_true",
+                        help="only the rule's crossover table")
+    parser.add_argument("--ab", action="store_true",
+                        help="only native instancing against the walk and the flattened twin")
     parser.add_argument("--case", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.case:
         case = json.loads(args.case)
         kind = case.pop("kind")
-        result = {"tracer": tracer_case, "scatter": scatter_case,
-                  "cycles": cycles_case}[kind](**case)
+        result = {"tracer": tracer_case, "scatter": scatter_case, "cycles": cycles_case,
+                  "ab": ab_case}[kind](**case)
         print(json.dumps(result))
         return
     if args.cycles:
@@ -282,6 +340,15 @@ def main():
         return
     runs = 1 if args.quick else args.runs
     size = (320, 180) if args.quick else (WIDTH, HEIGHT)
+    if args.crossover:
+        print(f"# Instancing crossover ({machine_line()})")
+        crossover(args.quick)
+        return
+    if args.ab:
+        print(f"# Native instancing ({machine_line()})")
+        print_ab([run_case(dict(kind="ab", copies=n, width=size[0], height=size[1],
+                                runs=max(runs, 3))) for n in (100, 1000)])
+        return
     copies = (1, 10, 100) if args.quick else (1, 100, 1000)
     print(f"# Instancing benchmark ({machine_line()})\n")
     print(f"Tracer, {size[0]}x{size[1]}, a {2 * MESH_SEGMENTS * (MESH_RINGS - 1):,}-triangle "

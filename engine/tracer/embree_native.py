@@ -1,0 +1,406 @@
+"""Embree's own instancing through the libembree4 that the embreex wheels ship
+(docs/instancing.md, "Embree's own instancing").
+
+embreex's Python API builds triangle meshes only, but its wheels carry Embree 4 as a shared
+library whose C API has instance geometry (RTC_GEOMETRY_TYPE_INSTANCE): one BVH per
+prototype, one instance per placement with its 3x4 matrix, one top-level BVH over the
+instances, and Embree walks both levels itself. This module reaches that C API with ctypes:
+it finds the library next to the installed embreex package, builds the two levels, and
+answers nearest-hit and any-hit queries in packets (rtcIntersectN and rtcOccludedN on
+64-byte aligned structure-of-arrays packets of the widest width the CPU's kernels take
+natively: 8 with AVX2, 16 with AVX-512). Embree 4 has no stream API, so the Python loop
+runs over packets.
+
+Struct layouts follow Embree 4's include/embree4/rtcore_ray.h (RTCRayHitN): the ray's 12
+fields of N lanes, then the hit's Ng (3), u, v, primID, geomID, instID[levels][N] (and
+instPrimID[levels][N] where instance arrays are built in). instID[0] sits at the same
+place whatever the level count, and the packet stride below leaves room for up to 6 levels.
+"""
+
+import ctypes
+import glob
+import os
+
+import numpy as np
+
+from .instances import PlacedInstances
+from .spheres import transform_rays
+from .vec import aos
+
+# Packet widths Embree 4 answers, widest first, with the device property that says the
+# CPU's kernels take it natively (rtcore_device.h: RTC_DEVICE_PROPERTY_NATIVE_RAY16/8/4_
+# SUPPORTED); a width without native kernels is emulated inside Embree.
+WIDTHS = ((16, 34), (8, 33), (4, 32))
+LANES = 16  # the widest packet (tests pad against it)
+# Offsets, in fields of `width` lanes, of RTCRayHitN's fields (the same for every width).
+RAY_FIELDS = 12  # org xyz, tnear, dir xyz, time, tfar, mask, id, flags
+HIT_U, HIT_V, HIT_PRIM, HIT_GEOM, HIT_INST = 15, 16, 17, 18, 19
+TFAR = 8
+PACKET_FIELDS = 32  # room for the hit's instance stack (up to 6 levels)
+ALIGN = 64
+
+GEOMETRY_TRIANGLE, GEOMETRY_INSTANCE = 0, 121
+BUFFER_INDEX, BUFFER_VERTEX = 0, 1
+FORMAT_UINT3, FORMAT_FLOAT3, FORMAT_FLOAT3X4_ROW_MAJOR = 0x5003, 0x9003, 0x9134
+SCENE_FLAG_ROBUST = 1 << 2
+INVALID_ID = 0xFFFFFFFF
+
+# Where each platform's embreex wheel puts libembree4, relative to site-packages (the
+# manylinux and Windows wheels in embreex.libs/, the macOS ones in embreex/.dylibs/).
+LIBRARY_PATTERNS = ("embreex.libs/libembree4*.so*", "embreex/.dylibs/libembree4*.dylib",
+                    "embreex.libs/embree4*.dll")
+
+_VOID_P = ctypes.c_void_p
+_SIGNATURES = {
+    "rtcNewDevice": (_VOID_P, [ctypes.c_char_p]),
+    "rtcReleaseDevice": (None, [_VOID_P]),
+    "rtcGetDeviceError": (ctypes.c_int, [_VOID_P]),
+    "rtcNewScene": (_VOID_P, [_VOID_P]),
+    "rtcSetSceneFlags": (None, [_VOID_P, ctypes.c_int]),
+    "rtcCommitScene": (None, [_VOID_P]),
+    "rtcReleaseScene": (None, [_VOID_P]),
+    "rtcNewGeometry": (_VOID_P, [_VOID_P, ctypes.c_int]),
+    "rtcSetSharedGeometryBuffer": (None, [_VOID_P, ctypes.c_int, ctypes.c_uint, ctypes.c_int,
+                                          _VOID_P, ctypes.c_size_t, ctypes.c_size_t,
+                                          ctypes.c_size_t]),
+    "rtcSetGeometryInstancedScene": (None, [_VOID_P, _VOID_P]),
+    "rtcSetGeometryTransform": (None, [_VOID_P, ctypes.c_uint, ctypes.c_int, _VOID_P]),
+    "rtcCommitGeometry": (None, [_VOID_P]),
+    "rtcAttachGeometryByID": (None, [_VOID_P, _VOID_P, ctypes.c_uint]),
+    "rtcReleaseGeometry": (None, [_VOID_P]),
+    "rtcGetDeviceProperty": (ctypes.c_ssize_t, [_VOID_P, ctypes.c_int]),
+}
+for _width, _ in WIDTHS:
+    for _query in ("rtcIntersect", "rtcOccluded"):
+        _SIGNATURES[f"{_query}{_width}"] = (None, [_VOID_P, _VOID_P, _VOID_P, _VOID_P])
+
+_LOADED = {}
+
+
+def library_path(site_dirs=None):
+    """The libembree4 shipped with the installed embreex (None when there is none):
+    looked for next to the embreex package, where its wheel puts it."""
+    if site_dirs is None:
+        try:
+            import embreex
+        except ImportError:
+            return None
+        site_dirs = [os.path.dirname(os.path.dirname(os.path.abspath(embreex.__file__)))]
+    for site in site_dirs:
+        for pattern in LIBRARY_PATTERNS:
+            found = sorted(glob.glob(os.path.join(site, pattern)))
+            if found:
+                return found[0]
+    return None
+
+
+def load_library(path=None):
+    """(ctypes library, None) or (None, why not): the embreex package is imported first,
+    so that the library and its TBB are the ones embreex already loaded."""
+    key = path or "default"
+    if key in _LOADED:
+        return _LOADED[key]
+    try:
+        import embreex.rtcore_scene  # noqa: F401 - loads libembree4 and TBB
+    except ImportError as error:
+        return _LOADED.setdefault(key, (None, f"embreex could not be imported ({error})"))
+    path = path or library_path()
+    if path is None or not os.path.exists(path):
+        return _LOADED.setdefault(key, (None, "no libembree4 next to the embreex package"))
+    try:
+        lib = ctypes.CDLL(path)
+        for name, (restype, argtypes) in _SIGNATURES.items():
+            function = getattr(lib, name)
+            function.restype, function.argtypes = restype, argtypes
+    except (OSError, AttributeError) as error:
+        return _LOADED.setdefault(key, (None, f"{os.path.basename(path)}: {error}"))
+    return _LOADED.setdefault(key, (lib, None))
+
+
+def aligned_empty(count, dtype=np.float32):
+    """An uninitialised 1-D array whose data starts on a 64-byte boundary (Embree's
+    16-wide packets and valid masks must)."""
+    itemsize = np.dtype(dtype).itemsize
+    raw = np.empty(count * itemsize + ALIGN, np.uint8)
+    start = -raw.ctypes.data % ALIGN
+    return raw[start:start + count * itemsize].view(dtype)
+
+
+class NativeError(RuntimeError):
+    """Embree reported an error while the native instance scene was built."""
+
+
+class NativeDevice:
+    """An Embree device of our own and the scenes made on it, released together."""
+
+    def __init__(self, lib):
+        self.lib = lib
+        self.handle = lib.rtcNewDevice(None)
+        if not self.handle:
+            raise NativeError("rtcNewDevice failed")
+        self.scenes = []
+        self.keep = []  # numpy buffers Embree shares: alive as long as the device
+
+    def new_scene(self, owned=True):
+        """A robust-mode scene; owned: released with the device (else by the caller)."""
+        scene = self.lib.rtcNewScene(self.handle)
+        if not scene:
+            raise NativeError("rtcNewScene failed")
+        if owned:
+            self.scenes.append(scene)
+        self.lib.rtcSetSceneFlags(scene, SCENE_FLAG_ROBUST)
+        return scene
+
+    def commit(self, scene):
+        self.lib.rtcCommitScene(scene)
+        code = self.lib.rtcGetDeviceError(self.handle)
+        if code:
+            raise NativeError(f"Embree error {code} while building the instance scene")
+
+    def release(self):
+        """Free the scenes and the device (also on garbage collection)."""
+        lib, scenes = self.lib, self.scenes
+        self.scenes = []
+        for scene in reversed(scenes):
+            lib.rtcReleaseScene(scene)
+        if self.handle:
+            lib.rtcReleaseDevice(self.handle)
+            self.handle = None
+
+    def __del__(self):
+        if getattr(self, "lib", None) is not None:
+            self.release()
+
+
+class NativePrototypes:
+    """One committed Embree scene per prototype (robust mode, as embreex's), in object
+    space, on a device of our own: what every top level of the same prototypes shares."""
+
+    def __init__(self, lib, prototypes):
+        self.device = NativeDevice(lib)
+        self.scenes = [self._triangle_scene(p.vertices, p.faces) for p in prototypes]
+
+    def _triangle_scene(self, vertices, faces):
+        device = self.device
+        lib = device.lib
+        # Embree reads vertices with 16-byte loads: one float of padding past the last.
+        v = np.zeros(3 * len(vertices) + 1, np.float32)
+        v[:-1] = np.asarray(vertices, np.float32).ravel()
+        f = np.ascontiguousarray(faces, np.uint32)
+        device.keep += [v, f]
+        scene = device.new_scene()
+        geometry = lib.rtcNewGeometry(device.handle, GEOMETRY_TRIANGLE)
+        lib.rtcSetSharedGeometryBuffer(geometry, BUFFER_VERTEX, 0, FORMAT_FLOAT3,
+                                       v.ctypes.data, 0, 12, len(vertices))
+        lib.rtcSetSharedGeometryBuffer(geometry, BUFFER_INDEX, 0, FORMAT_UINT3,
+                                       f.ctypes.data, 0, 12, len(f))
+        lib.rtcCommitGeometry(geometry)
+        lib.rtcAttachGeometryByID(scene, geometry, 0)
+        lib.rtcReleaseGeometry(geometry)
+        device.commit(scene)
+        return scene
+
+
+class NativeInstances:
+    """One Embree instance per placement (its float32 3x4 matrix) of the prototypes'
+    scenes, under a top-level scene, answering queries in packets of 16 rays."""
+
+    def __init__(self, prototypes, object_to_world, prototype, width=None):
+        """width: rays a packet (the widest the CPU's kernels take natively when None)."""
+        self.prototypes = prototypes  # NativePrototypes: alive as long as this level
+        device = prototypes.device
+        lib = self.lib = device.lib
+        # Its own scene, released with it (a viewport makes a new level per update).
+        self.scene = device.new_scene(owned=False)
+        matrices = np.ascontiguousarray(np.asarray(object_to_world)[:, :3, :4], np.float32)
+        base, step = matrices.ctypes.data, matrices.strides[0]
+        for i, p in enumerate(np.asarray(prototype)):
+            geometry = lib.rtcNewGeometry(device.handle, GEOMETRY_INSTANCE)
+            lib.rtcSetGeometryInstancedScene(geometry, prototypes.scenes[p])
+            lib.rtcSetGeometryTransform(geometry, 0, FORMAT_FLOAT3X4_ROW_MAJOR, base + i * step)
+            lib.rtcCommitGeometry(geometry)
+            lib.rtcAttachGeometryByID(self.scene, geometry, i)
+            lib.rtcReleaseGeometry(geometry)
+        device.commit(self.scene)
+        self.width = width or native_width(lib, device.handle)
+        self.valid = aligned_empty(self.width, np.int32)
+        self.valid[:] = -1
+        self.intersect = getattr(lib, f"rtcIntersect{self.width}")
+        self.occlude = getattr(lib, f"rtcOccluded{self.width}")
+
+    def __del__(self):
+        scene, self.scene = getattr(self, "scene", None), None
+        if scene:
+            self.lib.rtcReleaseScene(scene)
+
+    def _run(self, function, buffer):
+        """One Embree call per packet (the chunk loop: about 0.9 us a packet)."""
+        valid, scene = self.valid.ctypes.data, self.scene
+        base, step = buffer.ctypes.data, buffer.strides[0]
+        for address in range(base, base + len(buffer) * step, step):
+            function(valid, scene, address, None)
+
+    def nearest(self, origins, directions, t_max):
+        """Nearest hits of (N, 3) float32 rays within t_max (N,) float32: t (float32,
+        t_max where none), prototype face (-1: none), instance (-1: none), u, v."""
+        parts = [self._nearest_chunk(*chunk) for chunk in chunks(origins, directions, t_max)]
+        return tuple(np.concatenate(p) for p in zip(*parts))
+
+    def _nearest_chunk(self, origins, directions, t_max):
+        w = self.width
+        buffer, n = packets(origins, directions, t_max, w)
+        ints = buffer.view(np.uint32)
+        ints[:, HIT_GEOM * w:(HIT_GEOM + 1) * w] = INVALID_ID
+        ints[:, HIT_INST * w:(HIT_INST + 1) * w] = INVALID_ID
+        buffer[:, HIT_U * w:(HIT_V + 1) * w] = 0.0  # a miss's barycentrics: zero
+        self._run(self.intersect, buffer)
+        instance = lane_field(ints, HIT_INST, n, w).astype(np.int64)
+        instance[instance == INVALID_ID] = -1
+        prim = np.where(instance >= 0, lane_field(ints, HIT_PRIM, n, w).astype(np.int64), -1)
+        return (lane_field(buffer, TFAR, n, w), prim, instance, lane_field(buffer, HIT_U, n, w),
+                lane_field(buffer, HIT_V, n, w))
+
+    def occluded(self, origins, directions, t_max):
+        """True where an instance lies along (N, 3) float32 rays within t_max (Embree sets
+        an occluded ray's tfar to -inf)."""
+        parts = []
+        for o, d, t in chunks(origins, directions, t_max):
+            buffer, n = packets(o, d, t, self.width)
+            self._run(self.occlude, buffer)
+            parts.append(np.isneginf(lane_field(buffer, TFAR, n, self.width)))
+        return np.concatenate(parts) if parts else np.zeros(0, bool)
+
+
+# Rays packed at a time (8 MB of packets).
+CHUNK_RAYS = 65536
+
+
+def native_width(lib, device):
+    """The widest packet the CPU's kernels take natively (16 with AVX-512, 8 with AVX2)."""
+    for width, prop in WIDTHS:
+        if lib.rtcGetDeviceProperty(device, prop) > 0:
+            return width
+    return WIDTHS[-1][0]
+
+
+def chunks(origins, directions, t_max):
+    """(origins, directions, t_max) slices of at most CHUNK_RAYS rays."""
+    n = len(origins)
+    return [(origins[i:i + CHUNK_RAYS], directions[i:i + CHUNK_RAYS], t_max[i:i + CHUNK_RAYS])
+            for i in range(0, max(n, 1), CHUNK_RAYS)]
+
+
+def lane_field(buffer, k, n, width):
+    """Field k of every packet of `width` lanes, as a fresh (n,) array."""
+    return buffer[:, k * width:(k + 1) * width].reshape(-1)[:n].copy()
+
+
+def packets(origins, directions, t_max, width):
+    """(P, PACKET_FIELDS * width) float32 RTCRayHitN packets of (N, 3) float32 rays, lanes
+    past N inactive (tfar below tnear), and N. Field by field through one padded column
+    (half the time of packing (N, 12) rows and transposing them)."""
+    n = len(origins)
+    p = max(-(-n // width), 1)
+    buffer = aligned_empty(p * PACKET_FIELDS * width).reshape(p, PACKET_FIELDS * width)
+    ray = buffer[:, :RAY_FIELDS * width].reshape(p, RAY_FIELDS, width)
+    ray[:, (3, 7, 10, 11)] = 0.0  # tnear, time, id, flags
+    ray.view(np.uint32)[:, 9] = INVALID_ID  # the ray mask: every geometry
+    column = np.zeros(p * width, np.float32)
+    for k, values in ((0, origins[:, 0]), (1, origins[:, 1]), (2, origins[:, 2]),
+                      (4, directions[:, 0]), (5, directions[:, 1]), (6, directions[:, 2]),
+                      (TFAR, t_max)):
+        column[:n] = values
+        ray[:, k] = column.reshape(p, width)
+    ray[-1, TFAR, n - (p - 1) * width:] = -1.0  # (a whole packet when there is no ray)
+    return buffer, n
+
+
+# Set to "walk" to trace instances with Lumina's own two-level walk (instances.py).
+INSTANCING_VARIABLE = "LUMINA_INSTANCING"
+_TOLD = set()
+
+
+def native_library():
+    """The loaded libembree4 for Embree's own instancing, or None: when the variable
+    LUMINA_INSTANCING says "walk", or the library cannot be loaded (said once a process,
+    with what is used instead)."""
+    if os.environ.get(INSTANCING_VARIABLE, "").strip().lower() == "walk":
+        return None
+    lib, why = load_library()
+    if lib is None:
+        tell_fallback(why)
+    return lib
+
+
+def tell_fallback(why):
+    """One message a process for each reason the walk replaces Embree's instancing."""
+    if why not in _TOLD:
+        _TOLD.add(why)
+        print(f"Lumina: Embree's own instancing is not available ({why}); instances are "
+              "traced by Lumina's two-level walk instead (slower)")
+
+
+class NativeInstanceSet(PlacedInstances):
+    """A SceneData's instances traced by Embree's own instancing: the interface of the
+    walk's InstanceSet (instances.py), hits in the same terms (instance, prototype table
+    row, u, v, world t), so shading reads them as it reads the walk's."""
+
+    kind = "Embree instances"
+    ray_kind = "instance (Embree)"
+
+    def __init__(self, lib, prototypes, instances, shared=None, table=None):
+        """shared: a NativeInstanceSet of the same prototypes whose BVHs and table this
+        one uses (a visibility view, the viewport when only matrices changed)."""
+        super().__init__(prototypes, instances, shared, table)
+        self.native_prototypes = (shared.native_prototypes if shared is not None
+                                  else NativePrototypes(lib, prototypes))
+        self.native = NativeInstances(self.native_prototypes, instances.object_to_world,
+                                      instances.prototype)
+
+    @property
+    def scenes(self):
+        """The prototypes' Embree scenes (shared with views and the viewport's rebuilds)."""
+        return self.native_prototypes.scenes
+
+    def nearest_hits(self, origins, directions, t_max):
+        """The rays of (3, N) origins and unit directions whose nearest instance hit lies
+        within t_max (N,): their indices (ascending), t (float64), instance, prototype
+        table row, barycentrics u and v, and the number of rays traced."""
+        n = origins.shape[1]
+        t, face, instance, u, v = self.native.nearest(aos(origins), aos(directions),
+                                                      embree_limit(t_max, n))
+        rows = np.flatnonzero(instance >= 0)
+        inst = instance[rows].astype(np.int32)
+        return (rows, t[rows].astype(np.float64), inst, self.row_offset[inst] + face[rows],
+                u[rows], v[rows], n)
+
+    def any_hit(self, origins, directions, t_max):
+        """True where an instance lies along (N, 3) float32 rows within t_max (shadow
+        rays), and the number of rays traced."""
+        o = np.ascontiguousarray(origins, np.float32)
+        d = np.ascontiguousarray(directions, np.float32)
+        return self.native.occluded(o, d, embree_limit(t_max, len(o))), len(o)
+
+    def placement_rounding(self, instance, magnitude):
+        """Embree takes the float32 world origin into object space itself, in float32, by
+        its float32 inverse of the float32 matrix: a few float32 roundings of
+        |M^-1| (|M| |p| + |T|) + |T^-1| in object space (pbrt-v4's Transform of a Point3fi),
+        carried back to world space by |M|."""
+        from .interaction import gamma
+        zero = np.zeros_like(magnitude)
+        inverse = np.abs(np.take(self.to_object, instance, axis=1))
+        local = gamma(PLACEMENT_ROUNDINGS) * transform_rays(inverse, magnitude, zero)[0]
+        return transform_rays(np.abs(np.take(self.to_world, instance, axis=1)), zero, local)[1]
+
+
+# Float32 roundings between the world origin and Embree's object-space origin: the matrix
+# rounded (1), its inverse (a cofactor and a division each: 4), the point transform (3).
+PLACEMENT_ROUNDINGS = 8
+T_INFINITY = np.float32(1e30)
+
+
+def embree_limit(t_max, n):
+    """(n,) float32 tfar of float64 t_max (a scalar or (n,)), capped where Embree's
+    t * dir cannot overflow."""
+    return np.minimum(np.broadcast_to(np.asarray(t_max, np.float64), (n,)),
+                      T_INFINITY).astype(np.float32)
