@@ -9,6 +9,7 @@ from operator import itemgetter
 
 import numpy as np
 
+from ..tracer import embree_native
 from ..tracer.geometry import merge_corner_attributes, merge_instances, valid_triangles
 from ..tracer.scene import (
     VISIBLE_ALL,
@@ -67,19 +68,24 @@ def sphere_matrix(obj, matrix):
 # a mesh placed by at least INSTANCE_MIN_COPIES instances whose copies hold at least
 # INSTANCE_MIN_TRIANGLES triangles together is traced as one prototype BVH under
 # instances; every other mesh is flattened into the world-space triangles, which trace
-# 2-3 times faster per ray (one BVH walk, no top-level proxies). Measured: flattened
-# triangles cost about 180 bytes and 10 us of build each (loaded machine), an instanced
-# frame at 1280x720 about 1.5-7 s more render time than its flattened twin; at 2^20
-# triangles (190 MB, about 10 s of build) the two balance, and beyond it the flattened
-# memory and build grow without bound while the instanced stay at one copy.
+# faster per ray (one BVH walk, no top level). Measured: a flattened triangle costs about
+# 180 bytes and 4.5-10 us of build; with Embree's own instancing (embree_native.py) an
+# instanced 1280x720 frame costs about 0.4 s more than its flattened twin, the build of
+# about 2^16-2^17 triangles, so 2^17. Lumina's own walk (the fallback where libembree4
+# cannot be loaded) costs 1.5-7 s more, which balances at 2^20: WALK_TRIANGLES_FACTOR.
 INSTANCE_MIN_COPIES = 2
-INSTANCE_MIN_TRIANGLES = 1 << 20
+INSTANCE_MIN_TRIANGLES = 1 << 17
+WALK_TRIANGLES_FACTOR = 8
 
 
-def instances_pay(copies, triangles):
+def instances_pay(copies, triangles, native=None):
     """Whether `copies` instances of a mesh of `triangles` (valid) triangles are traced
-    as instances rather than flattened (the rule above)."""
-    return copies >= INSTANCE_MIN_COPIES and copies * triangles >= INSTANCE_MIN_TRIANGLES
+    as instances rather than flattened (the rule above). native: whether Embree's own
+    instancing traces them (default: whether its library loads in this process)."""
+    if native is None:
+        native = embree_native.native_library() is not None
+    least = INSTANCE_MIN_TRIANGLES * (1 if native else WALK_TRIANGLES_FACTOR)
+    return copies >= INSTANCE_MIN_COPIES and copies * triangles >= least
 
 
 class MeshCollector:
@@ -339,8 +345,9 @@ class MeshCollector:
             group = np.array(entry_group, np.int64)[np.array(self._placed, np.int64)] \
                 if self._placed else np.zeros(0, np.int64)
             copies = np.bincount(group, minlength=len(locals_))
+            native = embree_native.native_library() is not None
             pays = np.array([self.instancing and instances_pay(
-                int(c), int(np.count_nonzero(local["valid"])))
+                int(c), int(np.count_nonzero(local["valid"])), native)
                 for c, local in zip(copies, locals_)], bool).reshape(-1)
             instanced = pays[group] if len(group) else np.zeros(0, bool)
             self._split = ((np.flatnonzero(~instanced), np.flatnonzero(instanced), group,

@@ -381,3 +381,21 @@ def test_textured_instances_filter_as_their_flattened_twins():
     difference = np.abs(instanced - flat)
     assert difference.max() <= PIXEL_TOLERANCE
     assert (difference <= 1e-5).mean() >= QUIET_FRACTION
+
+
+def test_the_flatten_or_instance_rule_instances_smaller_crowds_with_embree_s_instancing(
+        monkeypatch):
+    # engine/export/meshes.py: 2^17 triangles together with Embree's own instancing, eight
+    # times that with the walk (docs/instancing.md, "The rule's crossover").
+    from engine.export import meshes
+    from engine.tracer import embree_native
+    assert meshes.instances_pay(2, 1 << 16, native=True)
+    assert not meshes.instances_pay(2, (1 << 16) - 1, native=True)
+    assert not meshes.instances_pay(1, 1 << 30, native=True)
+    assert not meshes.instances_pay(2, 1 << 16, native=False)
+    assert meshes.instances_pay(2, 1 << 19, native=False)
+    monkeypatch.setenv(INSTANCING_VARIABLE, "walk")
+    assert embree_native.native_library() is None
+    assert not meshes.instances_pay(2, 1 << 16)
+    monkeypatch.delenv(INSTANCING_VARIABLE)
+    assert meshes.instances_pay(2, 1 << 16) == (embree_native.native_library() is not None)
