@@ -95,7 +95,39 @@ def serial_measures(timeline, workers, build):
             "main_cpu_per_item": sum(p.cpu for p in passes) / len(items),
             "idle": [1.0 - b / run for b in busy], "tails": tails, "run": run,
             "choice": (timeline.choice_wall, timeline.choice_cpu), "build": build,
-            "queued": sum(i.queued > 0 for i in items) / len(items)}
+            "queued": sum(i.queued > 0 for i in items) / len(items),
+            "idle_where": idle_where(timeline, workers)}
+
+
+def idle_between(spans):
+    """Seconds between consecutive (start, end) spans, sorted by start."""
+    return sum(max(0.0, b[0] - a[1]) for a, b in zip(spans, spans[1:]))
+
+
+IDLE_PLACES = ("start", "in first pass", "boundary", "in refinements", "end")
+
+
+def idle_where(timeline, workers):
+    """Each worker's idle seconds by where they fall (IDLE_PLACES): before its first item
+    began, between items of the first pass, from its last band to its first refinement
+    (the other worker's tail, the choice, this process's cut of the refinements), between
+    refinements, after its last item until the render's end. From the worker's own clock
+    (ItemTime.began, busy), so the round trips and this process's delays count as idle;
+    the choice's CPU, made between items, counts as idle too (Timeline.choice_cpu)."""
+    passes = timeline.passes
+    out = []
+    for w in range(workers):
+        spans = {stage: sorted((i.began, i.began + i.busy) for i in timeline.items
+                               if i.worker == w and i.stage == stage)
+                 for stage in range(len(passes))}
+        first, rest = spans[0], spans.get(1, [])
+        every = first + rest
+        place = {"start": every[0][0] - passes[0].start if every else 0.0,
+                 "in first pass": idle_between(first), "in refinements": idle_between(rest),
+                 "boundary": rest[0][0] - first[-1][1] if rest and first else 0.0,
+                 "end": passes[-1].end - every[-1][1] if every else 0.0}
+        out.append(place)
+    return out
 
 
 def thread_render(tracer, data, threads):
@@ -250,6 +282,16 @@ def f12_share(name, scale, repeats):
     return best
 
 
+def print_idle_head():
+    print_head(("scene", "run s") + tuple(f"idle {place} ms" for place in IDLE_PLACES))
+
+
+def print_idle_row(name, m):
+    cells = [" / ".join(f"{w[place] * 1e3:.0f}" for w in m["idle_where"])
+             for place in IDLE_PLACES]
+    print(f"| {name} | {m['run']:.3f} | " + " | ".join(cells) + " |", flush=True)
+
+
 def print_f12(name, best):
     for refresh, (wall, cpu, workers_cpu, export) in best.items():
         how = "every refinement written" if refresh == 0 else f"REFRESH {refresh} s"
@@ -346,6 +388,8 @@ def main():
     parser.add_argument("--scenes", default=",".join(TABLE_SCENES))
     parser.add_argument("--cluster-only", action="store_true", help="the Dask part alone")
     parser.add_argument("--f12-only", action="store_true", help="the F12 CPU split alone")
+    parser.add_argument("--workers-only", action="store_true",
+                        help="the scenes' tables alone (no F12, no cluster)")
     args = parser.parse_args()
     scale, repeats = (0.25, 1) if args.quick else (1.0, args.repeats)
     if args.cluster_only:
@@ -378,8 +422,15 @@ def main():
     for row in rows:
         print_serial_row(row["scene"], row["serial"])
         print_serial_row(row["scene"] + " (equal bands)", row["serial_uniform"])
+    print("\nWhere each worker's idle seconds fall (worker 0 / worker 1, the best 2-worker "
+          "run):\n")
+    print_idle_head()
+    for row in rows:
+        print_idle_row(row["scene"], row["serial"])
     for pool in pools.values():
         pool.close()
+    if args.workers_only:
+        return
     print_f12_table(scale, repeats)
     print_cluster(cluster_in_subprocess(scale, repeats))
     with open("/proc/loadavg") as load:
