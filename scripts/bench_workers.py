@@ -198,7 +198,7 @@ def uniform_items(tracer):
     guided = pooled.guided_bands, pooled.guided_refinements
     pooled.guided_bands = lambda region, pixels, count: tracer.bands.split_into_bands(
         region, pixels)
-    pooled.guided_refinements = lambda items, count, smallest: items
+    pooled.guided_refinements = lambda items, count, smallest, cost=None: items
     try:
         yield
     finally:

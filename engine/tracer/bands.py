@@ -70,21 +70,27 @@ def guided_bands(region, chunk_rays, workers):
     return bands
 
 
-def guided_refinements(items, workers, smallest):
-    """The refinements (largest first) with each cut to at most the pixels left over
+def guided_refinements(items, workers, smallest, pixel_cost=None):
+    """The refinements, costliest first, each cut to at most the cost left over
     2 x workers, but at least `smallest` pixels: the same pixels in smaller items towards
-    the end of the pass (guided_bands' reason). A pixel's strata do not depend on the item
-    it is in, so the image is the same."""
-    remaining = sum(len(item.pixels) for item in items)
-    queue, out = deque(items), []
+    the end of the pass (guided_bands' reason). pixel_cost(item): the estimated cost of one
+    of the item's pixels (the CPU per pixel its band's first pass measured: a refined
+    pixel's strata retrace what its centre ray met, n x n times); None: every pixel costs
+    the same. A pixel's strata do not depend on the item it is in, so the image is the
+    same."""
+    rate = pixel_cost if pixel_cost is not None else (lambda item: 1.0)
+    rated = sorted(((max(float(rate(item)), 1e-12), item) for item in items),
+                   key=lambda pair: -pair[0] * len(pair[1].pixels))
+    remaining = sum(r * len(item.pixels) for r, item in rated)
+    queue, out = deque(rated), []
     while queue:
-        item = queue.popleft()
-        cap = max(smallest, -(-remaining // (2 * max(1, workers))))
+        r, item = queue.popleft()
+        cap = max(smallest, int(np.ceil(remaining / (2 * max(1, workers)) / r)))
         if len(item.pixels) > cap:
-            queue.appendleft(replace(item, pixels=item.pixels[cap:]))
+            queue.appendleft((r, replace(item, pixels=item.pixels[cap:])))
             item = replace(item, pixels=item.pixels[:cap])
         out.append(item)
-        remaining -= len(item.pixels)
+        remaining -= r * len(item.pixels)
     return out
 
 

@@ -125,8 +125,21 @@ class PoolRenderer(BandRenderer):
         items.sort(key=lambda item: -len(item.pixels))  # largest first, over every span
         if self.pool.count == 1:
             return items
-        return guided_refinements(items, self.pool.count,
-                                  max(1, self.refinement_pixels // 8))
+        return guided_refinements(items, self.pool.count, max(1, self.refinement_pixels // 8),
+                                  self.band_pixel_cost())
+
+    def band_pixel_cost(self):
+        """item -> the CPU seconds per pixel its band's first pass took (the workers'
+        measure, which the load does not change): glass or many lights in part of the frame
+        make its pixels, and their refinements, costlier than the rest. A band without a
+        measurement costs the measured mean."""
+        cost = {}
+        for item in self.pool.timeline.items:
+            if item.stage == 0 and item.number < len(self.bands):
+                band = self.bands[item.number]
+                cost[id(band)] = item.cpu / max(1, band.size[0] * band.size[1])
+        mean = float(np.mean(list(cost.values()))) if cost else 1.0
+        return lambda item: cost.get(id(item.band), mean)
 
     def early_choice(self):
         """An EarlyChoice for the first pass when the refinements' choice is local: spans

@@ -284,6 +284,38 @@ def test_guided_refinements_keep_every_pixel_in_smaller_items_at_the_end():
                                                            (5, True)}
 
 
+def list_schedule_tail(costs, workers):
+    """Seconds the last worker traces alone when `costs` go, in order, each to the worker
+    free first (the pool's dispatch without round trips)."""
+    free = [0.0] * workers
+    for cost in costs:
+        free[free.index(min(free))] += cost
+    return max(free) - min(free)
+
+
+def test_guided_refinements_size_items_by_their_bands_measured_cost():
+    # Glass in one band: its pixels cost 20 times the others' (its first pass measured it).
+    hot, cold = Band(0, 0, 8, 8), Band(0, 8, 8, 16)
+    rate = {id(hot): 20.0, id(cold): 1.0}
+    items = [Refinement(cold, np.arange(2000, dtype=np.int64)),
+             Refinement(hot, np.arange(200, dtype=np.int64) + 5000)]
+
+    def cost(item):
+        return rate[id(item.band)]
+
+    def tail(out):
+        return list_schedule_tail([cost(i) * len(i.pixels) for i in out], 2)
+    aware, blind = guided_refinements(items, 2, 4, cost), guided_refinements(items, 2, 4)
+    for out in (aware, blind):
+        assert np.array_equal(np.sort(np.concatenate([i.pixels for i in out])),
+                              np.sort(np.concatenate([i.pixels for i in items])))
+    total = sum(cost(i) * len(i.pixels) for i in items)
+    # Costliest first and cut by cost: the last items are cheap, the workers end together;
+    # cut by pixels, the glass's last pieces run alone.
+    assert aware[0].band is hot and tail(aware) <= 0.02 * total
+    assert tail(blind) > 5 * tail(aware)
+
+
 def test_two_workers_hand_out_guided_bands_and_time_every_item():
     pool = worker_pool(2)  # the session's (test_shutdown_stops_every_worker ended the fixture's)
     renderer = pooled(adaptive_boxes(1500), pool)
