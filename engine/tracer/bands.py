@@ -218,7 +218,7 @@ class BandRenderer:
                        if self.slices is not None and self.mode == "ADAPTIVE" else None)
         if self.mode == "ADAPTIVE" and self.film.object_id is None:
             self.film.allocate_first_pass()
-        self.bands = split_into_bands(scene.camera.region, self.band_pixels)
+        self.bands = self.first_pass_bands()
         self.render_seconds = 0.0
         self.finished_bands = 0
         self.work_items = len(self.bands)
@@ -229,6 +229,11 @@ class BandRenderer:
         self.lens_pixels = self.film.pixel_count if self.lens and self.mode == "UNIFORM" else 0
         self.lens_mask = None  # which pixels those are, once refinement has chosen them
         self.cancelled = False
+
+    def first_pass_bands(self):
+        """The first pass's work items: bands of about band_pixels each (PoolRenderer cuts
+        guided ones for its workers)."""
+        return split_into_bands(self.scene.camera.region, self.band_pixels)
 
     @property
     def band_pixels(self):

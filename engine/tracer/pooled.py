@@ -74,11 +74,8 @@ class PoolRenderer(BandRenderer):
     def __init__(self, scene, pool, report=None):
         start = time.perf_counter()
         mode, n = effective_mode(scene.settings)
+        self.pool = pool  # before the BandRenderer's first_pass_bands
         super().__init__(scene, tracing=build_tracing(scene, mode, n, plan_only=True))
-        if pool.count > 1:  # one worker has no tail to share
-            self.bands = guided_bands(scene.camera.region, self.band_pixels, pool.count)
-            self.work_items = len(self.bands)
-        self.pool = pool
         self.report = report if report is not None else print
         self.local = None  # the BandRenderer of this process's threads, after a fall back
         self.choice = None  # the first pass's EarlyChoice, complete, when it had one
@@ -91,6 +88,12 @@ class PoolRenderer(BandRenderer):
         finally:
             share.unlink()  # the workers map it (or are gone): no name left behind
         self.build_seconds = time.perf_counter() - start
+
+    def first_pass_bands(self):
+        """Guided bands for 2+ workers (one worker has no tail to share)."""
+        if self.pool.count == 1:
+            return super().first_pass_bands()
+        return guided_bands(self.scene.camera.region, self.band_pixels, self.pool.count)
 
     @property
     def worker_cpu_seconds(self):
@@ -116,7 +119,7 @@ class PoolRenderer(BandRenderer):
         else:
             try:
                 items, self.refined_pixels, self.lens_pixels = self.pool.refinements(
-                    [astuple(band) for band in self.bands], (None,))
+                    [astuple(band) for band in self.bands])
             except WorkerLost as lost:
                 self._fall_back(lost)
                 return super().refinements()

@@ -148,6 +148,7 @@ class Timeline:
         self.choosers = 0  # how many workers (or spans) shared the choice
         self.choices_early = 0  # spans chosen before the first pass ended (EarlyChoice)
         self.held = 0  # the most items one worker held at once (sent, not yet written)
+        self.cpu_sums = {}  # pass -> [CPU seconds of its written items, how many]
         # Items of the last cancelled render the workers dropped: (traced, untraced).
         self.dropped = (0, 0)
 
@@ -330,24 +331,21 @@ class WorkerPool:
         self.film_views = [weakref.ref(a) for a in pack((film, moving)).arrays]
         return share, film, moving
 
-    def refinements(self, bands, spans=(None,)):
-        """The adaptive pass's items as the workers choose them from the shared film,
-        grouped by `bands` ((x0, y0, x1, y1) each), worker i for the bands of spans[i]
-        ((first, end) band numbers; None: every band): ([(band number, pixels, lens,
-        strata_depth)], refined, lens pixels), over every span."""
-        start, workers = time.perf_counter(), self.workers[:len(spans)]
+    def refinements(self, bands):
+        """The adaptive pass's items as one worker chooses them from the shared film (depth
+        of field and motion blur read the whole frame), grouped by `bands` ((x0, y0, x1,
+        y1) each): ([(band number, pixels, lens, strata_depth)], refined, lens pixels)."""
+        start, worker = time.perf_counter(), self.workers[0]
         try:
-            for worker, span in zip(workers, spans):
-                worker.conn.send(("refinements", bands, span))
+            worker.conn.send(("refinements", bands, None))
         except OSError as error:
             raise WorkerLost(f"a worker process stopped ({error})") from None
-        replies = [self._receive(worker) for worker in workers]
+        reply = self._receive(worker)
         timeline = self.timeline
         timeline.choice_wall = time.perf_counter() - start
-        timeline.choice_cpu = sum(reply[4] for reply in replies)
-        timeline.choice_serial = timeline.choice_cpu / len(replies)
-        timeline.choosers = len(replies)
-        return chosen(replies)
+        timeline.choice_cpu = timeline.choice_serial = reply[4]
+        timeline.choosers = 1
+        return chosen([reply])
 
     def _receive(self, worker, items=()):
         try:
@@ -436,16 +434,20 @@ class WorkerPool:
         """DEPTH while the render's items are short (the mean CPU seconds, which the load
         does not change, of the current pass's written items, or of the last pass's before
         one is, under PIPELINE_SECONDS), else one item at a time."""
+        sums = self.timeline.cpu_sums
         stage = len(self.timeline.passes) - 1
-        cpu = ([i.cpu for i in self.timeline.items if i.stage == stage]
-               or [i.cpu for i in self.timeline.items])
-        return DEPTH if not cpu or sum(cpu) / len(cpu) < PIPELINE_SECONDS else 1
+        cpu, count = sums.get(stage) or sums.get(stage - 1) or (0.0, 0)
+        return DEPTH if not count or cpu / count < PIPELINE_SECONDS else 1
 
     def _written(self, worker, reply, sent):
         worker.rays, worker.cpu = reply[2], reply[3] - worker.cpu_start
         timeline = self.timeline
-        timeline.items.append(ItemTime(len(timeline.passes) - 1, worker.index, reply[1],
+        stage = len(timeline.passes) - 1
+        timeline.items.append(ItemTime(stage, worker.index, reply[1],
                                        *sent, time.perf_counter(), *reply[4:8]))
+        sums = timeline.cpu_sums.setdefault(stage, [0.0, 0])
+        sums[0] += reply[4]
+        sums[1] += 1
 
     def _cancel(self, held, finished, choosing):
         """Stop: each worker holding items drops them (one it is tracing when that trace
