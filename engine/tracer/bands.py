@@ -8,6 +8,7 @@ Embree's `run()` and numpy's large array operations release the GIL, so two thre
 two cores busy.
 """
 
+import heapq
 import os
 import time
 from collections import deque
@@ -70,27 +71,56 @@ def guided_bands(region, chunk_rays, workers):
     return bands
 
 
+class GuidedRefinements:
+    """Refinements cut as they are handed out, costliest first, each to at most the cost
+    left over 2 x workers, but at least `smallest` pixels: the same pixels in smaller items
+    towards the end of the pass (guided_bands' reason). pixel_cost(item): the estimated
+    cost of one of the item's pixels (the CPU per pixel its band's first pass measured: a
+    refined pixel's strata retrace what its centre ray met, n x n times); None: every pixel
+    costs the same. unadded(): the estimated cost, in the same units, of refinements still
+    to be added (spans not chosen yet). A pixel's strata do not depend on the item it is
+    in, so the image is the same."""
+
+    def __init__(self, workers, smallest, pixel_cost=None, unadded=None):
+        self.workers, self.smallest = max(1, workers), smallest
+        self.rate = pixel_cost if pixel_cost is not None else (lambda item: 1.0)
+        self.unadded = unadded if unadded is not None else (lambda: 0.0)
+        self.pending = []  # heap of (-cost, order added, cost per pixel, item)
+        self.cost = 0.0  # of the pending pixels
+        self.added = 0
+
+    def __len__(self):
+        return len(self.pending)
+
+    def add(self, items):
+        for item in items:
+            self._push(max(float(self.rate(item)), 1e-12), item)
+
+    def _push(self, rate, item):
+        heapq.heappush(self.pending, (-rate * len(item.pixels), self.added, rate, item))
+        self.added += 1
+        self.cost += rate * len(item.pixels)
+
+    def pop(self):
+        """The costliest pending item, cut to the guided size (the rest stays pending)."""
+        _, _, rate, item = heapq.heappop(self.pending)
+        left = self.cost + self.unadded()
+        self.cost -= rate * len(item.pixels)
+        if self.workers > 1:
+            cap = max(self.smallest, int(np.ceil(left / (2 * self.workers) / rate)))
+            if len(item.pixels) > cap:
+                self._push(rate, replace(item, pixels=item.pixels[cap:]))
+                item = replace(item, pixels=item.pixels[:cap])
+        return item
+
+
 def guided_refinements(items, workers, smallest, pixel_cost=None):
-    """The refinements, costliest first, each cut to at most the cost left over
-    2 x workers, but at least `smallest` pixels: the same pixels in smaller items towards
-    the end of the pass (guided_bands' reason). pixel_cost(item): the estimated cost of one
-    of the item's pixels (the CPU per pixel its band's first pass measured: a refined
-    pixel's strata retrace what its centre ray met, n x n times); None: every pixel costs
-    the same. A pixel's strata do not depend on the item it is in, so the image is the
-    same."""
-    rate = pixel_cost if pixel_cost is not None else (lambda item: 1.0)
-    rated = sorted(((max(float(rate(item)), 1e-12), item) for item in items),
-                   key=lambda pair: -pair[0] * len(pair[1].pixels))
-    remaining = sum(r * len(item.pixels) for r, item in rated)
-    queue, out = deque(rated), []
+    """Every item of GuidedRefinements (all added at once), in the order handed out."""
+    queue = GuidedRefinements(workers, smallest, pixel_cost)
+    queue.add(items)
+    out = []
     while queue:
-        r, item = queue.popleft()
-        cap = max(smallest, int(np.ceil(remaining / (2 * max(1, workers)) / r)))
-        if len(item.pixels) > cap:
-            queue.appendleft((r, replace(item, pixels=item.pixels[cap:])))
-            item = replace(item, pixels=item.pixels[:cap])
-        out.append(item)
-        remaining -= r * len(item.pixels)
+        out.append(queue.pop())
     return out
 
 

@@ -279,7 +279,7 @@ def test_guided_refinements_keep_every_pixel_in_smaller_items_at_the_end():
                           np.sort(np.concatenate([i.pixels for i in items])))
     # Each piece at most a quarter (2 workers) of the pixels left, at least 3 but for the
     # rest of an item.
-    assert [len(i.pixels) for i in out] == [19, 14, 7, 9, 7, 5, 4, 3, 2, 3, 2]
+    assert [len(i.pixels) for i in out] == [19, 14, 11, 8, 6, 5, 3, 3, 3, 2, 1]
     assert {(i.pixels[0] // 100, i.lens) for i in out} == {(40, False), (30, False),
                                                            (5, True)}
 
@@ -305,7 +305,7 @@ def test_guided_refinements_size_items_by_their_bands_measured_cost():
 
     def tail(out):
         return list_schedule_tail([cost(i) * len(i.pixels) for i in out], 2)
-    aware, blind = guided_refinements(items, 2, 4, cost), guided_refinements(items, 2, 4)
+    aware, blind = guided_refinements(items, 2, 10, cost), guided_refinements(items, 2, 10)
     for out in (aware, blind):
         assert np.array_equal(np.sort(np.concatenate([i.pixels for i in out])),
                               np.sort(np.concatenate([i.pixels for i in items])))
