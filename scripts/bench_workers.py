@@ -77,20 +77,24 @@ def pooled_render(tracer, data, pool):
 def serial_measures(timeline, workers, build):
     """The load-independent part of a 2-worker render: items and their worker CPU seconds,
     this process's CPU per item, each worker's idle fraction (1 - its busy seconds over the
-    run's wall), each pass's tail (between the first and the last worker's last write), the
-    refinement choice (wall, a worker's CPU) between the passes, and the share of items
-    whose successor already waited in the worker when it was written (pipelining)."""
+    run's wall), each stage's tail (bands, refinements: between the first and the last
+    worker's last write), the refinement choice (wall after the last band, the workers'
+    CPU), and the share of items whose successor already waited in the worker when it was
+    written (pipelining)."""
     items, passes = timeline.items, timeline.passes
     run = passes[-1].end - passes[0].start
     busy = [sum(i.busy for i in items if i.worker == w) for w in range(workers)]
+    stages = sorted({i.stage for i in items})
     tails = []
-    for stage, p in enumerate(passes):
-        last = [max((i.written for i in items if i.stage == stage and i.worker == w),
-                    default=p.start) for w in range(workers)]
+    for stage in stages:
+        of_stage = [i for i in items if i.stage == stage]
+        first = min(i.sent for i in of_stage)
+        last = [max((i.written for i in of_stage if i.worker == w), default=first)
+                for w in range(workers)]
         tails.append(max(last) - min(last))
     cpu = [i.cpu for i in items]
     return {"scheduled": scheduled_speedup(timeline, workers),
-            "items": [sum(i.stage == s for i in items) for s in range(len(passes))],
+            "items": [sum(i.stage == s for i in items) for s in stages],
             "item_cpu_mean": sum(cpu) / len(cpu), "item_cpu_max": max(cpu),
             "main_cpu_per_item": sum(p.cpu for p in passes) / len(items),
             "idle": [1.0 - b / run for b in busy], "tails": tails, "run": run,
@@ -99,33 +103,30 @@ def serial_measures(timeline, workers, build):
             "idle_where": idle_where(timeline, workers)}
 
 
-def idle_between(spans):
-    """Seconds between consecutive (start, end) spans, sorted by start."""
-    return sum(max(0.0, b[0] - a[1]) for a, b in zip(spans, spans[1:]))
-
-
 IDLE_PLACES = ("start", "in first pass", "boundary", "in refinements", "end")
 
 
 def idle_where(timeline, workers):
     """Each worker's idle seconds by where they fall (IDLE_PLACES): before its first item
-    began, between items of the first pass, from its last band to its first refinement
-    (the other worker's tail, the choice, this process's cut of the refinements), between
-    refinements, after its last item until the render's end. From the worker's own clock
-    (ItemTime.began, busy), so the round trips and this process's delays count as idle;
-    the choice's CPU, made between items, counts as idle too (Timeline.choice_cpu)."""
+    began, between two bands (or a refinement and a band), from a band to a refinement
+    (with the barrier: the other worker's tail, the choice, this process's cut of the
+    refinements), between refinements, after its last item until the render's end. From
+    the worker's own clock (ItemTime.began, busy), so the round trips and this process's
+    delays count as idle; so does the choice's CPU, made between items
+    (Timeline.choice_cpu)."""
     passes = timeline.passes
     out = []
     for w in range(workers):
-        spans = {stage: sorted((i.began, i.began + i.busy) for i in timeline.items
-                               if i.worker == w and i.stage == stage)
-                 for stage in range(len(passes))}
-        first, rest = spans[0], spans.get(1, [])
-        every = first + rest
-        place = {"start": every[0][0] - passes[0].start if every else 0.0,
-                 "in first pass": idle_between(first), "in refinements": idle_between(rest),
-                 "boundary": rest[0][0] - first[-1][1] if rest and first else 0.0,
-                 "end": passes[-1].end - every[-1][1] if every else 0.0}
+        spans = sorted((i.began, i.began + i.busy, i.stage) for i in timeline.items
+                       if i.worker == w)
+        place = dict.fromkeys(IDLE_PLACES, 0.0)
+        if spans:
+            place["start"] = spans[0][0] - passes[0].start
+            place["end"] = passes[-1].end - spans[-1][1]
+        for a, b in zip(spans, spans[1:]):
+            where = ("in first pass" if b[2] == 0 else
+                     "boundary" if a[2] == 0 else "in refinements")
+            place[where] += max(0.0, b[0] - a[1])
         out.append(place)
     return out
 
@@ -146,18 +147,20 @@ def bench_scene(name, pools, repeats, scale):
     bvh_mib = rss_mib() - before
     del bvh
     row = {"scene": name, "pixels": pixels, "triangles": len(data.faces), "bvh_mib": bvh_mib}
-    best = {1: None, 2: None}
+    best = {1: None, 2: None, "barrier": None}
     for count in (1, 2):  # the first render of each pool builds its BVH: not timed
         pooled_render(tracer, data, pools[count])
     for _ in range(repeats):
-        for count in (1, 2):
-            run = pooled_render(tracer, data, pools[count])
-            if best[count] is None or run[0] < best[count][0]:
-                best[count] = run
+        for way in best:  # round robin: 1 worker, 2, 2 with the barrier between the passes
+            with barrier(tracer, way == "barrier"):
+                run = pooled_render(tracer, data, pools[2 if way == "barrier" else way])
+            if best[way] is None or run[0] < best[way][0]:
+                best[way] = run
     row["threads"] = {t: min(thread_render(tracer, data, t) for _ in range(repeats))
                       for t in (1, 2)}
     row["workers"] = best
     row["serial"] = serial_measures(best[2][3], 2, best[2][4])
+    row["serial_barrier"] = serial_measures(best["barrier"][3], 2, best["barrier"][4])
     with uniform_items(tracer):
         run = pooled_render(tracer, data, pools[2])
     row["serial_uniform"] = serial_measures(run[3], 2, run[4])
@@ -171,23 +174,35 @@ def amdahl(serial, cores):
 
 
 def scheduled_speedup(timeline, workers):
-    """The 2 / 1 speed-up the items' CPU seconds allow, whatever the load: each pass's
-    items in the order they were sent, each to the worker free first, the passes one after
-    the other with the refinement choice between them, against
-    one worker tracing and choosing everything. No round trips, no memory contention.
-    The choice's serial part is what no item overlapped (Timeline.choice_serial)."""
+    """The 2 / 1 speed-up the items' CPU seconds allow, whatever the load: each dispatch's
+    items (one, both passes overlapped, or a pass each) in the order they were sent, each
+    to the worker free first, the dispatches one after the other, against one worker
+    tracing and choosing everything. No round trips, no memory contention. The choice's
+    CPU is shared by the workers but for what no item overlapped with the barrier
+    (Timeline.choice_serial, after the last band: refinements overlap it otherwise)."""
     parallel = 0.0
-    for stage in range(len(timeline.passes)):
+    for p in timeline.passes:
         free = [0.0] * workers
-        for item in sorted((i for i in timeline.items if i.stage == stage),
+        for item in sorted((i for i in timeline.items if p.start <= i.sent <= p.end),
                            key=lambda i: i.sent):
             free[free.index(min(free))] += item.cpu
         parallel += max(free)
-    # The choice overlapped by items shares the workers' time; what no item overlapped
-    # waits alone.
-    parallel += (timeline.choice_cpu - timeline.choice_serial) / workers
-    parallel += timeline.choice_serial
+    serial = timeline.choice_serial if len(timeline.passes) > 1 else 0.0
+    parallel += (timeline.choice_cpu - serial) / workers + serial
     return (sum(i.cpu for i in timeline.items) + timeline.choice_cpu) / parallel
+
+
+@contextlib.contextmanager
+def barrier(tracer, on):
+    """With `on`, the refinements start after the whole first pass (pooled.OVERLAP_PASSES
+    off: the A / B of the overlapped passes)."""
+    pooled = tracer.pooled
+    overlap = pooled.OVERLAP_PASSES
+    pooled.OVERLAP_PASSES = overlap and not on
+    try:
+        yield
+    finally:
+        pooled.OVERLAP_PASSES = overlap
 
 
 @contextlib.contextmanager
@@ -212,7 +227,8 @@ def print_head(columns):
 
 
 def print_table_head():
-    print_head(("scene", "pixels", "1 worker s", "2 workers s", "2 / 1", "threads 2 / 1",
+    print_head(("scene", "pixels", "1 worker s", "2 workers s", "2 / 1",
+                "2 / 1 with the barrier", "threads 2 / 1",
                 "1 worker render / floor", "Blender CPU / workers' CPU (2)",
                 "Amdahl 8 / 16 cores", "worker private MiB (idle)", "BVH MiB"))
 
@@ -223,7 +239,8 @@ def print_scene_rows(rows, idle_mib):
         speedup = one[0] / two[0]
         serial = max(0.0, 2.0 / speedup - 1.0)  # from S2 = 1 / (f + (1 - f) / 2)
         print(f"| {r['scene']} | {r['pixels']} | {one[0]:.3f} | {two[0]:.3f} | "
-              f"{speedup:.2f}x | {r['threads'][1] / r['threads'][2]:.2f}x | "
+              f"{speedup:.2f}x | {one[0] / r['workers']['barrier'][0]:.2f}x | "
+              f"{r['threads'][1] / r['threads'][2]:.2f}x | "
               f"{one[0] / r['floor_1']:.2f} | {two[1] / max(two[2], 1e-9):.1%} | "
               f"{amdahl(serial, 8):.1f}x / {amdahl(serial, 16):.1f}x | "
               f"{max(r['private_mib']):.0f} ({idle_mib:.0f}) | {r['bvh_mib']:.0f} |",
@@ -421,12 +438,14 @@ def main():
     print_serial_head()
     for row in rows:
         print_serial_row(row["scene"], row["serial"])
+        print_serial_row(row["scene"] + " (barrier)", row["serial_barrier"])
         print_serial_row(row["scene"] + " (equal bands)", row["serial_uniform"])
     print("\nWhere each worker's idle seconds fall (worker 0 / worker 1, the best 2-worker "
           "run):\n")
     print_idle_head()
     for row in rows:
         print_idle_row(row["scene"], row["serial"])
+        print_idle_row(row["scene"] + " (barrier)", row["serial_barrier"])
     for pool in pools.values():
         pool.close()
     if args.workers_only:

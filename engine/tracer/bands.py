@@ -87,6 +87,7 @@ class GuidedRefinements:
         self.unadded = unadded if unadded is not None else (lambda: 0.0)
         self.pending = []  # heap of (-cost, order added, cost per pixel, item)
         self.cost = 0.0  # of the pending pixels
+        self.total = 0.0  # of every pixel added
         self.added = 0
 
     def __len__(self):
@@ -94,7 +95,13 @@ class GuidedRefinements:
 
     def add(self, items):
         for item in items:
-            self._push(max(float(self.rate(item)), 1e-12), item)
+            rate = max(float(self.rate(item)), 1e-12)
+            self._push(rate, item)
+            self.total += rate * len(item.pixels)
+
+    def items(self):
+        """The pending items (uncut), costliest first."""
+        return [entry[3] for entry in sorted(self.pending)]
 
     def _push(self, rate, item):
         heapq.heappush(self.pending, (-rate * len(item.pixels), self.added, rate, item))

@@ -11,7 +11,6 @@ loop), after a report.
 
 import time
 import traceback
-from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import astuple
 
@@ -19,6 +18,7 @@ import numpy as np
 
 from .accel import RayStats
 from .bands import (
+    Band,
     BandRenderer,
     Refinement,
     build_tracing,
@@ -27,12 +27,17 @@ from .bands import (
     guided_refinements,
     thread_count,
 )
+from .overlapped import OverlappedWork
 from .shared import pack
-from .workers import EarlyChoice, WorkerLost
+from .workers import EarlyChoice, WorkerLost, WorkNumbers
 
 # Spans of rows per worker whose refinements are chosen as the first pass goes
 # (EarlyChoice): the last span's choice is all that waits for the pass's end.
 CHOICE_SPANS = 4
+# Whether a span's refinements start as soon as it and its neighbours are chosen (one
+# dispatch, tracer/overlapped.py) when the choice is local; False: after the whole first
+# pass (the A / B of scripts/bench_workers.py).
+OVERLAP_PASSES = True
 
 
 def row_spans(bands, count):
@@ -102,6 +107,12 @@ class PoolRenderer(BandRenderer):
 
     def trace_passes(self, on_band, should_stop):
         try:
+            choice = self.early_choice() if self.local is None else None
+            if OVERLAP_PASSES and choice is not None:
+                start = time.perf_counter()
+                self._overlapped(choice, on_band, should_stop)
+                self.render_seconds = time.perf_counter() - start
+                return self.film
             return self.run_passes(lambda items: self._pass(items, on_band, should_stop))
         finally:
             # The report function holds the RenderEngine: a renderer kept after its render
@@ -153,9 +164,56 @@ class PoolRenderer(BandRenderer):
         spans = row_spans(self.bands, CHOICE_SPANS * self.pool.count)
         return EarlyChoice([astuple(band) for band in self.bands], spans)
 
+    def _overlapped(self, choice, on_band, should_stop):
+        """Both passes in one dispatch (tracer/overlapped.py): a span's refinements start
+        once it and its neighbours are chosen."""
+        work = OverlappedWork(self.bands, choice.spans, self.pool.count,
+                              max(1, self.refinement_pixels // 8), self.pool.timeline)
+        choice.release = work.release
+        shown = self.finisher(work.items, on_band)
+
+        def finished(number):
+            work.shown.add(number)
+            self.work_items = len(work.items) + len(work.queue)
+            shown(number)
+        try:
+            self.cancelled = self.pool.dispatch(work, self._messages(work.items), finished,
+                                                should_stop, choice)
+            self.choice = choice
+            if not self.cancelled:
+                _, self.refined_pixels, self.lens_pixels = choice.result(self.pool.timeline)
+        except WorkerLost as lost:
+            self._fall_back(lost)
+            for number in work.unshown(lost.items):
+                finished(number)
+            self._finish_overlapped(work, choice, lost.items, on_band, should_stop)
+
+    def _finish_overlapped(self, work, choice, lost, on_band, should_stop):
+        """The rest of an overlapped render on threads, after the items `lost` (numbers)
+        were lost with a worker: the bands not written, then every refinement not written
+        (those no worker chose chosen here)."""
+        self._redo(self.bands, [n for n in lost if n < work.band_count])
+        threads = thread_count(self.scene.settings.threads)
+        self.local.bands = self.bands  # the spans' band numbers are the pool's
+
+        def choose(span):
+            items = self.local.refinements(span)
+            return items, self.local.refined_pixels, self.local.lens_pixels
+        with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lumina") as pool:
+            self._run_pass(pool, threads, self.local.render_band, work.items,
+                           work.missing_bands(lost), self.finisher(work.items, on_band),
+                           should_stop)
+            if self.cancelled:
+                return
+            items, self.refined_pixels, self.lens_pixels = work.missing_refinements(
+                lost, choice, choose)
+            self.work_items = len(work.items) + len(items)
+            self._run_pass(pool, threads, self.local.refine, items, range(len(items)),
+                           self.finisher(items, on_band), should_stop)
+
     def _pass(self, items, on_band, should_stop):
         finished = self.finisher(items, on_band)
-        numbers = deque(range(len(items)))
+        numbers = WorkNumbers(range(len(items)), int(items is not self.bands))
         if self.local is None:
             choice = self.early_choice() if items is self.bands else None
             try:
@@ -172,14 +230,14 @@ class PoolRenderer(BandRenderer):
             self._run_pass(pool, threads, work, items, numbers, finished, should_stop)
 
     def _messages(self, items):
-        if items is self.bands:
-            return lambda number: ("band", number, astuple(items[number]))
-
-        def refine(number):
+        """number -> the message that sends items[number] (a Band or a Refinement)."""
+        def message(number):
             item = items[number]
+            if isinstance(item, Band):
+                return ("band", number, astuple(item))
             return ("refine", number, astuple(item.band), item.pixels, item.lens,
                     item.strata_depth)
-        return refine
+        return message
 
     def _redo(self, items, numbers):
         """The items a lost worker held, unwritten again: a first-pass band it may have

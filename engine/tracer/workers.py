@@ -110,7 +110,7 @@ def scene_keys(scene):
 
 @dataclass
 class ItemTime:
-    """One item as the pool saw it: its pass (0 the first, 1 the refinements), the worker
+    """One item as the pool saw it: its stage (0 a band, 1 a refinement), the worker
     (index in the pool), when this process sent it and heard it written (perf_counter), and
     the worker's CPU and busy (trace + write) seconds for it, and how many messages were
     queued in the worker when it wrote it (the next item, when the pipeline is full)."""
@@ -148,7 +148,7 @@ class Timeline:
         self.choosers = 0  # how many workers (or spans) shared the choice
         self.choices_early = 0  # spans chosen before the first pass ended (EarlyChoice)
         self.held = 0  # the most items one worker held at once (sent, not yet written)
-        self.cpu_sums = {}  # pass -> [CPU seconds of its written items, how many]
+        self.cpu_sums = {}  # stage -> [CPU seconds of its written items, how many]
         # Items of the last cancelled render the workers dropped: (traced, untraced).
         self.dropped = (0, 0)
 
@@ -176,12 +176,28 @@ class EarlyChoice:
         self.replies = {}  # span index -> the worker's "refinements" reply
         self.sent = {}  # conn -> deque of span indices it was sent, in order
         self.last_band = None  # when the pass's last band was written (perf_counter)
+        # release(span, reply): a span's "refinements" reply, called once the span and its
+        # neighbours are chosen (their choices read no pixel it refines any longer); None:
+        # the refinements wait for the whole first pass.
+        self.release = None
+        self.released = [False] * len(self.spans)
 
     def ready(self):
         """Span indices whose bands and neighbours are written, now marked sent."""
         out = [s for s in self.unsent
                if all(self.written[max(0, self.spans[s][0] - 1):self.spans[s][1] + 1])]
         self.unsent = [s for s in self.unsent if s not in out]
+        return out
+
+    def releasable(self):
+        """Span indices chosen with both neighbours chosen, not released yet (now marked):
+        a refinement resets its pixels, and the choice of the span next to it reads the
+        row along their border."""
+        chosen = [s in self.replies for s in range(len(self.spans))]
+        out = [s for s in range(len(self.spans)) if not self.released[s]
+               and all(chosen[max(0, s - 1):s + 2])]
+        for s in out:
+            self.released[s] = True
         return out
 
     def result(self, timeline):
@@ -196,6 +212,15 @@ class EarlyChoice:
         timeline.choosers = len(replies)
         timeline.choices_early = len(replies) - len(late)
         return chosen(replies)
+
+
+class WorkNumbers(deque):
+    """The item numbers a dispatch sends, in order, and their stage (0 bands, 1
+    refinements: what the pipelining depth is judged by)."""
+
+    def __init__(self, numbers, stage):
+        super().__init__(numbers)
+        self.stage = stage
 
 
 class Worker:
@@ -365,13 +390,16 @@ class WorkerPool:
         self.films = close_when_unused(self.films)
 
     def dispatch(self, items, message, finished, should_stop, choice=None):
-        """Trace items[number] for each number in the deque `items` (`message(number)` is
-        what a worker is sent), each worker holding up to DEPTH of them so it traces the
-        next while this process takes the last one's "written"; finished(number) runs when
-        a worker has written one. choice: an EarlyChoice of a first pass, sent out span by
-        span as the bands are written and complete when this returns. Returns True when
-        should_stop() cut it short; raises WorkerLost."""
-        held = {w.conn: {} for w in self.workers}  # conn -> {number: (when sent, depth)}
+        """Trace the item of each number `items` hands out (a WorkNumbers, or anything with
+        its popleft, len, truth and `stage`; `message(number)` is what a worker is sent),
+        each worker holding up to DEPTH of them so it traces the next while this process
+        takes the last one's "written"; finished(number) runs when a worker has written
+        one. choice: an EarlyChoice of a first pass, sent out span by span as the bands are
+        written and complete when this returns (with its release, the spans' refinements
+        join `items` while bands are traced). Returns True when should_stop() cut it short;
+        raises WorkerLost."""
+        # conn -> {number: (stage, when sent, depth)}
+        held = {w.conn: {} for w in self.workers}
         timing = PassTime(time.perf_counter())
         self.timeline.passes.append(timing)
         cpu = time.thread_time()
@@ -396,11 +424,14 @@ class WorkerPool:
                 reply = self._receive(workers[conn], in_flight(held))
                 if reply[0] == "refinements":
                     choice.replies[choosing[conn].popleft()] = reply + (time.perf_counter(),)
+                    if choice.release is not None:
+                        for span in choice.releasable():
+                            choice.release(span, choice.replies[span])
                     continue
                 self._written(workers[conn], reply, held[conn].pop(reply[1]))
                 self._top_up(items, message, held)  # before finished(): Blender's writes
                 finished(reply[1])
-                if choice is not None:
+                if choice is not None and reply[1] < len(choice.written):  # a band
                     choice.written[reply[1]] = True
             if choice is not None:
                 self._send_choices(choice, held, items)
@@ -408,7 +439,7 @@ class WorkerPool:
 
     def _send_choices(self, choice, held, items):
         """The spans whose bands are written, each to the worker holding fewest items."""
-        if not items and not in_flight(held) and choice.last_band is None:
+        if choice.last_band is None and all(choice.written):
             choice.last_band = time.perf_counter()
         for span in choice.ready():
             conn = min(held, key=lambda c: len(held[c]) + len(choice.sent.get(c, ())))
@@ -419,32 +450,33 @@ class WorkerPool:
         """Send the next items: one to each worker with none, then (while at least a
         second round is left, so the pass's last items still go to whoever is free
         first) a second to each worker holding one."""
-        for depth in range(1, self._depth() + 1):
+        for depth in range(1, self._depth(items.stage) + 1):
             if depth > 1 and len(items) < len(held):
                 break
             for conn, numbers in held.items():
                 if items and len(numbers) < depth:
                     number = items.popleft()
-                    numbers[number] = (time.perf_counter(), len(numbers) + 1)
-                    conn.send(message(number))
+                    sent = message(number)
+                    numbers[number] = (int(sent[0] != "band"), time.perf_counter(),
+                                       len(numbers) + 1)
+                    conn.send(sent)
         timeline = self.timeline
         timeline.held = max(timeline.held, max(len(n) for n in held.values()))
 
-    def _depth(self):
+    def _depth(self, stage):
         """DEPTH while the render's items are short (the mean CPU seconds, which the load
-        does not change, of the current pass's written items, or of the last pass's before
-        one is, under PIPELINE_SECONDS), else one item at a time."""
+        does not change, of the written items of the next one's stage, 0 bands or 1
+        refinements, or of the other stage's before one is, under PIPELINE_SECONDS), else
+        one item at a time."""
         sums = self.timeline.cpu_sums
-        stage = len(self.timeline.passes) - 1
-        cpu, count = sums.get(stage) or sums.get(stage - 1) or (0.0, 0)
+        cpu, count = sums.get(stage) or sums.get(1 - stage) or (0.0, 0)
         return DEPTH if not count or cpu / count < PIPELINE_SECONDS else 1
 
     def _written(self, worker, reply, sent):
         worker.rays, worker.cpu = reply[2], reply[3] - worker.cpu_start
-        timeline = self.timeline
-        stage = len(timeline.passes) - 1
+        timeline, stage = self.timeline, sent[0]
         timeline.items.append(ItemTime(stage, worker.index, reply[1],
-                                       *sent, time.perf_counter(), *reply[4:8]))
+                                       *sent[1:], time.perf_counter(), *reply[4:8]))
         sums = timeline.cpu_sums.setdefault(stage, [0.0, 0])
         sums[0] += reply[4]
         sums[1] += 1

@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 
+from engine.tracer import pooled as pooled_module
 from engine.tracer import workers
 from engine.tracer.attributes import prototype_corner_attributes
 from engine.tracer.bands import (
@@ -51,8 +52,11 @@ def assert_same_film(a, b):
         assert np.array_equal(value, getattr(b.film, name)), name
 
 
-def adaptive_boxes(chunk_rays=4096):
+def adaptive_boxes(chunk_rays=4096, size=None):
     scene = scenes_pure.boxes_point_lights()
+    if size is not None:
+        scene.camera = scenes_pure.perspective_camera((3.9, -4.6, 3.1), (0.0, 0.2, 0.4),
+                                                      lens=32.0, size=(size, size))
     scene.settings.antialiasing = "ADAPTIVE"
     scene.settings.chunk_rays = chunk_rays
     return scene
@@ -178,15 +182,19 @@ def test_items_of_seconds_go_one_at_a_time(pool, monkeypatch):
     assert_same_film(renderer, render_scene(slow_scene(192, 1 << 20)))
 
 
-def test_a_killed_worker_is_reported_and_the_frame_finishes_on_threads():
+@pytest.mark.parametrize("late", [False, True])
+def test_a_killed_worker_is_reported_and_the_frame_finishes_on_threads(late):
     scene = adaptive_boxes(1000)
     pool = WorkerPool(2)
     reports = []
     renderer = PoolRenderer(scene, pool, report=reports.append)
     victim = pool.pids[0]
+    # After the first band, or after as many items as there are bands: refinements are
+    # in flight and spans chosen, some not yet (the overlapped passes' fall back).
+    after = len(renderer.bands) if late else 1
 
     def kill_once(band):
-        if not reports and renderer.finished_bands == 1:
+        if not reports and renderer.finished_bands == after:
             os.kill(victim, signal.SIGKILL)
             time.sleep(0.2)
     renderer.run(on_band=kill_once)
@@ -323,13 +331,33 @@ def test_two_workers_hand_out_guided_bands_and_time_every_item():
     assert rows[-1] < rows[0] and len(renderer.bands) > len(render_scene(
         adaptive_boxes(1500)).bands)
     timeline = pool.timeline
-    assert len(timeline.items) == renderer.work_items and len(timeline.passes) == 2
+    assert len(timeline.items) == renderer.work_items and len(timeline.passes) == 1
+    assert {i.stage for i in timeline.items} == {0, 1}  # bands, refinements: one dispatch
     assert {i.worker for i in timeline.items} == {0, 1}
     assert all(i.cpu > 0 and 0 < i.busy and i.sent <= i.written for i in timeline.items)
     assert timeline.choice_wall > 0 and timeline.passes[0].cpu > 0
     # The refinements were chosen span by span, the first ones while bands were traced.
     assert timeline.choosers > 2 and timeline.choices_early > 0
     assert timeline.choice_serial < timeline.choice_cpu
+
+
+@pytest.mark.parametrize("overlap", [True, False])
+def test_refinements_start_before_the_first_pass_ends_when_the_choice_is_local(
+        monkeypatch, overlap):
+    monkeypatch.setattr(pooled_module, "OVERLAP_PASSES", overlap)
+    pool = worker_pool(2)  # the session's (test_shutdown_stops_every_worker ended the fixture's)
+    # 38 guided bands of 256-2048 pixels: the workers hold two each while the last go out,
+    # and the top spans were chosen long before.
+    renderer = pooled(adaptive_boxes(2048, 256), pool)
+    items = pool.timeline.items
+    bands_end = max(i.written for i in items if i.stage == 0)
+    refinements_start = min(i.sent for i in items if i.stage == 1)
+    # Overlapped, the top spans' refinements go out while the last bands are traced;
+    # with the barrier, after the last band is written.
+    assert (refinements_start < bands_end) == overlap
+    reference = render_scene(adaptive_boxes(1 << 16, 256))
+    assert renderer.refined_pixels == reference.refined_pixels > 0
+    assert_same_film(renderer, reference)
 
 
 def test_workers_run_their_numeric_libraries_on_one_thread():
