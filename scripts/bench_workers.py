@@ -208,14 +208,15 @@ def barrier(tracer, on):
 @contextlib.contextmanager
 def uniform_items(tracer):
     """The pool's bands and refinements as before guided scheduling: equal bands, the
-    refinements uncut (the A / B of the serial-part table)."""
+    refinements uncut after the whole first pass (the A / B of the serial-part table)."""
     pooled = tracer.pooled
     guided = pooled.guided_bands, pooled.guided_refinements
     pooled.guided_bands = lambda region, pixels, count: tracer.bands.split_into_bands(
         region, pixels)
     pooled.guided_refinements = lambda items, count, smallest, cost=None: items
     try:
-        yield
+        with barrier(tracer, True):  # the overlapped passes cut as they hand out
+            yield
     finally:
         pooled.guided_bands, pooled.guided_refinements = guided
 

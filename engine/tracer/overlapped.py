@@ -20,6 +20,45 @@ from collections import deque
 from .bands import GuidedRefinements, Refinement
 
 
+class BandCosts:
+    """The first pass's CPU seconds per band, as the pool's timeline measured them (the
+    workers' CPU, which the load does not change): glass or many lights in part of the
+    frame make its pixels, and their refinements, costlier than the rest."""
+
+    def __init__(self, bands, timeline):
+        self.bands, self.timeline = bands, timeline
+        self.number = {id(band): n for n, band in enumerate(bands)}
+        self.cpu = {}  # band number -> its first pass's CPU seconds
+        self.seen = 0  # timeline items read into cpu
+        self.measured = [0.0, 0]  # CPU seconds and pixels of the bands in cpu
+
+    def _measure(self):
+        for item in self.timeline.items[self.seen:]:
+            if item.stage == 0 and item.number not in self.cpu:
+                self.cpu[item.number] = item.cpu
+                self.measured[0] += item.cpu
+                self.measured[1] += self.pixels(item.number)
+        self.seen = len(self.timeline.items)
+
+    def pixels(self, number):
+        w, h = self.bands[number].size
+        return max(1, w * h)
+
+    def band(self, number):
+        """A band's first-pass CPU seconds: measured, or its pixels at the measured mean."""
+        self._measure()
+        if number in self.cpu:
+            return self.cpu[number]
+        cpu, pixels = self.measured
+        return self.pixels(number) * (cpu / pixels if pixels else 1.0)
+
+    def pixel(self, item):
+        """GuidedRefinements' cost of one of a refinement's pixels: its band's first-pass
+        CPU per pixel."""
+        number = self.number[id(item.band)]
+        return self.band(number) / self.pixels(number)
+
+
 class OverlappedWork:
     """What WorkerPool.dispatch hands out in one dispatch: the first pass's bands (numbers
     0 .. len(bands) - 1, in order), then refinement pieces, numbered as they are cut
@@ -31,15 +70,12 @@ class OverlappedWork:
         self.band_count = len(bands)
         self.bands = deque(range(len(bands)))
         self.spans = spans  # (first, end) band numbers, EarlyChoice's
-        self.timeline = timeline
-        self.number = {id(band): n for n, band in enumerate(bands)}
-        self.band_cpu = {}  # band number -> its first pass's CPU seconds
-        self.seen = 0  # timeline items read into band_cpu
+        self.costs = BandCosts(self.items[:len(bands)], timeline)
         self.released = []  # span indices whose refinements were added
         self.released_cost = 0.0  # their bands' first-pass CPU seconds
         self.shown = set()  # numbers of the items written and finished()
-        self.queue = GuidedRefinements(workers if workers > 1 else 1, smallest,
-                                       self.pixel_cost, self.unadded_cost)
+        self.queue = GuidedRefinements(workers, smallest, self.costs.pixel,
+                                       self.unadded_cost)
 
     @property
     def stage(self):
@@ -60,45 +96,19 @@ class OverlappedWork:
 
     def release(self, span, reply):
         """EarlyChoice.release: a span's "refinements" reply, its neighbours chosen."""
-        self._measure()
         bands = self.items[:self.band_count]
         self.released.append(span)
-        self.released_cost += sum(self.band_cost(n) for n in range(*self.spans[span]))
+        self.released_cost += sum(self.costs.band(n) for n in range(*self.spans[span]))
         self.queue.add([Refinement(bands[n], pixels, lens, depth)
                         for n, pixels, lens, depth in reply[1]])
-
-    def _measure(self):
-        for item in self.timeline.items[self.seen:]:
-            if item.stage == 0:
-                self.band_cpu[item.number] = item.cpu
-        self.seen = len(self.timeline.items)
-
-    def band_cost(self, number):
-        """A band's first-pass CPU seconds: measured, or its pixels at the measured mean."""
-        if number in self.band_cpu:
-            return self.band_cpu[number]
-        measured = sum(self.band_cpu.values())
-        pixels = sum(self._pixels(n) for n in self.band_cpu)
-        return self._pixels(number) * (measured / pixels if pixels else 1.0)
-
-    def _pixels(self, number):
-        w, h = self.items[number].size
-        return max(1, w * h)
-
-    def pixel_cost(self, item):
-        """GuidedRefinements' cost of one of a refinement's pixels: its band's first-pass
-        CPU per pixel (every band of a released span is written, so measured)."""
-        number = self.number[id(item.band)]
-        return self.band_cost(number) / self._pixels(number)
 
     def unadded_cost(self):
         """The refinements of the spans not released yet, in pixel_cost's units: their
         first-pass cost times the share the released spans' refinements had of theirs."""
         if not self.released_cost:
             return 0.0
-        self._measure()
         left = [s for s in range(len(self.spans)) if s not in self.released]
-        first = sum(self.band_cost(n) for s in left for n in range(*self.spans[s]))
+        first = sum(self.costs.band(n) for s in left for n in range(*self.spans[s]))
         return first * self.queue.total / self.released_cost
 
     def missing_bands(self, lost):

@@ -27,9 +27,9 @@ from .bands import (
     guided_refinements,
     thread_count,
 )
-from .overlapped import OverlappedWork
+from .overlapped import BandCosts, OverlappedWork
 from .shared import pack
-from .workers import EarlyChoice, WorkerLost, WorkNumbers
+from .workers import EarlyChoice, WorkerLost, WorkNumbers, chosen
 
 # Spans of rows per worker whose refinements are chosen as the first pass goes
 # (EarlyChoice): the last span's choice is all that waits for the pass's end.
@@ -140,20 +140,7 @@ class PoolRenderer(BandRenderer):
         if self.pool.count == 1:
             return items
         return guided_refinements(items, self.pool.count, max(1, self.refinement_pixels // 8),
-                                  self.band_pixel_cost())
-
-    def band_pixel_cost(self):
-        """item -> the CPU seconds per pixel its band's first pass took (the workers'
-        measure, which the load does not change): glass or many lights in part of the frame
-        make its pixels, and their refinements, costlier than the rest. A band without a
-        measurement costs the measured mean."""
-        cost = {}
-        for item in self.pool.timeline.items:
-            if item.stage == 0 and item.number < len(self.bands):
-                band = self.bands[item.number]
-                cost[id(band)] = item.cpu / max(1, band.size[0] * band.size[1])
-        mean = float(np.mean(list(cost.values()))) if cost else 1.0
-        return lambda item: cost.get(id(item.band), mean)
+                                  BandCosts(self.bands, self.pool.timeline).pixel)
 
     def early_choice(self):
         """An EarlyChoice for the first pass when the refinements' choice is local: spans
@@ -182,6 +169,8 @@ class PoolRenderer(BandRenderer):
             self.choice = choice
             if not self.cancelled:
                 _, self.refined_pixels, self.lens_pixels = choice.result(self.pool.timeline)
+            else:  # the spans chosen before Esc
+                _, self.refined_pixels, self.lens_pixels = chosen(choice.replies.values())
         except WorkerLost as lost:
             self._fall_back(lost)
             for number in work.unshown(lost.items):
