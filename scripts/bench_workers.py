@@ -300,6 +300,17 @@ def f12_share(name, scale, repeats):
     return best
 
 
+# The 2-worker schedules of a scene's row: as shipped, with the barrier between the
+# passes, and equal bands with uncut refinements after the barrier.
+WAYS = (("serial", ""), ("serial_barrier", " (barrier)"), ("serial_uniform", " (equal bands)"))
+
+
+def print_ways(rows, print_row):
+    for row in rows:
+        for key, suffix in WAYS:
+            print_row(row["scene"] + suffix, row[key])
+
+
 def print_idle_head():
     print_head(("scene", "run s") + tuple(f"idle {place} ms" for place in IDLE_PLACES))
 
@@ -437,16 +448,11 @@ def main():
     print("\nWhere two workers wait (the best 2-worker run of each scene; CPU seconds do not "
           "depend on the load, walls do):\n")
     print_serial_head()
-    for row in rows:
-        print_serial_row(row["scene"], row["serial"])
-        print_serial_row(row["scene"] + " (barrier)", row["serial_barrier"])
-        print_serial_row(row["scene"] + " (equal bands)", row["serial_uniform"])
+    print_ways(rows, print_serial_row)
     print("\nWhere each worker's idle seconds fall (worker 0 / worker 1, the best 2-worker "
           "run):\n")
     print_idle_head()
-    for row in rows:
-        print_idle_row(row["scene"], row["serial"])
-        print_idle_row(row["scene"] + " (barrier)", row["serial_barrier"])
+    print_ways(rows, print_idle_row)
     for pool in pools.values():
         pool.close()
     if args.workers_only:

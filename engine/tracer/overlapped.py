@@ -103,7 +103,7 @@ class OverlappedWork:
                         for n, pixels, lens, depth in reply[1]])
 
     def unadded_cost(self):
-        """The refinements of the spans not released yet, in pixel_cost's units: their
+        """The refinements of the spans not released yet, in BandCosts.pixel's units: their
         first-pass cost times the share the released spans' refinements had of theirs."""
         if not self.released_cost:
             return 0.0
