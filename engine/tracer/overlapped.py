@@ -111,6 +111,14 @@ class OverlappedWork:
         first = sum(self.costs.band(n) for s in left for n in range(*self.spans[s]))
         return first * self.queue.total / self.released_cost
 
+    def planned(self, choice):
+        """How many items the render has so far: those handed out, those pending, and the
+        refinements of the spans chosen but not released (progress, and a cancelled
+        render's count)."""
+        waiting = sum(len(reply[1]) for s, reply in choice.replies.items()
+                      if s not in self.released)
+        return len(self.items) + len(self.queue) + waiting
+
     def missing_bands(self, lost):
         """After a worker is lost holding the item numbers `lost`: the bands not written
         (those not sent and those it held)."""

@@ -161,7 +161,7 @@ class PoolRenderer(BandRenderer):
 
         def finished(number):
             work.shown.add(number)
-            self.work_items = len(work.items) + len(work.queue)
+            self.work_items = work.planned(choice)
             shown(number)
         try:
             self.cancelled = self.pool.dispatch(work, self._messages(work.items), finished,
@@ -171,6 +171,7 @@ class PoolRenderer(BandRenderer):
                 _, self.refined_pixels, self.lens_pixels = choice.result(self.pool.timeline)
             else:  # the spans chosen before Esc
                 _, self.refined_pixels, self.lens_pixels = chosen(choice.replies.values())
+                self.work_items = work.planned(choice)
         except WorkerLost as lost:
             self._fall_back(lost)
             for number in work.unshown(lost.items):
