@@ -230,7 +230,8 @@ def print_head(columns):
 def print_table_head():
     print_head(("scene", "pixels", "1 worker s", "2 workers s", "2 / 1",
                 "2 / 1 with the barrier", "threads 2 / 1",
-                "1 worker render / floor", "Blender CPU / workers' CPU (2)",
+                "1 worker render / floor", "workers' CPU 2 / 1",
+                "Blender CPU / workers' CPU (2)",
                 "Amdahl 8 / 16 cores", "worker private MiB (idle)", "BVH MiB"))
 
 
@@ -242,7 +243,8 @@ def print_scene_rows(rows, idle_mib):
         print(f"| {r['scene']} | {r['pixels']} | {one[0]:.3f} | {two[0]:.3f} | "
               f"{speedup:.2f}x | {one[0] / r['workers']['barrier'][0]:.2f}x | "
               f"{r['threads'][1] / r['threads'][2]:.2f}x | "
-              f"{one[0] / r['floor_1']:.2f} | {two[1] / max(two[2], 1e-9):.1%} | "
+              f"{one[0] / r['floor_1']:.2f} | {two[2] / max(one[2], 1e-9):.3f} | "
+              f"{two[1] / max(two[2], 1e-9):.1%} | "
               f"{amdahl(serial, 8):.1f}x / {amdahl(serial, 16):.1f}x | "
               f"{max(r['private_mib']):.0f} ({idle_mib:.0f}) | {r['bvh_mib']:.0f} |",
               flush=True)
