@@ -77,25 +77,58 @@ def pooled_render(tracer, data, pool):
 def serial_measures(timeline, workers, build):
     """The load-independent part of a 2-worker render: items and their worker CPU seconds,
     this process's CPU per item, each worker's idle fraction (1 - its busy seconds over the
-    run's wall), each pass's tail (between the first and the last worker's last write), the
-    refinement choice (wall, a worker's CPU) between the passes, and the share of items
-    whose successor already waited in the worker when it was written (pipelining)."""
+    run's wall), each stage's tail (bands, refinements: between the first and the last
+    worker's last write), the refinement choice (wall after the last band, the workers'
+    CPU), and the share of items whose successor already waited in the worker when it was
+    written (pipelining)."""
     items, passes = timeline.items, timeline.passes
     run = passes[-1].end - passes[0].start
     busy = [sum(i.busy for i in items if i.worker == w) for w in range(workers)]
+    stages = sorted({i.stage for i in items})
     tails = []
-    for stage, p in enumerate(passes):
-        last = [max((i.written for i in items if i.stage == stage and i.worker == w),
-                    default=p.start) for w in range(workers)]
+    for stage in stages:
+        of_stage = [i for i in items if i.stage == stage]
+        first = min(i.sent for i in of_stage)
+        last = [max((i.written for i in of_stage if i.worker == w), default=first)
+                for w in range(workers)]
         tails.append(max(last) - min(last))
     cpu = [i.cpu for i in items]
     return {"scheduled": scheduled_speedup(timeline, workers),
-            "items": [sum(i.stage == s for i in items) for s in range(len(passes))],
+            "items": [sum(i.stage == s for i in items) for s in stages],
             "item_cpu_mean": sum(cpu) / len(cpu), "item_cpu_max": max(cpu),
             "main_cpu_per_item": sum(p.cpu for p in passes) / len(items),
             "idle": [1.0 - b / run for b in busy], "tails": tails, "run": run,
             "choice": (timeline.choice_wall, timeline.choice_cpu), "build": build,
-            "queued": sum(i.queued > 0 for i in items) / len(items)}
+            "queued": sum(i.queued > 0 for i in items) / len(items),
+            "idle_where": idle_where(timeline, workers)}
+
+
+IDLE_PLACES = ("start", "in first pass", "boundary", "in refinements", "end")
+
+
+def idle_where(timeline, workers):
+    """Each worker's idle seconds by where they fall (IDLE_PLACES): before its first item
+    began, between two bands (or a refinement and a band), from a band to a refinement
+    (with the barrier: the other worker's tail, the choice, this process's cut of the
+    refinements), between refinements, after its last item until the render's end. From
+    the worker's own clock (ItemTime.began, busy), so the round trips and this process's
+    delays count as idle; so does the choice's CPU, made between items
+    (Timeline.choice_cpu)."""
+    passes = timeline.passes
+    out = []
+    for w in range(workers):
+        spans = sorted((i.began, i.began + i.busy, i.stage) for i in timeline.items
+                       if i.worker == w)
+        place = dict.fromkeys(IDLE_PLACES, 0.0)
+        if spans:
+            place["start"] = spans[0][0] - passes[0].start
+            place["end"] = passes[-1].end - spans[-1][1]
+        for a, b in zip(spans, spans[1:]):
+            where = ("in first pass" if b[2] == 0 else
+                     "boundary" if a[2] == 0 else "in refinements")
+            place[where] += max(0.0, b[0] - a[1])
+        out.append(place)
+    return out
 
 
 def thread_render(tracer, data, threads):
@@ -114,18 +147,20 @@ def bench_scene(name, pools, repeats, scale):
     bvh_mib = rss_mib() - before
     del bvh
     row = {"scene": name, "pixels": pixels, "triangles": len(data.faces), "bvh_mib": bvh_mib}
-    best = {1: None, 2: None}
+    best = {1: None, 2: None, "barrier": None}
     for count in (1, 2):  # the first render of each pool builds its BVH: not timed
         pooled_render(tracer, data, pools[count])
     for _ in range(repeats):
-        for count in (1, 2):
-            run = pooled_render(tracer, data, pools[count])
-            if best[count] is None or run[0] < best[count][0]:
-                best[count] = run
+        for way in best:  # round robin: 1 worker, 2, 2 with the barrier between the passes
+            with barrier(tracer, way == "barrier"):
+                run = pooled_render(tracer, data, pools[2 if way == "barrier" else way])
+            if best[way] is None or run[0] < best[way][0]:
+                best[way] = run
     row["threads"] = {t: min(thread_render(tracer, data, t) for _ in range(repeats))
                       for t in (1, 2)}
     row["workers"] = best
     row["serial"] = serial_measures(best[2][3], 2, best[2][4])
+    row["serial_barrier"] = serial_measures(best["barrier"][3], 2, best["barrier"][4])
     with uniform_items(tracer):
         run = pooled_render(tracer, data, pools[2])
     row["serial_uniform"] = serial_measures(run[3], 2, run[4])
@@ -139,36 +174,49 @@ def amdahl(serial, cores):
 
 
 def scheduled_speedup(timeline, workers):
-    """The 2 / 1 speed-up the items' CPU seconds allow, whatever the load: each pass's
-    items in the order they were sent, each to the worker free first, the passes one after
-    the other with the refinement choice between them, against
-    one worker tracing and choosing everything. No round trips, no memory contention.
-    The choice's serial part is what no item overlapped (Timeline.choice_serial)."""
+    """The 2 / 1 speed-up the items' CPU seconds allow, whatever the load: each dispatch's
+    items (one, both passes overlapped, or a pass each) in the order they were sent, each
+    to the worker free first, the dispatches one after the other, against one worker
+    tracing and choosing everything. No round trips, no memory contention. The choice's
+    CPU is shared by the workers but for what no item overlapped with the barrier
+    (Timeline.choice_serial, after the last band: refinements overlap it otherwise)."""
     parallel = 0.0
-    for stage in range(len(timeline.passes)):
+    for p in timeline.passes:
         free = [0.0] * workers
-        for item in sorted((i for i in timeline.items if i.stage == stage),
+        for item in sorted((i for i in timeline.items if p.start <= i.sent <= p.end),
                            key=lambda i: i.sent):
             free[free.index(min(free))] += item.cpu
         parallel += max(free)
-    # The choice overlapped by items shares the workers' time; what no item overlapped
-    # waits alone.
-    parallel += (timeline.choice_cpu - timeline.choice_serial) / workers
-    parallel += timeline.choice_serial
+    serial = timeline.choice_serial if len(timeline.passes) > 1 else 0.0
+    parallel += (timeline.choice_cpu - serial) / workers + serial
     return (sum(i.cpu for i in timeline.items) + timeline.choice_cpu) / parallel
+
+
+@contextlib.contextmanager
+def barrier(tracer, on):
+    """With `on`, the refinements start after the whole first pass (pooled.OVERLAP_PASSES
+    off: the A / B of the overlapped passes)."""
+    pooled = tracer.pooled
+    overlap = pooled.OVERLAP_PASSES
+    pooled.OVERLAP_PASSES = overlap and not on
+    try:
+        yield
+    finally:
+        pooled.OVERLAP_PASSES = overlap
 
 
 @contextlib.contextmanager
 def uniform_items(tracer):
     """The pool's bands and refinements as before guided scheduling: equal bands, the
-    refinements uncut (the A / B of the serial-part table)."""
+    refinements uncut after the whole first pass (the A / B of the serial-part table)."""
     pooled = tracer.pooled
     guided = pooled.guided_bands, pooled.guided_refinements
     pooled.guided_bands = lambda region, pixels, count: tracer.bands.split_into_bands(
         region, pixels)
-    pooled.guided_refinements = lambda items, count, smallest: items
+    pooled.guided_refinements = lambda items, count, smallest, cost=None: items
     try:
-        yield
+        with barrier(tracer, True):  # the overlapped passes cut as they hand out
+            yield
     finally:
         pooled.guided_bands, pooled.guided_refinements = guided
 
@@ -180,8 +228,10 @@ def print_head(columns):
 
 
 def print_table_head():
-    print_head(("scene", "pixels", "1 worker s", "2 workers s", "2 / 1", "threads 2 / 1",
-                "1 worker render / floor", "Blender CPU / workers' CPU (2)",
+    print_head(("scene", "pixels", "1 worker s", "2 workers s", "2 / 1",
+                "2 / 1 with the barrier", "threads 2 / 1",
+                "1 worker render / floor", "workers' CPU 2 / 1",
+                "Blender CPU / workers' CPU (2)",
                 "Amdahl 8 / 16 cores", "worker private MiB (idle)", "BVH MiB"))
 
 
@@ -191,8 +241,10 @@ def print_scene_rows(rows, idle_mib):
         speedup = one[0] / two[0]
         serial = max(0.0, 2.0 / speedup - 1.0)  # from S2 = 1 / (f + (1 - f) / 2)
         print(f"| {r['scene']} | {r['pixels']} | {one[0]:.3f} | {two[0]:.3f} | "
-              f"{speedup:.2f}x | {r['threads'][1] / r['threads'][2]:.2f}x | "
-              f"{one[0] / r['floor_1']:.2f} | {two[1] / max(two[2], 1e-9):.1%} | "
+              f"{speedup:.2f}x | {one[0] / r['workers']['barrier'][0]:.2f}x | "
+              f"{r['threads'][1] / r['threads'][2]:.2f}x | "
+              f"{one[0] / r['floor_1']:.2f} | {two[2] / max(one[2], 1e-9):.3f} | "
+              f"{two[1] / max(two[2], 1e-9):.1%} | "
               f"{amdahl(serial, 8):.1f}x / {amdahl(serial, 16):.1f}x | "
               f"{max(r['private_mib']):.0f} ({idle_mib:.0f}) | {r['bvh_mib']:.0f} |",
               flush=True)
@@ -248,6 +300,27 @@ def f12_share(name, scale, repeats):
     finally:
         final_render.REFRESH = shipped
     return best
+
+
+# The 2-worker schedules of a scene's row: as shipped, with the barrier between the
+# passes, and equal bands with uncut refinements after the barrier.
+WAYS = (("serial", ""), ("serial_barrier", " (barrier)"), ("serial_uniform", " (equal bands)"))
+
+
+def print_ways(rows, print_row):
+    for row in rows:
+        for key, suffix in WAYS:
+            print_row(row["scene"] + suffix, row[key])
+
+
+def print_idle_head():
+    print_head(("scene", "run s") + tuple(f"idle {place} ms" for place in IDLE_PLACES))
+
+
+def print_idle_row(name, m):
+    cells = [" / ".join(f"{w[place] * 1e3:.0f}" for w in m["idle_where"])
+             for place in IDLE_PLACES]
+    print(f"| {name} | {m['run']:.3f} | " + " | ".join(cells) + " |", flush=True)
 
 
 def print_f12(name, best):
@@ -346,6 +419,8 @@ def main():
     parser.add_argument("--scenes", default=",".join(TABLE_SCENES))
     parser.add_argument("--cluster-only", action="store_true", help="the Dask part alone")
     parser.add_argument("--f12-only", action="store_true", help="the F12 CPU split alone")
+    parser.add_argument("--workers-only", action="store_true",
+                        help="the scenes' tables alone (no F12, no cluster)")
     args = parser.parse_args()
     scale, repeats = (0.25, 1) if args.quick else (1.0, args.repeats)
     if args.cluster_only:
@@ -375,11 +450,15 @@ def main():
     print("\nWhere two workers wait (the best 2-worker run of each scene; CPU seconds do not "
           "depend on the load, walls do):\n")
     print_serial_head()
-    for row in rows:
-        print_serial_row(row["scene"], row["serial"])
-        print_serial_row(row["scene"] + " (equal bands)", row["serial_uniform"])
+    print_ways(rows, print_serial_row)
+    print("\nWhere each worker's idle seconds fall (worker 0 / worker 1, the best 2-worker "
+          "run):\n")
+    print_idle_head()
+    print_ways(rows, print_idle_row)
     for pool in pools.values():
         pool.close()
+    if args.workers_only:
+        return
     print_f12_table(scale, repeats)
     print_cluster(cluster_in_subprocess(scale, repeats))
     with open("/proc/loadavg") as load:

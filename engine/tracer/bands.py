@@ -8,6 +8,7 @@ Embree's `run()` and numpy's large array operations release the GIL, so two thre
 two cores busy.
 """
 
+import heapq
 import os
 import time
 from collections import deque
@@ -70,21 +71,63 @@ def guided_bands(region, chunk_rays, workers):
     return bands
 
 
-def guided_refinements(items, workers, smallest):
-    """The refinements (largest first) with each cut to at most the pixels left over
-    2 x workers, but at least `smallest` pixels: the same pixels in smaller items towards
-    the end of the pass (guided_bands' reason). A pixel's strata do not depend on the item
-    it is in, so the image is the same."""
-    remaining = sum(len(item.pixels) for item in items)
-    queue, out = deque(items), []
+class GuidedRefinements:
+    """Refinements cut as they are handed out, costliest first, each to at most the cost
+    left over 2 x workers, but at least `smallest` pixels: the same pixels in smaller items
+    towards the end of the pass (guided_bands' reason). pixel_cost(item): the estimated
+    cost of one of the item's pixels (the CPU per pixel its band's first pass measured: a
+    refined pixel's strata retrace what its centre ray met, n x n times); None: every pixel
+    costs the same. unadded(): the estimated cost, in the same units, of refinements still
+    to be added (spans not chosen yet). A pixel's strata do not depend on the item it is
+    in, so the image is the same."""
+
+    def __init__(self, workers, smallest, pixel_cost=None, unadded=None):
+        self.workers, self.smallest = max(1, workers), smallest
+        self.rate = pixel_cost if pixel_cost is not None else (lambda item: 1.0)
+        self.unadded = unadded if unadded is not None else (lambda: 0.0)
+        self.pending = []  # heap of (-cost, order added, cost per pixel, item)
+        self.cost = 0.0  # of the pending pixels
+        self.total = 0.0  # of every pixel added
+        self.added = 0
+
+    def __len__(self):
+        return len(self.pending)
+
+    def add(self, items):
+        for item in items:
+            rate = max(float(self.rate(item)), 1e-12)
+            self._push(rate, item)
+            self.total += rate * len(item.pixels)
+
+    def items(self):
+        """The pending items (uncut), costliest first."""
+        return [entry[3] for entry in sorted(self.pending)]
+
+    def _push(self, rate, item):
+        heapq.heappush(self.pending, (-rate * len(item.pixels), self.added, rate, item))
+        self.added += 1
+        self.cost += rate * len(item.pixels)
+
+    def pop(self):
+        """The costliest pending item, cut to the guided size (the rest stays pending)."""
+        _, _, rate, item = heapq.heappop(self.pending)
+        left = self.cost + self.unadded()
+        self.cost -= rate * len(item.pixels)
+        if self.workers > 1:
+            cap = max(self.smallest, int(np.ceil(left / (2 * self.workers) / rate)))
+            if len(item.pixels) > cap:
+                self._push(rate, replace(item, pixels=item.pixels[cap:]))
+                item = replace(item, pixels=item.pixels[:cap])
+        return item
+
+
+def guided_refinements(items, workers, smallest, pixel_cost=None):
+    """Every item of GuidedRefinements (all added at once), in the order handed out."""
+    queue = GuidedRefinements(workers, smallest, pixel_cost)
+    queue.add(items)
+    out = []
     while queue:
-        item = queue.popleft()
-        cap = max(smallest, -(-remaining // (2 * max(1, workers))))
-        if len(item.pixels) > cap:
-            queue.appendleft(replace(item, pixels=item.pixels[cap:]))
-            item = replace(item, pixels=item.pixels[:cap])
-        out.append(item)
-        remaining -= len(item.pixels)
+        out.append(queue.pop())
     return out
 
 
@@ -212,7 +255,7 @@ class BandRenderer:
                        if self.slices is not None and self.mode == "ADAPTIVE" else None)
         if self.mode == "ADAPTIVE" and self.film.object_id is None:
             self.film.allocate_first_pass()
-        self.bands = split_into_bands(scene.camera.region, self.band_pixels)
+        self.bands = self.first_pass_bands()
         self.render_seconds = 0.0
         self.finished_bands = 0
         self.work_items = len(self.bands)
@@ -223,6 +266,11 @@ class BandRenderer:
         self.lens_pixels = self.film.pixel_count if self.lens and self.mode == "UNIFORM" else 0
         self.lens_mask = None  # which pixels those are, once refinement has chosen them
         self.cancelled = False
+
+    def first_pass_bands(self):
+        """The first pass's work items: bands of about band_pixels each (PoolRenderer cuts
+        guided ones for its workers)."""
+        return split_into_bands(self.scene.camera.region, self.band_pixels)
 
     @property
     def band_pixels(self):
