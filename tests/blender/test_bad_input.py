@@ -347,6 +347,8 @@ def escape_at(lumina, monkeypatch, stage):
                 return True
             if stage == "first pass":
                 return self.finished_bands >= 1
+            if stage == "never":
+                return False
             return self.finished_bands > len(self.bands)
 
         return original(self, on_band=on_band, should_stop=stop)
@@ -391,6 +393,10 @@ def test_escape_at_each_stage(tmp_path, capfd, monkeypatch, lumina, stage):
     scene.lumina.threads = 1
     lit_ground()
     cube("Box", grey("Box", 0.5))
+    # Edges enough for several refinement items: each worker holds two items, so with
+    # only two both can be written before the cancel reaches it (and none is dropped).
+    for i in range(25):
+        cube(f"Small {i}", grey("Box", 0.5), 0.3, (i % 5 - 2.0, i // 5 - 2.0, 1.2))
     camera_above()
     seen = escape_at(lumina, monkeypatch, stage)
     image, lines = render(scene, tmp_path / "esc.exr", capfd)
@@ -403,8 +409,14 @@ def test_escape_at_each_stage(tmp_path, capfd, monkeypatch, lumina, stage):
     elif stage == "first pass":
         assert 1 <= renderer.finished_bands < len(renderer.bands)
     else:
-        assert len(renderer.bands) < renderer.finished_bands < renderer.work_items
-    # A normal render afterwards completes.
+        assert len(renderer.bands) < renderer.finished_bands
+    # A normal render afterwards completes, with more items than the cancelled one wrote.
     monkeypatch.undo()
+    after = escape_at(lumina, monkeypatch, "never")
     image = render_linear(scene, tmp_path / "after.exr", "LUMINA")
     check(image, (300, 400, 4))
+    full = after["renderer"]
+    assert full.finished_bands == full.work_items
+    assert renderer.finished_bands < full.work_items
+    if stage == "refinement":
+        assert full.work_items - len(full.bands) >= 3
