@@ -237,26 +237,27 @@ class Accelerator:
         for key in ("primID", "geomID", "tfar", "u", "v"):
             out[key][rows] = again[key][found]
 
-    def occluded(self, origins, directions, t_max, kind="shadow", live=None):
+    def occluded(self, origins, directions, t_max, kind="shadow", live=None, aim=None):
         """True where anything lies along the ray within t_max. Origins and directions are
         (N, 3) rows here (shadow rays are built in Embree's layout); a ray with t_max < 0 is
         inactive and costs Embree almost nothing; `live` counts the active ones. Shadow rays
-        pass objects that cast no shadow."""
+        pass objects that cast no shadow. aim: a spheres.ShadowAim every ray obeys, or None."""
         view = self.views.get(kind)
         if view is not None:
-            return view.accel.occluded(origins, directions, t_max, kind, live)
+            return view.accel.occluded(origins, directions, t_max, kind, live, aim)
         # Embree's layout once: contiguous float32 rows, shared by both scenes.
         o = np.ascontiguousarray(origins, np.float32)
         d = np.ascontiguousarray(directions, np.float32)
         blocked = self._occluded_triangles(o, d, t_max, kind, live)
-        for name, part in (("instance proxy", self.instances), ("sphere proxy", self.spheres)):
+        for name, part, aimed in (("instance proxy", self.instances, {}),
+                                  ("sphere proxy", self.spheres, {"aim": aim})):
             if part is None or not len(blocked):
                 continue
             rows = np.flatnonzero(~blocked & (np.asarray(t_max) > 0))
             if len(rows):
                 by_part, traced = part.any_hit(
                     np.take(o, rows, axis=0), np.take(d, rows, axis=0),
-                    gather(np.asarray(t_max), rows).astype(np.float64))
+                    gather(np.asarray(t_max), rows).astype(np.float64), **aimed)
                 self.stats.add(name, traced, 0.0)
                 blocked[rows[by_part]] = True
         return blocked

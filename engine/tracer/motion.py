@@ -456,10 +456,10 @@ class SplitSliceAccelerator:
                     v=np.where(near, second.v, first.v).astype(np.float32),
                     sphere=np.where(near, second.sphere, first.sphere).astype(np.int32))
 
-    def occluded(self, origins, directions, t_max, kind="shadow", live=None):
-        blocked = self.still.occluded(origins, directions, t_max, kind, live)
+    def occluded(self, origins, directions, t_max, kind="shadow", live=None, aim=None):
+        blocked = self.still.occluded(origins, directions, t_max, kind, live, aim)
         rest = np.where(blocked, -1.0, np.asarray(t_max, np.float64))
-        return blocked | self.moving.occluded(origins, directions, rest, kind, live)
+        return blocked | self.moving.occluded(origins, directions, rest, kind, live, aim)
 
 
 def empty_samples(n):

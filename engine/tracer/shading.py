@@ -13,6 +13,8 @@ import numpy as np
 from .glossy import GLOSSY_THRESHOLD
 from .interaction import offset_ray_origin
 from .lights import point_key, sample_light, soft_light_sampler, stratum_sample
+from .scene import LIGHT_SUN
+from .spheres import ShadowAim
 from .surface import bump_shadowing, driven_rows, material_rows_at_hits, scene_programs
 from .transmittance import GlassFilter, shadow_transmittance
 from .vec import aos, dot, gather, scatter
@@ -166,15 +168,16 @@ def shadow_ray_t_max(dist):
 COMPACT_BELOW = 0.5
 
 
-def trace_shadow_rays(accel, origins, to_light, dist, lit):
-    """Visibility of the light along each ray where `lit`; False elsewhere."""
+def trace_shadow_rays(accel, origins, to_light, dist, lit, aim=None):
+    """Visibility of the light along each ray where `lit`; False elsewhere. aim: the
+    ShadowAim every ray obeys (hard_light_aim), or None."""
     live = np.count_nonzero(lit)
     if live == 0:
         return lit
     if live < COMPACT_BELOW * len(lit):
         rows = np.flatnonzero(lit)
         blocked = accel.occluded(np.take(origins, rows, axis=0), aos(gather(to_light, rows)),
-                                 shadow_ray_t_max(dist[rows]), live=live)
+                                 shadow_ray_t_max(dist[rows]), live=live, aim=aim)
         visible = lit.copy()
         visible[rows[blocked]] = False
         return visible
@@ -184,15 +187,15 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit):
     if t_max.shape != lit.shape:  # a scalar distance (an environment's sun)
         t_max = np.array(np.broadcast_to(t_max, lit.shape))
     np.copyto(t_max, -1.0, where=~lit)
-    return lit & ~accel.occluded(origins, aos(to_light), t_max, live=live)
+    return lit & ~accel.occluded(origins, aos(to_light), t_max, live=live, aim=aim)
 
 
-def trace_filtered_shadow_rays(accel, glass, origins, to_light, dist, lit):
+def trace_filtered_shadow_rays(accel, glass, origins, to_light, dist, lit, aim=None):
     """Visibility and transmittance (3, N) of shadow rays through glass (None when nothing
     blocked any ray): OPAQUE's occlusion test first, then only the blocked rays are walked
     through the dielectrics on their way (transmittance.py). A ray that passes glass stays
     visible with its transmittance; one an opaque surface stops is not visible."""
-    visible = trace_shadow_rays(accel, origins, to_light, dist, lit)
+    visible = trace_shadow_rays(accel, origins, to_light, dist, lit, aim)
     blocked = np.flatnonzero(lit & ~visible)
     if len(blocked) == 0:
         return visible, None
@@ -228,11 +231,14 @@ def direct_lighting(scene, accel, si, plan, values=None):
     # Hard lights' vectors are float64 whatever p's type (lights.sample_light): widened once
     # per batch, not once per light.
     p64 = np.asarray(si.p, np.float64) if len(plan.soft_lights) < len(plan.lights) else None
+    lift = origin_lift(accel, origins, si.p)
     for index in plan.lights:
         colour = lights.intensity[index][:, None]
         shadow_origins = origins if lights.cast_shadow[index] else None
         if index not in plan.soft_lights:
-            light.add(shadow_origins, colour, *sample_light(lights, index, p64))
+            to_light, dist, scale = sample_light(lights, index, p64)
+            light.add(shadow_origins, colour, to_light, dist, scale,
+                      hard_light_aim(lights, index, to_light, dist, lift))
             continue
         k = plan.light_samples
         share = np.float32(1.0 / (k * k))
@@ -242,7 +248,7 @@ def direct_lighting(scene, accel, si, plan, values=None):
             to_light, dist, scale = sampler.sample(u, v)
             light.add(shadow_origins, colour, to_light, dist, scale * share)
     if plan.environment_sun is not None:
-        add_environment_sun(light, origins, plan.environment_sun, n)
+        add_environment_sun(light, origins, plan.environment_sun, n, lift)
     radiance = mat.diffuse * INV_PI * light.diffuse
     if light.specular is not None:
         radiance += mat.specular * light.specular
@@ -251,6 +257,39 @@ def direct_lighting(scene, accel, si, plan, values=None):
     if mat.ambient is not None:
         radiance += (mat.ambient * mat.diffuse) * ambient_radiance(scene, si, plan)
     return radiance
+
+
+def origin_lift(accel, origins, p):
+    """How far the shadow origins (N, 3) lie from the shaded points p (3, N) at most (the
+    terminator lift and the offset past p's error), for hard_light_aim; None where no
+    all-pairs sphere cull would use it."""
+    spheres = getattr(accel, "spheres", None)
+    if origins is None or spheres is None or not spheres.all_pairs or not len(origins):
+        return None
+    # Column by column: the (N, 3) rows minus a transposed (3, N) view walks it element by
+    # element (0.50 against 0.15 ms for 40 000 points).
+    lift = 0.0
+    for axis in range(3):
+        step = np.subtract(origins[:, axis], p[axis], dtype=np.float64)
+        lift = max(lift, float(np.abs(step, out=step).max()))
+    return lift * 3.0 ** 0.5
+
+
+def hard_light_aim(lights, index, to_light, dist, lift):
+    """The ShadowAim of hard light `index`'s shadow rays (sample_light's to_light and dist),
+    or None: a point or spot light's rays start within `lift` of the shaded points and aim
+    at its position (float32 directions: off by 2^-24 of the distance at most, bounded
+    here by 2^-20; they end SHADOW_EPSILON of the distance short of it); a sun's are
+    parallel."""
+    if lift is None or not len(dist):
+        return None
+    if lights.kind[index] == LIGHT_SUN:
+        return ShadowAim(direction=to_light[:, 0])
+    reach = float(np.max(dist))
+    if not np.isfinite(reach):
+        return None
+    return ShadowAim(point=lights.position[index], spread=lift + reach * 2.0 ** -20,
+                     t_slack=reach * SHADOW_EPSILON * 1.01)
 
 
 def ambient_radiance(scene, si, plan):
@@ -262,12 +301,15 @@ def ambient_radiance(scene, si, plan):
     return scene.environment.irradiance(si.ns, plan.ambient_sh) * INV_PI
 
 
-def add_environment_sun(light, origins, sun, n):
+def add_environment_sun(light, origins, sun, n, lift=None):
     """The environment's sun as a hard directional light: towards `sun.direction`, with its
-    irradiance at normal incidence, shadowed like a Blender sun of angle 0."""
-    to_light = np.repeat(sun.direction.astype(np.float32)[:, None], n, axis=1)
+    irradiance at normal incidence, shadowed like a Blender sun of angle 0 (lift: as for
+    hard_light_aim, whose parallel-ray aim it takes)."""
+    direction = sun.direction.astype(np.float32)
+    to_light = np.repeat(direction[:, None], n, axis=1)
     light.add(origins, sun.irradiance[:, None], to_light, np.full(n, np.inf, np.float32),
-              np.ones(n, np.float32))
+              np.ones(n, np.float32),
+              None if lift is None or n == 0 else ShadowAim(direction=direction))
 
 
 class LightAccumulator:
@@ -279,9 +321,9 @@ class LightAccumulator:
         self.diffuse = np.zeros((3, n), np.float32)
         self.specular = np.zeros((3, n), np.float32) if mat.specular is not None else None
 
-    def add(self, origins, colour, to_light, dist, scale):
+    def add(self, origins, colour, to_light, dist, scale, aim=None):
         """One sample per hit: direction, distance and irradiance scale (engine/tracer/lights.py);
-        origins None traces no shadow rays."""
+        origins None traces no shadow rays; aim: what every shadow ray obeys (ShadowAim)."""
         si = self.si
         # Only lights in front of the shading normal, with light to give, get a ray. (On a
         # smooth mesh a light may be behind a facet's plane yet in front of its shading
@@ -289,10 +331,10 @@ class LightAccumulator:
         cos_light = dot(si.ns, to_light)
         lit = (cos_light > 0.0) & (scale > 0.0)
         if origins is not None and self.glass is None:
-            lit = trace_shadow_rays(self.accel, origins, to_light, dist, lit)
+            lit = trace_shadow_rays(self.accel, origins, to_light, dist, lit, aim)
         elif origins is not None:
             lit, transmittance = trace_filtered_shadow_rays(self.accel, self.glass, origins,
-                                                            to_light, dist, lit)
+                                                            to_light, dist, lit, aim)
             if transmittance is not None:  # the light's colour as the glass lets it through
                 colour = colour * transmittance
         weight = np.maximum(cos_light, np.float32(0.0)) * scale * lit

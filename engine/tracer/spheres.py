@@ -11,9 +11,11 @@ found so far. Convex proxies that enclose their spheres mean no sphere is skippe
 rays need one or two proxy queries, whatever the number of spheres.
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from .vec import aos, dot, gather
+from .vec import aos, dot, gather, soa
 
 try:
     from embreex.mesh_construction import TriangleMesh
@@ -104,6 +106,29 @@ def intersect_unit_spheres(origins, directions, world_to_object, t_min, t_max):
     np.copyto(t, near, where=near > t_min)
     np.copyto(t, np.inf, where=~((discriminant >= 0.0) & (t < t_max)))
     return t
+
+
+@dataclass
+class ShadowAim:
+    """What every ray of one shadow batch shares, so the spheres' cull needs no per-ray
+    float64 geometry: a hard point or spot light's position (`point`: the rays' lines pass
+    within `spread` of it, and none ends more than `t_slack` short of it), or a sun's one
+    direction (`direction`: the batch's direction rows all equal it)."""
+
+    point: np.ndarray = None
+    spread: float = 0.0
+    t_slack: float = 0.0
+    direction: np.ndarray = None
+
+
+# Relative slacks of the aimed culls. A float32 w.d is off by at most 2^-22 |w| (w's
+# rounding and a 3-term sum: 4 units of 2^-24), d's length by 2^-23, so 2^-19 |w| covers
+# the line test four times over; it widens the ball by about 2^-19 |w|^2 / r (0.04 % of r
+# for a ball of radius 0.6 at 9 from the light: the test is ill-conditioned near |w.d| =
+# |w|). AIM_SLACK, 2^-16, covers the float32 rounding of the linear bounds and of the
+# parallel rays' frame, whose errors are a few units of 2^-24 of the coordinates.
+LINE_SLACK = 2.0 ** -19
+AIM_SLACK = 2.0 ** -16
 
 
 class SphereSet:
@@ -282,6 +307,29 @@ class SphereSet:
         rows = np.flatnonzero(best >= 0)
         return rows, best_t[rows], best[rows], tested
 
+    def _aimed_hits(self, o_rows, d_rows, t_max, aim):
+        """_all_pairs_hits of float32 (N, 3) shadow rows that obey `aim`: one cull of every
+        sphere at once (aimed_candidates), then the exact test of the kept rays with the
+        same float64 widening of the same rows as the general pass, so the same roots."""
+        keep = aimed_candidates(self.ball_centre, self.ball_radius * (1.0 + 1e-6), o_rows,
+                                d_rows, t_max, aim)
+        best_t = np.array(t_max)
+        best = np.full(len(o_rows), -1, np.int32)
+        tested = 0
+        for s in range(len(self.spheres)):
+            rays = np.flatnonzero(keep[s])
+            tested += len(rays)
+            if len(rays) == 0:
+                continue
+            t = intersect_unit_spheres(soa(np.take(o_rows, rays, axis=0), np.float64),
+                                       soa(np.take(d_rows, rays, axis=0), np.float64),
+                                       self.world_to_object[:, s:s + 1], 0.0, best_t[rays])
+            closer = t < best_t[rays]
+            best_t[rays[closer]] = t[closer]
+            best[rays[closer]] = s
+        rows = np.flatnonzero(best >= 0)
+        return rows, best_t[rows], best[rows], tested
+
     def _bound_candidates(self, o, d, inv_a, s):
         """Rays whose line passes within sphere s's bounding ball (grown by a relative 1e-6
         against rounding) and that do not start past it: a conservative cull, the exact test
@@ -333,15 +381,18 @@ class SphereSet:
         best[rays[won]] = spheres[won]
         best_t[:] = nearest
 
-    def any_hit(self, origins, directions, t_max):
+    def any_hit(self, origins, directions, t_max, aim=None):
         """True where a sphere lies along the rays ((N, 3) float32 rows, Embree's layout)
         within t_max: the walk of sphere_hits, stopping at the first hit. Its first proxy
         query has no length limit, and the first face's sphere is tested exactly (that
         covers a ray that starts inside a proxy whose exit face lies beyond the light); only
         rays that cross a proxy face before t_max search on."""
-        rows, _, _, traced = self.sphere_hits(origins.T, directions.T, t_max,
-                                              embree_rays=(origins, directions),
-                                              first_hit=True)
+        if aim is not None and self.all_pairs:
+            rows, _, _, traced = self._aimed_hits(origins, directions, t_max, aim)
+        else:
+            rows, _, _, traced = self.sphere_hits(origins.T, directions.T, t_max,
+                                                  embree_rays=(origins, directions),
+                                                  first_hit=True)
         blocked = np.zeros(len(origins), bool)
         blocked[rows] = True
         return blocked, traced
@@ -356,6 +407,62 @@ class SphereSet:
             self.recorded.append(("INTERSECT", origins, directions, reach.copy(), self._scene))
         out = self._scene.run(origins, directions, dists=reach, output=1)
         return out["primID"], out["tfar"]  # float32: callers widen the faces they keep
+
+
+def aimed_candidates(centre, radius, o_rows, d_rows, t_max, aim):
+    """(S, N) bool: the rays whose segment may meet ball s (centre (S, 3), radius (S,)), a
+    conservative cull of shadow rows that obey `aim` (ShadowAim)."""
+    if aim.point is not None:
+        return point_aim_candidates(centre, radius, d_rows, t_max, aim)
+    return direction_aim_candidates(centre, radius, o_rows, aim.direction)
+
+
+def point_aim_candidates(centre, radius, d_rows, t_max, aim):
+    """Rays aimed at one point L: a point x = o + t d of ball s lies within r of c, and x's
+    distance from the line L + s d is o's, at most `spread`; so c lies within r + spread of
+    that line, whose distance from c is sqrt(|w|^2 - (w.d)^2) for w = c - L and |d| = 1
+    (up to float32 rounding). Along the line, c lies at q = -(w.d) from L towards the
+    origins, which sit at t_max + t_slack at most: q must lie in [-reach, t_max + reach]. One
+    float32 matrix product gives every sphere's w.d; the slacks cover its rounding."""
+    w = centre - np.asarray(aim.point, np.float64)
+    w_length = np.sqrt(dot(w.T, w.T))
+    reach = radius + aim.spread
+    # |w.d| >= k where the line may pass within reach of c (k <= 0: every ray may).
+    k = np.sqrt(np.maximum(w_length * w_length - reach * reach, 0.0)) - LINE_SLACK * w_length
+    reach = reach + AIM_SLACK * (w_length + reach + np.max(t_max, initial=0.0) + aim.t_slack)
+    q = (-w).astype(np.float32) @ d_rows.T
+    keep = np.abs(q) >= k.astype(np.float32)[:, None]
+    keep &= q >= (-reach).astype(np.float32)[:, None]
+    q -= (reach + aim.t_slack).astype(np.float32)[:, None]
+    keep &= q <= np.asarray(t_max, np.float32)
+    return keep
+
+
+def direction_aim_candidates(centre, radius, o_rows, direction):
+    """Parallel rays along one direction u: ball s may meet a ray when c lies within r of
+    its line (the distance in the plane across u, from one float64 matrix product of the
+    origins with an orthonormal frame) and not wholly behind its origin. Float32, whose
+    rounding (a few units of 2^-24 of the coordinates) AIM_SLACK covers."""
+    u = np.asarray(direction, np.float64)
+    u = u / np.sqrt(u @ u)
+    frame = np.linalg.svd(u[None, :])[2]  # rows: u (up to sign), then two across it
+    frame[0] = u
+    x = frame.astype(np.float32) @ o_rows.T  # (3, N): along u, then across
+    c = frame @ centre.T
+    scale = float(np.abs(o_rows).max(initial=0.0)) + np.abs(centre).max(axis=1)
+    reach = radius * (1.0 + AIM_SLACK) + AIM_SLACK * scale
+    keep = np.empty((len(centre), len(o_rows)), bool)
+    across = np.empty(len(o_rows), np.float32)
+    term = np.empty(len(o_rows), np.float32)
+    for s in range(len(centre)):
+        np.subtract(x[1], c[1, s], out=across)
+        across *= across
+        np.subtract(x[2], c[2, s], out=term)
+        term *= term
+        across += term
+        np.less_equal(across, np.float32(reach[s] * reach[s]), out=keep[s])
+        keep[s] &= x[0] <= np.float32(c[0, s] + reach[s])
+    return keep
 
 
 def bound_exit(centre, radius, o, d, which):

@@ -37,9 +37,14 @@ def normalize(a):
     return a * (1.0 / np.sqrt(np.maximum(dot(a, a), tiny))).astype(a.dtype)
 
 
-def soa(rows):
-    """(N, 3) rows to a (3, N) array."""
-    return np.ascontiguousarray(np.asarray(rows).T)
+def soa(rows, dtype=None):
+    """(N, 3) rows to a contiguous (3, N) array (of `dtype`, else the rows' own), column by
+    column for the reason aos gives; the same values as the transposed copy."""
+    rows = np.asarray(rows)
+    vectors = np.empty((3, rows.shape[0]), rows.dtype if dtype is None else dtype)
+    for axis in range(3):
+        vectors[axis] = rows[:, axis]
+    return vectors
 
 
 def aos(vectors, dtype=np.float32):

@@ -3,6 +3,8 @@ detection against the whole-frame version, the (12, S) matrix rows against (S, 4
 matrices, the gather helpers against numpy's fancy indexing, and the export's flat corner
 normals against the fancy-indexed cross product."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -350,7 +352,6 @@ def check_sphere_roots(origins, directions, rows, t_min, t_max):
 
 
 def test_bound_cull_in_place_equals_its_expression_form():
-    from types import SimpleNamespace
 
     from engine.tracer.spheres import SphereSet
     rng = np.random.default_rng(9)
@@ -505,3 +506,191 @@ def test_float32_bit_steps_equal_nextafter_and_spacing_at_every_exponent():
     finite = np.isfinite(want)
     assert np.array_equal(np.isfinite(got), finite)
     assert np.array_equal(got[finite].view(np.uint32), want[finite].view(np.uint32))
+
+
+def with_round_sphere(spheres, centre, radius):
+    """spheres and one round sphere (whose bounding ball is exact, so rays that graze the
+    ball just inside hit it and just outside miss)."""
+    from engine.tracer.scene import Spheres
+
+    m = np.diag([radius, radius, radius, 1.0])
+    m[:3, 3] = centre
+    return Spheres(np.concatenate([spheres.object_to_world, m[None]]),
+                   np.zeros(len(spheres) + 1, np.int32))
+
+
+def across(rng, u, n):
+    """n random unit vectors perpendicular to the unit vector u."""
+    e = np.cross(u, rng.normal(size=(n, 3)))
+    return e / np.linalg.norm(e, axis=1, keepdims=True)
+
+
+GRAZE = np.array([-1e-7, 1e-7, -1e-5, 1e-5, -1e-4, 1e-4])
+
+
+def aimed_rays(rng, spheres, light, n, lift):
+    """Shadow rows towards a point light (float32 directions as lights.sample_light makes
+    them, t_max SHADOW_EPSILON short) from points around the spheres, their origins moved
+    up to `lift` off the points in random directions (a terminator lift); a fifth of the
+    points' segments graze the last (round) sphere's silhouette just inside or outside, and
+    a tenth start just inside a sphere's side that faces the light."""
+    from engine.tracer.shading import SHADOW_EPSILON
+
+    centres = spheres.object_to_world[:, :3, 3]
+    points = centres[rng.integers(0, len(centres), n)] + rng.normal(scale=1.5, size=(n, 3))
+    graze = np.flatnonzero(rng.random(n) < 0.2)
+    c, r = centres[-1], spheres.object_to_world[-1, 0, 0]
+    axis = (c - light) / np.linalg.norm(c - light)
+    sin = r * (1.0 + rng.choice(GRAZE, len(graze))) / np.linalg.norm(c - light)
+    v = axis * np.sqrt(1.0 - sin ** 2)[:, None] + across(rng, axis, len(graze)) * sin[:, None]
+    beyond = np.linalg.norm(c - light) * np.sqrt(1.0 - sin ** 2) + rng.uniform(0.3, 3.0,
+                                                                                len(graze))
+    points[graze] = light + v * beyond[:, None]
+    inside = np.flatnonzero(rng.random(n) < 0.1)
+    which = rng.integers(0, len(centres), len(inside))
+    smallest = np.linalg.svd(spheres.object_to_world[which, :3, :3], compute_uv=False)[:, -1]
+    towards = light - centres[which]
+    towards /= np.linalg.norm(towards, axis=1, keepdims=True)
+    points[inside] = centres[which] + towards * (0.99 * smallest)[:, None]
+    delta = light - points
+    dist = np.linalg.norm(delta, axis=1)
+    directions = (delta / dist[:, None]).astype(np.float32)
+    step = rng.normal(size=(n, 3))
+    step *= (lift * rng.random(n) / np.linalg.norm(step, axis=1))[:, None]
+    step[graze] = 0.0
+    origins = (points + step).astype(np.float32)
+    return points, origins, directions, dist, dist * np.float32(1.0 - SHADOW_EPSILON)
+
+
+def sun_rays(rng, spheres, to_sun, origins):
+    """The origins, a fifth of them moved to rays towards the sun that graze the last
+    (round) sphere just inside or outside."""
+    origins = origins.copy()
+    graze = np.flatnonzero(rng.random(len(origins)) < 0.2)
+    c, r = spheres.object_to_world[-1, :3, 3], spheres.object_to_world[-1, 0, 0]
+    offset = r * (1.0 + rng.choice(GRAZE, len(graze)))
+    origins[graze] = (c + across(rng, to_sun, len(graze)) * offset[:, None]
+                      - to_sun * rng.uniform(0.5, 5.0, (len(graze), 1)))
+    return origins
+
+
+def exact_any_hit(spheres, origins, directions, t_max):
+    """Every float32 shadow row against every sphere by the exact test alone."""
+    o, d, n = origins.T.astype(np.float64), directions.T.astype(np.float64), len(origins)
+    return np.stack([np.isfinite(intersect_unit_spheres(
+        o, d, np.repeat(spheres.world_to_object[s:s + 1], n, axis=0), 0.0, t_max))
+        for s in range(len(spheres))]).any(axis=0)
+
+
+@pytest.mark.parametrize("seed, count, lift", [(21, 3, 0.0), (22, 4, 0.05), (23, 8, 0.3)])
+def test_aimed_shadow_cull_finds_what_the_exact_test_finds(seed, count, lift):
+    """Shadow rays of a hard point light (ShadowAim: one float32 product for every sphere's
+    cull) and of a sun (parallel rays) block exactly the rays the exact test says are
+    blocked, for lifted origins, rays grazing a sphere just inside and outside and rays
+    starting just inside a sphere; the cull does
+    drop most (ray, sphere) pairs. Its spread must cover the lift: with a spread of 0 on the
+    lifted rays, rays are lost (the precondition the caller, shading.hard_light_aim, keeps)."""
+    from engine.tracer.scene import LIGHT_POINT, LIGHT_SUN
+    from engine.tracer.shading import hard_light_aim
+    from engine.tracer.spheres import ShadowAim, SphereSet
+
+    rng = np.random.default_rng(seed)
+    spheres = with_round_sphere(random_spheres(rng, count - 1, 3.0), (0.5, 0.2, 1.0), 0.6)
+    sphere_set = SphereSet(spheres)
+    assert sphere_set.all_pairs
+    light = np.array([2.0, -3.0, 9.0])
+    points, origins, directions, dist, t_max = aimed_rays(rng, spheres, light, 6000, lift)
+    lights = SimpleNamespace(kind=np.array([LIGHT_POINT, LIGHT_SUN]), position=light[None])
+    moved = float(np.abs(origins - points).max()) * 3.0 ** 0.5
+    aim = hard_light_aim(lights, 0, directions.T, dist, moved)
+    blocked, tested = sphere_set.any_hit(origins, directions, t_max, aim)
+    expected = exact_any_hit(spheres, origins, directions, t_max)
+    assert 0 < expected.sum() < len(expected)
+    np.testing.assert_array_equal(blocked, expected)
+    np.testing.assert_array_equal(sphere_set.any_hit(origins, directions, t_max)[0], expected)
+    assert tested < 0.5 * len(origins) * count
+    if lift >= 0.3:  # origins a third of a radius off their points
+        unlifted = ShadowAim(point=light, spread=0.0, t_slack=aim.t_slack)
+        assert (sphere_set.any_hit(origins, directions, t_max, unlifted)[0] != expected).any()
+    # A sun: every row the same float32 direction, no length limit.
+    sun = np.array([[-0.3, 0.5, -0.8]], np.float32)
+    sun /= np.linalg.norm(sun)
+    to_sun = np.repeat(-sun, len(origins), axis=0)
+    aim = hard_light_aim(SimpleNamespace(kind=lights.kind), 1, to_sun.T, dist, moved)
+    assert aim.direction is not None
+    origins = sun_rays(rng, spheres, -sun[0].astype(np.float64), origins)
+    far = np.full(len(origins), np.inf)
+    blocked, _ = sphere_set.any_hit(origins, to_sun, far, aim)
+    expected = exact_any_hit(spheres, origins, to_sun, far)
+    assert 0 < expected.sum() < len(expected)
+    np.testing.assert_array_equal(blocked, expected)
+
+
+def test_aimed_shadow_rays_render_the_same_image(monkeypatch):
+    """A render whose hard lights' shadow rays take the aimed sphere cull (point, spot and
+    sun lights, a smooth low-poly sphere whose shadow origins are lifted, four analytic
+    spheres, one an ellipsoid) gives the same film bit for bit as with the cull of every
+    ray; both aims were used."""
+    from engine.tracer import shading
+    from engine.tracer import spheres as sphere_module
+    from engine.tracer.bands import render_scene
+
+    scene = aimed_scene()
+    used = []
+    aimed = sphere_module.SphereSet._aimed_hits
+
+    def counting(self, o, d, t_max, aim):
+        used.append("point" if aim.point is not None else "direction")
+        return aimed(self, o, d, t_max, aim)
+
+    monkeypatch.setattr(sphere_module.SphereSet, "_aimed_hits", counting)
+    with_aim = render_scene(scene).film
+    assert {"point", "direction"} <= set(used)
+    monkeypatch.setattr(shading, "hard_light_aim", lambda *args: None)
+    used.clear()
+    without = render_scene(scene).film
+    assert not used
+    for name in ("rgb_sum", "alpha_sum", "count", "depth"):
+        np.testing.assert_array_equal(getattr(with_aim, name), getattr(without, name))
+
+
+def aimed_scene():
+    from dataclasses import replace
+
+    from engine.tracer.scene import Lights, Materials, Settings, Spheres
+    from tests.support.scenes_pure import (
+        MeshBuilder,
+        box,
+        ground,
+        icosphere,
+        perspective_camera,
+        point_light,
+        spot_light,
+        sun_light,
+    )
+
+    mats = Materials.from_list([
+        dict(name="ground", diffuse=(0.7, 0.7, 0.65)),
+        dict(name="glossy", diffuse=(0.2, 0.3, 0.6), specular=(0.5, 0.5, 0.5), shininess=40.0),
+        dict(name="mirror", diffuse=(0.1, 0.1, 0.1), mirror=(0.8, 0.8, 0.8)),
+    ])
+    ball = icosphere((0.9, 0.4, 0.5), 0.5, 1)
+    mesh = (MeshBuilder().add(ground(4.0), 0)
+            .add(box((-1.2, 0.8, 0.4), (0.6, 0.6, 0.8), yaw_degrees=20.0), 1)
+            .add(ball[:2], 1, corner_normals=ball[2]))
+    lights = Lights.from_list([
+        point_light((2.5, -3.0, 3.5), (1.0, 0.9, 0.8), 500.0),
+        spot_light((-2.5, -2.0, 4.0), (0.0, 0.0, 0.0), (0.6, 0.7, 1.0), 800.0, 50.0, 0.2),
+        sun_light((0.4, 0.7, -0.6), (0.5, 0.6, 0.9), 0.8)])
+    camera = perspective_camera((0.5, -5.0, 2.4), (0.0, 0.0, 0.5), lens=35.0, size=(96, 64))
+    settings = Settings(antialiasing="UNIFORM", samples=2, max_depth=3)
+    scene = mesh.scene(mats, lights, camera, world=(0.05, 0.06, 0.08), smooth=True,
+                       settings=settings)
+    stretched = np.diag([0.7, 0.25, 0.4, 1.0])
+    stretched[:3, 3] = (0.3, -1.3, 0.4)
+    spheres = Spheres.from_list([
+        dict(centre=(-0.3, -0.9, 0.35), radius=0.35, material=2),
+        dict(centre=(1.6, -0.6, 0.3), radius=0.3, material=1),
+        dict(centre=(-1.6, -0.4, 0.6), radius=0.25, material=0),
+        dict(matrix=stretched, material=1)])
+    return replace(scene, spheres=spheres)
