@@ -307,28 +307,29 @@ class SphereSet:
         rows = np.flatnonzero(best >= 0)
         return rows, best_t[rows], best[rows], tested
 
-    def _aimed_hits(self, o_rows, d_rows, t_max, aim):
-        """_all_pairs_hits of float32 (N, 3) shadow rows that obey `aim`: one cull of every
-        sphere at once (aimed_candidates), then the exact test of the kept rays with the
-        same float64 widening of the same rows as the general pass, so the same roots."""
+    def _aimed_blocked(self, o_rows, d_rows, t_max, aim):
+        """any_hit of float32 (N, 3) shadow rows that obey `aim`, for the all-pairs spheres:
+        one cull of every sphere at once (aimed_candidates), then the exact test of the kept
+        rays with the same float64 widening of the same rows as the general pass, so the
+        same roots; a ray blocked by one sphere is not tested against the next (a shadow ray
+        needs one hit). The blocked mask and the pairs tested."""
         keep = aimed_candidates(self.ball_centre, self.ball_radius * (1.0 + 1e-6), o_rows,
                                 d_rows, t_max, aim)
-        best_t = np.array(t_max)
-        best = np.full(len(o_rows), -1, np.int32)
+        blocked = np.zeros(len(o_rows), bool)
         tested = 0
         for s in range(len(self.spheres)):
             rays = np.flatnonzero(keep[s])
+            if s and len(rays):
+                rays = rays[~blocked[rays]]
             tested += len(rays)
             if len(rays) == 0:
                 continue
+            reach = t_max[rays]
             t = intersect_unit_spheres(soa(np.take(o_rows, rays, axis=0), np.float64),
                                        soa(np.take(d_rows, rays, axis=0), np.float64),
-                                       self.world_to_object[:, s:s + 1], 0.0, best_t[rays])
-            closer = t < best_t[rays]
-            best_t[rays[closer]] = t[closer]
-            best[rays[closer]] = s
-        rows = np.flatnonzero(best >= 0)
-        return rows, best_t[rows], best[rows], tested
+                                       self.world_to_object[:, s:s + 1], 0.0, reach)
+            blocked[rays[t < reach]] = True
+        return blocked, tested
 
     def _bound_candidates(self, o, d, inv_a, s):
         """Rays whose line passes within sphere s's bounding ball (grown by a relative 1e-6
@@ -386,13 +387,13 @@ class SphereSet:
         within t_max: the walk of sphere_hits, stopping at the first hit. Its first proxy
         query has no length limit, and the first face's sphere is tested exactly (that
         covers a ray that starts inside a proxy whose exit face lies beyond the light); only
-        rays that cross a proxy face before t_max search on."""
+        rays that cross a proxy face before t_max search on. aim: a ShadowAim every ray
+        obeys, for the all-pairs spheres' cheaper cull (_aimed_blocked)."""
         if aim is not None and self.all_pairs:
-            rows, _, _, traced = self._aimed_hits(origins, directions, t_max, aim)
-        else:
-            rows, _, _, traced = self.sphere_hits(origins.T, directions.T, t_max,
-                                                  embree_rays=(origins, directions),
-                                                  first_hit=True)
+            return self._aimed_blocked(origins, directions, np.asarray(t_max), aim)
+        rows, _, _, traced = self.sphere_hits(origins.T, directions.T, t_max,
+                                              embree_rays=(origins, directions),
+                                              first_hit=True)
         blocked = np.zeros(len(origins), bool)
         blocked[rows] = True
         return blocked, traced

@@ -637,13 +637,13 @@ def test_aimed_shadow_rays_render_the_same_image(monkeypatch):
 
     scene = aimed_scene()
     used = []
-    aimed = sphere_module.SphereSet._aimed_hits
+    aimed = sphere_module.SphereSet._aimed_blocked
 
     def counting(self, o, d, t_max, aim):
         used.append("point" if aim.point is not None else "direction")
         return aimed(self, o, d, t_max, aim)
 
-    monkeypatch.setattr(sphere_module.SphereSet, "_aimed_hits", counting)
+    monkeypatch.setattr(sphere_module.SphereSet, "_aimed_blocked", counting)
     with_aim = render_scene(scene).film
     assert {"point", "direction"} <= set(used)
     monkeypatch.setattr(shading, "hard_light_aim", lambda *args: None)
