@@ -431,9 +431,11 @@ def point_aim_candidates(centre, radius, d_rows, t_max, aim):
     # |w.d| >= k where the line may pass within reach of c (k <= 0: every ray may).
     k = np.sqrt(np.maximum(w_length * w_length - reach * reach, 0.0)) - LINE_SLACK * w_length
     reach = reach + AIM_SLACK * (w_length + reach + np.max(t_max, initial=0.0) + aim.t_slack)
+    # With k > reach (the light outside the grown ball), |q| >= k and q >= -reach say
+    # q >= k; else q >= -reach alone (a looser cull for a light at a sphere).
+    low = np.where(k > reach, k, -reach).astype(np.float32)
     q = (-w).astype(np.float32) @ d_rows.T
-    keep = np.abs(q) >= k.astype(np.float32)[:, None]
-    keep &= q >= (-reach).astype(np.float32)[:, None]
+    keep = q >= low[:, None]
     q -= (reach + aim.t_slack).astype(np.float32)[:, None]
     keep &= q <= np.asarray(t_max, np.float32)
     return keep
@@ -441,7 +443,7 @@ def point_aim_candidates(centre, radius, d_rows, t_max, aim):
 
 def direction_aim_candidates(centre, radius, o_rows, direction):
     """Parallel rays along one direction u: ball s may meet a ray when c lies within r of
-    its line (the distance in the plane across u, from one float64 matrix product of the
+    its line (the distance in the plane across u, from one float32 matrix product of the
     origins with an orthonormal frame) and not wholly behind its origin. Float32, whose
     rounding (a few units of 2^-24 of the coordinates) AIM_SLACK covers."""
     u = np.asarray(direction, np.float64)

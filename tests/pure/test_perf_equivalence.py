@@ -538,8 +538,8 @@ def aimed_rays(rng, spheres, light, n, lift):
 
     centres = spheres.object_to_world[:, :3, 3]
     points = centres[rng.integers(0, len(centres), n)] + rng.normal(scale=1.5, size=(n, 3))
-    graze = np.flatnonzero(rng.random(n) < 0.2)
     c, r = centres[-1], spheres.object_to_world[-1, 0, 0]
+    graze = np.flatnonzero(rng.random(n) < (0.2 if np.linalg.norm(c - light) > 1.01 * r else 0))
     axis = (c - light) / np.linalg.norm(c - light)
     sin = r * (1.0 + rng.choice(GRAZE, len(graze))) / np.linalg.norm(c - light)
     v = axis * np.sqrt(1.0 - sin ** 2)[:, None] + across(rng, axis, len(graze)) * sin[:, None]
@@ -582,8 +582,12 @@ def exact_any_hit(spheres, origins, directions, t_max):
         for s in range(len(spheres))]).any(axis=0)
 
 
-@pytest.mark.parametrize("seed, count, lift", [(21, 3, 0.0), (22, 4, 0.05), (23, 8, 0.3)])
-def test_aimed_shadow_cull_finds_what_the_exact_test_finds(seed, count, lift):
+@pytest.mark.parametrize("seed, count, lift, light", [
+    (21, 3, 0.0, (2.0, -3.0, 9.0)), (22, 4, 0.05, (2.0, -3.0, 9.0)),
+    (23, 8, 0.3, (2.0, -3.0, 9.0)),
+    (24, 4, 0.0, (0.5, 0.2, 1.65)),  # a light just above the round sphere
+    (25, 3, 0.0, (0.5, 0.2, 1.3))])  # and inside it
+def test_aimed_shadow_cull_finds_what_the_exact_test_finds(seed, count, lift, light):
     """Shadow rays of a hard point light (ShadowAim: one float32 product for every sphere's
     cull) and of a sun (parallel rays) block exactly the rays the exact test says are
     blocked, for lifted origins, rays grazing a sphere just inside and outside and rays
@@ -598,7 +602,7 @@ def test_aimed_shadow_cull_finds_what_the_exact_test_finds(seed, count, lift):
     spheres = with_round_sphere(random_spheres(rng, count - 1, 3.0), (0.5, 0.2, 1.0), 0.6)
     sphere_set = SphereSet(spheres)
     assert sphere_set.all_pairs
-    light = np.array([2.0, -3.0, 9.0])
+    light = np.array(light)
     points, origins, directions, dist, t_max = aimed_rays(rng, spheres, light, 6000, lift)
     lights = SimpleNamespace(kind=np.array([LIGHT_POINT, LIGHT_SUN]), position=light[None])
     moved = float(np.abs(origins - points).max()) * 3.0 ** 0.5
