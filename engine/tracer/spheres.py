@@ -312,16 +312,17 @@ class SphereSet:
         one cull of every sphere at once (aimed_candidates), then the exact test of the kept
         rays with the same float64 widening of the same rows as the general pass, so the
         same roots; a ray blocked by one sphere is not tested against the next (a shadow ray
-        needs one hit). The blocked mask and the pairs tested."""
+        needs one hit). The blocked mask and the pairs the cull examined: every (ray,
+        sphere) pair. (Which pairs it keeps depends on the batch, through the aim's spread
+        and slack, so their count would differ between band sizes and worker counts where
+        the image does not.)"""
         keep = aimed_candidates(self.ball_centre, self.ball_radius * (1.0 + 1e-6), o_rows,
                                 d_rows, t_max, aim)
         blocked = np.zeros(len(o_rows), bool)
-        tested = 0
         for s in range(len(self.spheres)):
             rays = np.flatnonzero(keep[s])
             if s and len(rays):
                 rays = rays[~blocked[rays]]
-            tested += len(rays)
             if len(rays) == 0:
                 continue
             reach = t_max[rays]
@@ -329,7 +330,7 @@ class SphereSet:
                                        soa(np.take(d_rows, rays, axis=0), np.float64),
                                        self.world_to_object[:, s:s + 1], 0.0, reach)
             blocked[rays[t < reach]] = True
-        return blocked, tested
+        return blocked, len(o_rows) * len(self.spheres)
 
     def _bound_candidates(self, o, d, inv_a, s):
         """Rays whose line passes within sphere s's bounding ball (grown by a relative 1e-6

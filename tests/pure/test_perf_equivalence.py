@@ -596,7 +596,7 @@ def test_aimed_shadow_cull_finds_what_the_exact_test_finds(seed, count, lift, li
     lifted rays, rays are lost (the precondition the caller, shading.hard_light_aim, keeps)."""
     from engine.tracer.scene import LIGHT_POINT, LIGHT_SUN
     from engine.tracer.shading import hard_light_aim
-    from engine.tracer.spheres import ShadowAim, SphereSet
+    from engine.tracer.spheres import ShadowAim, SphereSet, aimed_candidates
 
     rng = np.random.default_rng(seed)
     spheres = with_round_sphere(random_spheres(rng, count - 1, 3.0), (0.5, 0.2, 1.0), 0.6)
@@ -612,7 +612,20 @@ def test_aimed_shadow_cull_finds_what_the_exact_test_finds(seed, count, lift, li
     assert 0 < expected.sum() < len(expected)
     np.testing.assert_array_equal(blocked, expected)
     np.testing.assert_array_equal(sphere_set.any_hit(origins, directions, t_max)[0], expected)
-    assert tested < 0.5 * len(origins) * count
+    # The cull drops most pairs; the count it reports (every pair examined) and the
+    # blocked rays do not depend on how the rays are split into batches.
+    keep = aimed_candidates(sphere_set.ball_centre, sphere_set.ball_radius, origins,
+                            directions, t_max, aim)
+    if light[2] > 5.0:  # a light far from the spheres (not one just above or inside one)
+        assert keep.sum() < 0.5 * len(origins) * count
+    half = len(origins) // 3
+    parts = [sphere_set.any_hit(origins[rows], directions[rows], t_max[rows],
+                                hard_light_aim(lights, 0, directions[rows].T, dist[rows],
+                                               float(np.abs(origins[rows] - points[rows])
+                                                     .max()) * 3.0 ** 0.5))
+             for rows in (slice(0, half), slice(half, None))]
+    np.testing.assert_array_equal(np.concatenate([p[0] for p in parts]), expected)
+    assert sum(p[1] for p in parts) == tested == len(origins) * count
     if lift >= 0.3:  # origins a third of a radius off their points
         unlifted = ShadowAim(point=light, spread=0.0, t_slack=aim.t_slack)
         assert (sphere_set.any_hit(origins, directions, t_max, unlifted)[0] != expected).any()
