@@ -377,12 +377,13 @@ def test_filtered_shadows_match_the_reference(name):
 
 # --- 9. OPAQUE: the default, bit-identical to the code before ----------------------------------
 
-def add_before_glass_shadows(self, origins, colour, to_light, dist, scale):
-    """LightAccumulator.add as it was before glass shadows (commit ced1cad), verbatim."""
+def add_before_glass_shadows(self, origins, colour, to_light, dist, scale, aim=None):
+    """LightAccumulator.add as it was before glass shadows (commit ced1cad), verbatim but
+    for the shadow rays' aim (the spheres' aimed cull, added later), passed through."""
     si = self.si
     lit = (dot(si.ns, to_light) > 0.0) & (scale > 0.0)
     if origins is not None:
-        lit = trace_shadow_rays(self.accel, origins, to_light, dist, lit)
+        lit = trace_shadow_rays(self.accel, origins, to_light, dist, lit, aim)
     weight = np.maximum(dot(si.ns, to_light), np.float32(0.0)) * scale * lit
     self.diffuse += colour * weight
     if self.specular is not None:
