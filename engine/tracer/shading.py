@@ -268,10 +268,12 @@ def origin_lift(accel, origins, p):
         return None
     # Column by column: the (N, 3) rows minus a transposed (3, N) view walks it element by
     # element (0.50 against 0.15 ms for 40 000 points).
+    # fmax ignores a NaN point (whose shadow ray blocks nothing either way), so one cannot
+    # hide the other rays' lift.
     lift = 0.0
     for axis in range(3):
         step = np.subtract(origins[:, axis], p[axis], dtype=np.float64)
-        lift = max(lift, float(np.abs(step, out=step).max()))
+        lift = max(lift, float(np.fmax.reduce(np.abs(step, out=step))))
     return lift * 3.0 ** 0.5
 
 

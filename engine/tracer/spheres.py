@@ -453,7 +453,10 @@ def direction_aim_candidates(centre, radius, o_rows, direction):
     frame[0] = u
     x = frame.astype(np.float32) @ o_rows.T  # (3, N): along u, then across
     c = frame @ centre.T
-    scale = float(np.abs(o_rows).max(initial=0.0)) + np.abs(centre).max(axis=1)
+    # fmax ignores NaN rows (they block nothing either way), which would otherwise make
+    # every comparison false.
+    scale = float(np.fmax.reduce(np.abs(o_rows), axis=None, initial=0.0)) \
+        + np.abs(centre).max(axis=1)
     reach = radius * (1.0 + AIM_SLACK) + AIM_SLACK * scale
     keep = np.empty((len(centre), len(o_rows)), bool)
     across = np.empty(len(o_rows), np.float32)

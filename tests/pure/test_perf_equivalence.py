@@ -711,3 +711,27 @@ def aimed_scene():
         dict(centre=(-1.6, -0.4, 0.6), radius=0.25, material=0),
         dict(matrix=stretched, material=1)])
     return replace(scene, spheres=spheres)
+
+
+def test_a_nan_shadow_ray_does_not_hide_the_others_from_the_aimed_cull():
+    """A NaN point in a batch blocks nothing, and neither its lift nor its origin's size may
+    shrink the aimed cull's bounds for the other rays: the lift ignores it, and a sun's
+    batch with NaN rows blocks exactly what the exact test blocks."""
+    from engine.tracer.shading import origin_lift
+    from engine.tracer.spheres import ShadowAim, SphereSet
+
+    rng = np.random.default_rng(31)
+    spheres = with_round_sphere(random_spheres(rng, 2, 3.0), (0.5, 0.2, 1.0), 0.6)
+    sphere_set = SphereSet(spheres)
+    points = rng.uniform(-4.0, 4.0, (3, 2000))
+    origins = (points.T + rng.normal(scale=0.1, size=(2000, 3))).astype(np.float32)
+    lift = origin_lift(SimpleNamespace(spheres=sphere_set), origins, points)
+    origins[::7, 1] = np.nan
+    points[0, ::5] = np.nan
+    assert origin_lift(SimpleNamespace(spheres=sphere_set), origins, points) >= lift * 0.9
+    to_sun = np.repeat(np.array([[0.3, -0.2, 0.933]], np.float32), 2000, axis=0)
+    far = np.full(2000, np.inf)
+    blocked, _ = sphere_set.any_hit(origins, to_sun, far, ShadowAim(direction=to_sun[0]))
+    expected = exact_any_hit(spheres, origins, to_sun, far)
+    assert expected.sum() > 100
+    np.testing.assert_array_equal(blocked, expected)
