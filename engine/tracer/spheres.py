@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .vec import aos, dot, gather, soa
+from .vec import aos, dot, gather, matrix_times_rows, soa
 
 try:
     from embreex.mesh_construction import TriangleMesh
@@ -425,7 +425,8 @@ def point_aim_candidates(centre, radius, d_rows, t_max, aim):
     that line, whose distance from c is sqrt(|w|^2 - (w.d)^2) for w = c - L and |d| = 1
     (up to float32 rounding). Along the line, c lies at q = -(w.d) from L towards the
     origins, which sit at t_max + t_slack at most: q must lie in [-reach, t_max + reach]. One
-    float32 matrix product gives every sphere's w.d; the slacks cover its rounding."""
+    float32 matrix product gives every sphere's w.d; the slacks cover its rounding (a
+    3-term float32 sum, whatever its order)."""
     w = centre - np.asarray(aim.point, np.float64)
     w_length = np.sqrt(dot(w.T, w.T))
     reach = radius + aim.spread
@@ -435,7 +436,7 @@ def point_aim_candidates(centre, radius, d_rows, t_max, aim):
     # With k > reach (the light outside the grown ball), |q| >= k and q >= -reach say
     # q >= k; else q >= -reach alone (a looser cull for a light at a sphere).
     low = np.where(k > reach, k, -reach).astype(np.float32)
-    q = (-w).astype(np.float32) @ d_rows.T
+    q = matrix_times_rows(-w, d_rows)
     keep = q >= low[:, None]
     q -= (reach + aim.t_slack).astype(np.float32)[:, None]
     keep &= q <= np.asarray(t_max, np.float32)
@@ -451,7 +452,7 @@ def direction_aim_candidates(centre, radius, o_rows, direction):
     u = u / np.sqrt(u @ u)
     frame = np.linalg.svd(u[None, :])[2]  # rows: u (up to sign), then two across it
     frame[0] = u
-    x = frame.astype(np.float32) @ o_rows.T  # (3, N): along u, then across
+    x = matrix_times_rows(frame, o_rows)  # (3, N): along u, then across
     c = frame @ centre.T
     # fmax ignores NaN rows (they block nothing either way), which would otherwise make
     # every comparison false.

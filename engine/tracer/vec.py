@@ -102,3 +102,19 @@ def signs(negative, dtype=np.float32):
     s *= -2.0
     s += 1.0
     return s
+
+
+def matrix_times_rows(m, rows):
+    """(K, 3) float32 m times (N, 3) float32 rows: (K, N), ((m0 x + m1 y) + m2 z) per
+    entry, without BLAS: numpy's matmul hands this to OpenBLAS, whose helper thread then
+    spins between the calls (a render measured 1.5x the CPU time in the main process, where
+    BLAS is not limited to one thread as in the workers)."""
+    m = np.asarray(m, np.float32)
+    columns = soa(rows, np.float32)
+    out = np.empty((len(m), columns.shape[1]), np.float32)
+    term = np.empty(columns.shape[1], np.float32)
+    for k in range(len(m)):
+        np.multiply(columns[0], m[k, 0], out=out[k])
+        out[k] += np.multiply(columns[1], m[k, 1], out=term)
+        out[k] += np.multiply(columns[2], m[k, 2], out=term)
+    return out
