@@ -24,6 +24,7 @@ def unregister():
     from .engine.tracer.workers import shutdown_pool
 
     bpy.utils.unregister_class(render_engine.LuminaRenderEngine)
+    render_engine.free_viewports()
     ui.unregister()
     # The worker processes and the shared memory they map (atexit does it on Blender's exit).
     shutdown_pool()

@@ -13,6 +13,17 @@ from . import final_render, preview
 from .viewport import ViewportState
 
 
+# Each engine's ViewportState by id(engine), for __del__ (see there).
+VIEWPORTS = {}
+
+
+def free_viewports():
+    """Stop every viewport's tracing thread (unregister: engines Blender has not deleted
+    yet keep theirs otherwise)."""
+    while VIEWPORTS:
+        VIEWPORTS.popitem()[1].free()
+
+
 class LuminaRenderEngine(bpy.types.RenderEngine):
     bl_idname = "LUMINA"
     bl_label = "Lumina"
@@ -28,11 +39,17 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
 
     def __del__(self):
         # Blender deletes the engine when the viewport leaves Rendered shading: stop its
-        # tracing thread (a daemon, so an unfinished work item never blocks exiting).
-        viewport = getattr(self, "viewport", None)
+        # tracing thread (a daemon, so an unfinished work item never blocks exiting). The
+        # state is found by the engine's id, not its attributes: when Blender has already
+        # removed the engine's StructRNA (a new file, the add-on disabled) any attribute
+        # access here raises ReferenceError.
+        viewport = VIEWPORTS.pop(id(self), None)
         if viewport is not None:
             viewport.free()
-        parent = getattr(super(), "__del__", None)
+        try:
+            parent = getattr(super(), "__del__", None)
+        except ReferenceError:
+            parent = None
         if parent is not None:
             parent()
 
@@ -68,7 +85,7 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
         depsgraph's updates changed and restart the progressive render."""
         try:
             if self.viewport is None:
-                self.viewport = ViewportState(depsgraph.scene)
+                self.viewport = VIEWPORTS[id(self)] = ViewportState(depsgraph.scene)
             self.viewport.update(self, context, depsgraph)
         except Exception as error:  # a bug must end in a message, never a broken viewport
             traceback.print_exc()

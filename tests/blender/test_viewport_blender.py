@@ -579,3 +579,32 @@ def test_material_preview_thumbnail_renders_with_lumina(monkeypatch):
     blue = scenes.diffuse_material("Preview Blue", (0.05, 0.1, 0.9))
     rgb = render_preview(blue)[..., :3][covered]
     assert (rgb[:, 2] > rgb[:, 0]).mean() > 0.9
+
+
+def test_an_engine_deleted_after_blender_removed_it_frees_its_viewport_quietly(
+        tmp_path, monkeypatch):
+    # A Python reference can outlive the engine's StructRNA (here: a new file read while a
+    # reference is held); its __del__ then must not touch the engine's attributes (every
+    # access raises ReferenceError) and still stop the viewport's thread.
+    import gc
+    import sys
+
+    from tests.support.cycles import fresh_scene, render_linear
+    lumina = ensure_lumina()
+    engine_class = lumina.engine.render_engine.LuminaRenderEngine
+    kept, freed, unraisable = [], [], []
+    render = engine_class.render
+    monkeypatch.setattr(engine_class, "render",
+                        lambda self, depsgraph: (kept.append(self), render(self, depsgraph)))
+    fresh_scene("LUMINA", 8, 6)
+    scenes.add_camera((0.0, -4.0, 2.0), (0.0, 0.0, 0.0))
+    render_linear(bpy.context.scene, tmp_path / "kept.exr", "LUMINA")
+    assert len(kept) == 1
+    viewports = lumina.engine.render_engine.VIEWPORTS
+    viewports[id(kept[0])] = types.SimpleNamespace(free=lambda: freed.append(True))
+    scenes.reset_scene()
+    monkeypatch.setattr(sys, "unraisablehook", unraisable.append)
+    kept.clear()
+    gc.collect()
+    assert [u.exc_type for u in unraisable] == []
+    assert freed == [True]
