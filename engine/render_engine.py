@@ -12,7 +12,6 @@ import bpy
 from . import final_render, preview
 from .viewport import ViewportState
 
-
 # Each engine's ViewportState by id(engine), for __del__ (see there).
 VIEWPORTS = {}
 
