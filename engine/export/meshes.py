@@ -379,6 +379,11 @@ class MeshCollector:
             self.report.warn(f"{lost} degenerate triangles (zero area or non-finite "
                              "vertices) were dropped: instances with a zero scale")
         rows, kinds, m = rows[usable], kinds[usable], m[usable]
+        why = embree_native.native_unavailable()
+        if why is not None and len(rows):
+            self.report.warn(f"Embree's own instancing is not available ({why}): {len(rows)} "
+                             "instances are traced by Lumina's two-level walk instead, which "
+                             "is slower; reinstalling the extension restores its embreex")
         slot_rows = slot_table([e[1] for e in self._entries])
         placed = np.array(self._placed, np.int64)[rows]
         object_id = np.array(self._object_of, np.int32)[rows]

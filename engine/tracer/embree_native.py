@@ -332,6 +332,14 @@ def native_library():
     return lib
 
 
+def native_unavailable():
+    """Why Embree's own instancing cannot trace this process's instances (a phrase for a
+    warning), or None: when it can, and when LUMINA_INSTANCING chose the walk on purpose."""
+    if os.environ.get(INSTANCING_VARIABLE, "").strip().lower() == "walk":
+        return None
+    return load_library()[1]
+
+
 def tell_fallback(why):
     """One message a process for each reason the walk replaces Embree's instancing."""
     if why not in _TOLD:

@@ -70,6 +70,29 @@ def test_render_stats_count_prototypes_instances_and_triangles(addon, monkeypatc
     assert stats["rays"]["instance (Embree)"] > 0 and "instance proxy" not in stats["rays"]
 
 
+def test_instances_traced_by_the_walk_because_embree_s_cannot_load_are_warned_of(
+        addon, monkeypatch):
+    native = addon.engine.tracer.embree_native
+    monkeypatch.setattr(native, "_LOADED", {})
+    monkeypatch.setattr(native, "library_path", lambda: None)
+    assert native.native_library() is None
+    report = addon.engine.export.ExportReport()
+    with monkeypatch.context() as patch:
+        patch.setattr(addon.engine.export.meshes, "INSTANCE_MIN_TRIANGLES", 0)
+        data = addon.engine.export.export_scene(bpy.context.evaluated_depsgraph_get(),
+                                                report)
+    assert len(data.instances) == PEBBLES
+    walk = [w for w in report.warnings if "two-level walk" in w]
+    assert len(walk) == 1 and "no libembree4 next to the embreex package" in walk[0]
+    # Chosen on purpose (LUMINA_INSTANCING=walk): no warning.
+    monkeypatch.setenv(native.INSTANCING_VARIABLE, "walk")
+    report = addon.engine.export.ExportReport()
+    with monkeypatch.context() as patch:
+        patch.setattr(addon.engine.export.meshes, "INSTANCE_MIN_TRIANGLES", 0)
+        addon.engine.export.export_scene(bpy.context.evaluated_depsgraph_get(), report)
+    assert not [w for w in report.warnings if "two-level walk" in w]
+
+
 def test_default_rule_flattens_a_few_small_copies(addon):
     """17 copies of 1280 triangles are below the rule's threshold: flattened."""
     data = addon.engine.export.export_scene(bpy.context.evaluated_depsgraph_get())
