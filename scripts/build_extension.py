@@ -252,6 +252,7 @@ def download_wheel(wheel, pins):
     name, fields = Path(wheel).name, wheel_fields(wheel)
     target = next(t for t in TARGETS if wheel_serves(fields, t) and fields["name"]
                   in pins_for(t, pins))
+    WHEELS.mkdir(parents=True, exist_ok=True)  # a fresh clone has no wheels/ yet
     with tempfile.TemporaryDirectory(dir=WHEELS) as scratch:
         code, said = pip("download", "--no-deps", *pip_target_arguments(target), "--dest",
                          scratch, f"{fields['name']}=={fields['version']}")
