@@ -32,9 +32,10 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
     bl_use_shading_nodes_custom = False
     bl_use_postprocess = True
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self.viewport = None  # ViewportState while the engine serves a Rendered viewport
+    @property
+    def viewport(self):
+        """The ViewportState while the engine serves a Rendered viewport, else None."""
+        return VIEWPORTS.get(id(self))
 
     def __del__(self):
         # Blender deletes the engine when the viewport leaves Rendered shading: stop its
@@ -84,7 +85,7 @@ class LuminaRenderEngine(bpy.types.RenderEngine):
         depsgraph's updates changed and restart the progressive render."""
         try:
             if self.viewport is None:
-                self.viewport = VIEWPORTS[id(self)] = ViewportState(depsgraph.scene)
+                VIEWPORTS[id(self)] = ViewportState(depsgraph.scene)
             self.viewport.update(self, context, depsgraph)
         except Exception as error:  # a bug must end in a message, never a broken viewport
             traceback.print_exc()

@@ -217,11 +217,10 @@ class ExportCache:
         self._world = None
 
     def material(self, material, report, changes):
-        """A material's parameters, read again only when `changes` names it or, for one
-        that samples an image sequence, at another frame."""
+        """A material's parameters, read again only when `changes` names it (sync adds
+        those that sample an image sequence read at another frame: sequences_to_read)."""
         key = material.original.as_pointer()
-        if key not in self.materials or changes.material_changed(key) or \
-                self.sequence_frames.get(key, self.frame) != self.frame:
+        if key not in self.materials or changes.material_changed(key):
             images = []
             self.materials[key] = read_material(material, report, self.frame, images)
             self.material_reads += 1

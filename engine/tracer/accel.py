@@ -170,7 +170,7 @@ class Accelerator:
             return view.intersect(origins, directions, t_max, kind)
         hits, embree_rays = self._intersect_triangles(origins, directions, t_max, kind)
         if self.instances is not None and len(hits.t):
-            self._intersect_instances(hits, origins, directions, t_max)
+            self._intersect_instances(hits, origins, directions, t_max, embree_rays)
         if self.spheres is not None and len(hits.t):
             hits.t = hits.t.astype(np.float64)  # a sphere's t must stay float64
             rows, t, sphere, traced = self.spheres.sphere_hits(
@@ -185,11 +185,13 @@ class Accelerator:
             hits.instance[rows] = -1
         return hits
 
-    def _intersect_instances(self, hits, origins, directions, t_max):
-        """Instanced triangles nearer than the flat triangles' hits, into hits."""
+    def _intersect_instances(self, hits, origins, directions, t_max, embree_rays=None):
+        """Instanced triangles nearer than the flat triangles' hits, into hits; embree_rays:
+        the flat query's float32 (N, 3) rows of the same rays, or None."""
         hits.t = hits.t.astype(np.float64)
         rows, t, instance, prim, u, v, traced = self.instances.nearest_hits(
-            origins, directions, np.minimum(hits.t, np.asarray(t_max, np.float64)))
+            origins, directions, np.minimum(hits.t, np.asarray(t_max, np.float64)),
+            embree_rays=embree_rays)
         self.stats.add(self.instances.ray_kind, traced, 0.0)
         hits.prim = hits.prim.astype(np.int32)
         hits.u, hits.v = hits.u.astype(np.float32), hits.v.astype(np.float32)

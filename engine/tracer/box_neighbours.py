@@ -83,12 +83,11 @@ def intrusions(low, high, object_to_world, world_to_object):
         return low.copy(), high.copy()
     in_low, in_high = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
     rows = matrix_rows(world_to_object)
+    corners = placed_corners(low, high, object_to_world)  # once a box, not once a pair
     for s in range(0, len(first), PAIR_CHUNK):
         a, b = first[s:s + PAIR_CHUNK], second[s:s + PAIR_CHUNK]
-        into_a = reach_into(placed_corners(low[b], high[b], object_to_world[b]), rows, a,
-                            low, high)
-        into_b = reach_into(placed_corners(low[a], high[a], object_to_world[a]), rows, b,
-                            low, high)
+        into_a = reach_into(corners[b], rows, a, low, high)
+        into_b = reach_into(corners[a], rows, b, low, high)
         overlap = nonempty(*into_a) & nonempty(*into_b)
         for box, (lo, hi) in ((a, into_a), (b, into_b)):
             np.minimum.at(in_low, box[overlap], lo[overlap])

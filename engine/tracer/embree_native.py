@@ -23,7 +23,7 @@ import os
 
 import numpy as np
 
-from .instances import PlacedInstances
+from .instances import T_INFINITY, PlacedInstances
 from .spheres import transform_rays
 from .vec import aos
 
@@ -324,7 +324,7 @@ def native_library():
     """The loaded libembree4 for Embree's own instancing, or None: when the variable
     LUMINA_INSTANCING says "walk", or the library cannot be loaded (said once a process,
     with what is used instead)."""
-    if os.environ.get(INSTANCING_VARIABLE, "").strip().lower() == "walk":
+    if walk_chosen():
         return None
     lib, why = load_library()
     if lib is None:
@@ -335,9 +335,14 @@ def native_library():
 def native_unavailable():
     """Why Embree's own instancing cannot trace this process's instances (a phrase for a
     warning), or None: when it can, and when LUMINA_INSTANCING chose the walk on purpose."""
-    if os.environ.get(INSTANCING_VARIABLE, "").strip().lower() == "walk":
+    if walk_chosen():
         return None
     return load_library()[1]
+
+
+def walk_chosen():
+    """Whether the environment variable LUMINA_INSTANCING chose Lumina's walk."""
+    return os.environ.get(INSTANCING_VARIABLE, "").strip().lower() == "walk"
 
 
 def tell_fallback(why):
@@ -353,7 +358,6 @@ class NativeInstanceSet(PlacedInstances):
     walk's InstanceSet (instances.py), hits in the same terms (instance, prototype table
     row, u, v, world t), so shading reads them as it reads the walk's."""
 
-    kind = "Embree instances"
     ray_kind = "instance (Embree)"
 
     def __init__(self, lib, prototypes, instances, shared=None, table=None):
@@ -370,13 +374,14 @@ class NativeInstanceSet(PlacedInstances):
         """The prototypes' Embree scenes (shared with views and the viewport's rebuilds)."""
         return self.native_prototypes.scenes
 
-    def nearest_hits(self, origins, directions, t_max):
+    def nearest_hits(self, origins, directions, t_max, embree_rays=None):
         """The rays of (3, N) origins and unit directions whose nearest instance hit lies
         within t_max (N,): their indices (ascending), t (float64), instance, prototype
-        table row, barycentrics u and v, and the number of rays traced."""
+        table row, barycentrics u and v, and the number of rays traced. embree_rays: the
+        same rays as float32 (N, 3) rows (the flat triangles' query made them), or None."""
         n = origins.shape[1]
-        t, face, instance, u, v = self.native.nearest(aos(origins), aos(directions),
-                                                      embree_limit(t_max, n))
+        o, d = embree_rays if embree_rays is not None else (aos(origins), aos(directions))
+        t, face, instance, u, v = self.native.nearest(o, d, embree_limit(t_max, n))
         rows = np.flatnonzero(instance >= 0)
         inst = instance[rows].astype(np.int32)
         return (rows, t[rows].astype(np.float64), inst, self.row_offset[inst] + face[rows],
@@ -389,7 +394,7 @@ class NativeInstanceSet(PlacedInstances):
         d = np.ascontiguousarray(directions, np.float32)
         return self.native.occluded(o, d, embree_limit(t_max, len(o))), len(o)
 
-    def placement_rounding(self, instance, magnitude):
+    def placement_rounding(self, instance, magnitude, to_world_abs):
         """Embree takes the float32 world origin into object space itself, in float32, by
         its float32 inverse of the float32 matrix: a few float32 roundings of
         |M^-1| (|M| |p| + |T|) + |T^-1| in object space (pbrt-v4's Transform of a Point3fi),
@@ -398,13 +403,12 @@ class NativeInstanceSet(PlacedInstances):
         zero = np.zeros_like(magnitude)
         inverse = np.abs(np.take(self.to_object, instance, axis=1))
         local = gamma(PLACEMENT_ROUNDINGS) * transform_rays(inverse, magnitude, zero)[0]
-        return transform_rays(np.abs(np.take(self.to_world, instance, axis=1)), zero, local)[1]
+        return transform_rays(to_world_abs, zero, local)[1]  # to_world_abs: |M| per hit
 
 
 # Float32 roundings between the world origin and Embree's object-space origin: the matrix
 # rounded (1), its inverse (a cofactor and a division each: 4), the point transform (3).
 PLACEMENT_ROUNDINGS = 8
-T_INFINITY = np.float32(1e30)
 
 
 def embree_limit(t_max, n):

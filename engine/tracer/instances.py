@@ -116,9 +116,8 @@ class PlacedInstances:
     embree_native.py): the instances, their prototypes' table, the matrices as rows, and
     the world-space hit rows and error bounds that shading reads."""
 
-    # How the instances are traced (the render's statistics), and the ray kind its
-    # queries are counted as.
-    kind = "instances"
+    # The ray kind the queries are counted as (the render's statistics read which
+    # instancing traced from it: final_render.instancing_used).
     ray_kind = "instance proxy"
 
     def __init__(self, prototypes, instances, shared=None, table=None):
@@ -180,20 +179,19 @@ class PlacedInstances:
         zero = np.zeros_like(error)
         carried = transform_rays(m, zero, error)[1]  # |M| e
         magnitude = transform_rays(m, np.abs(p_obj), zero)[0]  # |M| |p| + |T|
-        return carried + self.placement_rounding(instance, magnitude)
+        return carried + self.placement_rounding(instance, magnitude, m)
 
-    def placement_rounding(self, instance, magnitude):
+    def placement_rounding(self, instance, magnitude, to_world_abs):
         """(3, N) world-space bound on what the query's own transform of the ray into
         object space adds, at points of magnitude |M| |p| + |T|: the walk's float64
-        transform rounds by a few float64 ulps of it."""
+        transform rounds by a few float64 ulps of it (to_world_abs, |M| per hit, serves
+        Embree's float32 transform: embree_native.NativeInstanceSet)."""
         return 8.0 * 2.0 ** -53 * magnitude
 
 
 class InstanceSet(PlacedInstances):
     """The prototypes' BVHs and the instances' top-level proxy scene of a SceneData,
     walked by Lumina (the fallback where Embree's own instancing cannot be loaded)."""
-
-    kind = "Lumina walk"
 
     def __init__(self, prototypes, instances, recorded=None, shared=None, table=None):
         super().__init__(prototypes, instances, shared, table)
@@ -237,7 +235,8 @@ class InstanceSet(PlacedInstances):
             rows_of(low), rows_of(high))
         self.pad = pad
 
-    def nearest_hits(self, origins, directions, t_max, first_hit=False, blocked_only=False):
+    def nearest_hits(self, origins, directions, t_max, first_hit=False, blocked_only=False,
+                     embree_rays=None):
         """The rays of (3, N) origins and unit directions whose nearest instance hit lies
         within t_max (N,): their indices (ascending), t (float64), instance, prototype
         table row, barycentrics u and v, and the number of proxy rays traced. first_hit:

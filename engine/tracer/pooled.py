@@ -107,8 +107,8 @@ class PoolRenderer(BandRenderer):
 
     def trace_passes(self, on_band, should_stop):
         try:
-            choice = self.early_choice() if self.local is None else None
-            if OVERLAP_PASSES and choice is not None:
+            choice = self.early_choice() if OVERLAP_PASSES and self.local is None else None
+            if choice is not None:
                 start = time.perf_counter()
                 self._overlapped(choice, on_band, should_stop)
                 self.render_seconds = time.perf_counter() - start

@@ -178,11 +178,13 @@ def image_filter(texture, hits):
     image nodes; nothing (level 0, Cycles' lookup) without ray cones."""
     if hits.cone_width is None or not hasattr(texture, "level_of_detail"):
         return {}
-    if "ellipse" not in hits.shared:
-        gradient = hits.attributes[hits.uv_gradient]
-        hits.shared["ellipse"] = jacobian_footprint(hits.cone_width, -hits.wo, hits.ng,
-                                                    gradient.reshape(2, 3, -1))
-    return {"footprint": hits.shared["ellipse"]}
+    # Keyed by the UV map: a bump's height program shares `shared` with its material and
+    # may read another map.
+    key = hits.uv_gradient
+    if key not in hits.shared:
+        hits.shared[key] = jacobian_footprint(hits.cone_width, -hits.wo, hits.ng,
+                                              hits.attributes[key].reshape(2, 3, -1))
+    return {"footprint": hits.shared[key]}
 
 
 def op_normal_map(hits, params, strength, colour, tangent=None):

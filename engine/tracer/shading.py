@@ -231,7 +231,9 @@ def direct_lighting(scene, accel, si, plan, values=None):
     # Hard lights' vectors are float64 whatever p's type (lights.sample_light): widened once
     # per batch, not once per light.
     p64 = np.asarray(si.p, np.float64) if len(plan.soft_lights) < len(plan.lights) else None
-    lift = origin_lift(accel, origins, si.p)
+    # Only hard lights and the environment's sun aim their shadow rays (hard_light_aim).
+    lift = origin_lift(accel, origins, si.p) \
+        if p64 is not None or plan.environment_sun is not None else None
     for index in plan.lights:
         colour = lights.intensity[index][:, None]
         shadow_origins = origins if lights.cast_shadow[index] else None

@@ -138,8 +138,8 @@ def test_keeping_the_first_candidate_instead_of_the_nearest_is_caught(walk, monk
     flat = flatten_instances(scene)
     original = InstanceSet.nearest_hits
 
-    def first_candidate(self, origins, directions, t_max, first_hit=False):
-        return original(self, origins, directions, t_max, first_hit=True)
+    def first_candidate(self, origins, directions, t_max, first_hit=False, **options):
+        return original(self, origins, directions, t_max, first_hit=True, **options)
 
     monkeypatch.setattr(InstanceSet, "nearest_hits", first_candidate)
     with pytest.raises(AssertionError):
