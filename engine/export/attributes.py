@@ -221,6 +221,7 @@ class CornerAttributeReader:
         self.mesh, self.local, self.report, self.name = mesh, local, report, name
         self.scratch = scratch  # triangle_mesh_scratch: where tangents are computed
         self.count = len(local["faces"])
+        self.uv_corners = {}  # UV map -> its corners: `uv:X` and `tangent:X` read it once
 
     def read(self, keys):
         tangent_keys = sorted(k for k in keys if attribute_kind(k) == "tangent")
@@ -269,10 +270,12 @@ class CornerAttributeReader:
         if layer_name is None:
             self.missing(f"UV map '{name}'" if name else "UV map")
             return None
-        layer = self.mesh.uv_layers[layer_name]
-        values = np.empty(len(self.mesh.loops) * 2, np.float32)
-        layer.uv.foreach_get("vector", values)
-        return corner_gather(values.reshape(-1, 2), self.local, "CORNER")
+        if layer_name not in self.uv_corners:
+            values = np.empty(len(self.mesh.loops) * 2, np.float32)
+            self.mesh.uv_layers[layer_name].uv.foreach_get("vector", values)
+            self.uv_corners[layer_name] = corner_gather(values.reshape(-1, 2), self.local,
+                                                        "CORNER")
+        return self.uv_corners[layer_name]
 
     def colour(self, name):
         name = name or active_render_colour(self.mesh)

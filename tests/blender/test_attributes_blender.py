@@ -361,6 +361,32 @@ def test_two_tangent_maps_each_match_blender_s_on_their_own_uv_map():
         mesh, lambda i: mesh.uv_layers["Second"].uv[i].vector), atol=1e-6)
 
 
+def test_a_uv_map_read_for_uvs_and_tangents_is_read_once(monkeypatch):
+    """A material reading `uv:X` and `tangent:X` (an Image Texture and a Normal Map on one
+    map) gathers that map's corners once; the values are the same as read alone."""
+    scenes.reset_scene()
+    grid_object = two_uv_grid()
+    camera_and_light()
+    bpy.context.view_layer.update()
+    addon = ensure_lumina()
+    attributes = addon.engine.export.attributes
+    gathered, gather = [], attributes.corner_gather
+    monkeypatch.setattr(attributes, "corner_gather",
+                        lambda values, *rest: gathered.append(values.shape[-1])
+                        or gather(values, *rest))
+    evaluated = grid_object.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = evaluated.data
+    local = addon.engine.export.meshes.read_mesh_triangles(mesh)
+    report = addon.engine.export.ExportReport()
+    read = attributes.read_corner_attributes(
+        mesh, local, {"uv:Second", "tangent:Second", "tangent:UVMap"}, report, "Grid",
+        owner=evaluated)
+    assert report.warnings == []
+    assert gathered.count(2) == 2  # Second and UVMap, each once
+    np.testing.assert_allclose(read["uv:Second"], per_corner(
+        mesh, lambda i: mesh.uv_layers["Second"].uv[i].vector), atol=1e-6)
+
+
 def test_n_gons_get_mikktspace_tangents_over_their_triangles():
     """Cycles runs MikkTSpace on its triangles, n-gons' included; so does the export (a
     scratch mesh of the triangles), with no warning."""
