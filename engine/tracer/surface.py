@@ -99,14 +99,31 @@ def hit_inputs(program, scene, si, rows):
     cone_width = getattr(si, "cone_width", None)
     sub = si.take(rows, fields_read(program, cone_width is not None))
     hits = inputs_at(program, scene, sub)
-    if program.textures and cone_width is not None:
+    if cone_width is not None and samples_images(program):
         hits.cone_width = gather(cone_width, rows)
     if any(i.op == "bump" for i in program.instructions):
         hits.bump_offset = np.maximum(BUMP_OFFSET * sub.t, BUMP_OFFSET_MIN).astype(np.float32)
-        hits.shift = lambda dp: inputs_at(program, scene, shifted(scene, sub, dp))
+        hits.shift = lambda dp: offset_inputs(program, scene, sub, dp, hits)
     if "object_normal_matrix" in program.needs:
         hits.object_normal_matrix = object_normal_matrices(scene, sub)
     return hits
+
+
+def samples_images(program):
+    """Whether the program or a Bump's height program in it samples an image (and so
+    filters by the hits' ray cones)."""
+    return bool(program.textures) or any(
+        i.op == "bump" and samples_images(i.params[0]) for i in program.instructions)
+
+
+def offset_inputs(program, scene, sub, dp, hits):
+    """The HitInputs at p + dp (a Bump's offset evaluations), filtering their image lookups
+    with the hits' own footprint: the offset stays on the hit's face, so its UV Jacobian,
+    wo and ng are the hit's; with level-0 lookups there, a distant bump would difference a
+    mip-filtered height against raw texels and sparkle."""
+    moved = inputs_at(program, scene, shifted(scene, sub, dp))
+    moved.cone_width, moved.shared = hits.cone_width, hits.shared
+    return moved
 
 
 def fields_read(program, cones):
@@ -116,7 +133,7 @@ def fields_read(program, cones):
     fields |= {"p", "ng", "wo"} & set(program.needs)
     if program.attributes:
         fields.add("p")  # spheres' attributes come from the point
-    if "reflection" in program.needs or (program.textures and cones) or any(
+    if "reflection" in program.needs or (cones and samples_images(program)) or any(
             i.op in ("normal_map", "bump") for i in program.instructions):
         fields |= {"wo", "ng", "p"}
     return tuple(fields)

@@ -4,6 +4,7 @@ UV Jacobians are computed once per face, and a program's image nodes share one f
 ellipse from the carried cone width. Each test fails if its shortcut is lost or changes
 what the lookups give."""
 
+import copy
 from types import SimpleNamespace
 
 import numpy as np
@@ -104,3 +105,50 @@ def test_image_nodes_share_one_ellipse_from_the_carried_cone_width(monkeypatch):
                                         footprint=footprint)[0][0]
         np.testing.assert_allclose(rows[Materials.TABLE_ROWS[row]][0], expected,
                                    rtol=1e-5, atol=1e-6)
+
+
+def bumped_checker_program(texture, colour_image):
+    """normal = Bump(the checker's red as the height) of the shading normal; with
+    `colour_image`, the material's diffuse is the same image too (its own lookup)."""
+    material = SimpleNamespace(name="bumped checker")
+    outer, height = GraphCompiler(material, ExportReport()), GraphCompiler(material,
+                                                                          ExportReport())
+    hb = height.builder
+    uv = hb.emit("attribute", (), params=("uv:", 0, 3))[0]
+    colour = hb.emit("image", (uv,), n_out=2, params=(
+        hb.texture(texture), "Linear", "REPEAT", "STRAIGHT", False))[0]
+    red = hb.emit("separate", (colour,), n_out=3, params=("RGB",))[0]
+    sub = height.value_program(red)
+    b = outer.builder
+    b.attributes |= sub.attributes
+    b.needs |= sub.needs | {"ns", "p"}
+    normal = b.emit("bump", (b.const(1.0), b.const(0.05), b.emit(
+        "geometry", (), params=("ns",))[0]), params=(sub, False))[0]
+    outputs = {}
+    if colour_image:
+        outputs["diffuse"] = b.emit("image", (b.emit("attribute", (), params=(
+            "uv:", 0, 3))[0],), n_out=2, params=(
+            b.texture(texture), "Linear", "REPEAT", "STRAIGHT", False))[0]
+    return outer.finish(outputs, normal)
+
+
+def test_a_bump_s_offset_lookups_use_the_hit_s_footprint():
+    """A Bump's three height lookups (at the hit and at its two offsets, pbrt-v4's
+    BumpMap: the shifted context keeps the hit's differentials) filter with the hit's
+    footprint, whether or not the material samples an image of its own: far off, where
+    the footprint covers many checks, the filtered height is flat and so is the normal.
+    With level-0 offset lookups, the difference of a filtered height and raw texels
+    tilted normals by 23 degrees far off (bump only) and 57-79 degrees (with a colour
+    image)."""
+    plane = CheckerPlane(repeat=8.0)
+    normals = []
+    for colour_image in (False, True):
+        plane.scene.materials.programs[0] = bumped_checker_program(plane.texture,
+                                                                   colour_image)
+        si = copy.copy(plane.si)
+        material_rows_at_hits(ShadingPlan(plane.scene), plane.scene, si)
+        normals.append(si.ns)
+    np.testing.assert_array_equal(normals[0], normals[1])
+    tilt = np.degrees(np.arccos(np.clip(normals[0][2], -1.0, 1.0)))
+    far = plane.si.t > np.quantile(plane.si.t, 0.7)
+    assert tilt[far].mean() < 1.0 and tilt[~far].mean() > 5.0
