@@ -13,9 +13,12 @@ resident memory (VmHWM) is its own; times are best of the runs asked for.
 5. --ab: Embree's own instancing (embree_native.py) against Lumina's walk (instances.py)
    and the flattened twin, side by side in one process (interleaved rounds, best of the
    runs, CPU seconds of a one-thread band loop and its wall seconds).
+6. --setup: the native top level's setup for the scatter's 100 000 instances of a
+   512-triangle sphere (NativeInstances alone, and the whole Accelerator), CPU seconds,
+   best of the runs: what every viewport rebuild and F12 build pays.
 
     .venv/bin/python -m scripts.bench_instancing [--quick] [--runs 1] [--cycles] [--ab]
-        [--crossover]
+        [--crossover] [--setup]
 """
 
 import argparse
@@ -189,6 +192,30 @@ def print_ab(results):
         print(line + " (CPU)")
 
 
+def setup_case(count, runs):
+    """CPU seconds (best of runs) of the native top level over `count` instances of a
+    512-triangle sphere scattered on a grid: NativeInstances alone and a whole
+    Accelerator (prototype table, placements, top level) of the instanced scene."""
+    from engine.tracer.accel import Accelerator
+    from engine.tracer.embree_native import NativeInstances, NativePrototypes, load_library
+    mesh = bumpy_sphere(17, 16)
+    scene = tracer_scene(count, False, 64, 36, mesh)
+    prototypes = NativePrototypes(load_library()[0], scene.prototypes)
+    level, whole = [], []
+    for _ in range(runs):
+        start = time.process_time()
+        top = NativeInstances(prototypes, scene.instances.object_to_world,
+                              scene.instances.prototype)
+        level.append(time.process_time() - start)
+        del top
+        start = time.process_time()
+        accel = Accelerator(scene)
+        whole.append(time.process_time() - start)
+        del accel
+    return {"count": count, "triangles": len(mesh[1]), "level_s": min(level),
+            "accel_s": min(whole), "runs": runs}
+
+
 # --- Blender cases ----------------------------------------------------------------------
 
 def blender_mesh(name, vertices, faces):
@@ -325,13 +352,15 @@ def main():
                         help="only the rule's crossover table")
     parser.add_argument("--ab", action="store_true",
                         help="only native instancing against the walk and the flattened twin")
+    parser.add_argument("--setup", action="store_true",
+                        help="only the native top level's setup for 100 000 instances")
     parser.add_argument("--case", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.case:
         case = json.loads(args.case)
         kind = case.pop("kind")
         result = {"tracer": tracer_case, "scatter": scatter_case, "cycles": cycles_case,
-                  "ab": ab_case}[kind](**case)
+                  "ab": ab_case, "setup": setup_case}[kind](**case)
         print(json.dumps(result))
         return
     if args.cycles:
@@ -339,6 +368,13 @@ def main():
         print_cycles(run_case(dict(kind="cycles", copies=1000, width=WIDTH, height=HEIGHT)))
         return
     runs = 1 if args.quick else args.runs
+    if args.setup:
+        r = run_case(dict(kind="setup", count=10000 if args.quick else 100000,
+                          runs=max(runs, 3)))
+        print(f"# Native instancing setup ({machine_line()})\n\n{r['count']:,} instances of "
+              f"a {r['triangles']}-triangle sphere, CPU s, best of {r['runs']}: top level "
+              f"(NativeInstances) {r['level_s']:.3f}, whole Accelerator {r['accel_s']:.3f}")
+        return
     size = (320, 180) if args.quick else (WIDTH, HEIGHT)
     if args.crossover:
         print(f"# Instancing crossover ({machine_line()})")
