@@ -2,9 +2,10 @@
 (docs/instancing.md, "Embree's own instancing").
 
 embreex's Python API builds triangle meshes only, but its wheels carry Embree 4 as a shared
-library whose C API has instance geometry (RTC_GEOMETRY_TYPE_INSTANCE): one BVH per
-prototype, one instance per placement with its 3x4 matrix, one top-level BVH over the
-instances, and Embree walks both levels itself. This module reaches that C API with ctypes:
+library whose C API has instance arrays (RTC_GEOMETRY_TYPE_INSTANCE_ARRAY, Embree 4.3 and
+newer): one BVH per prototype, one instance array over every placement (its 3x4 matrices
+and prototype indices shared from numpy buffers), one top-level BVH over them, and Embree
+walks both levels itself. This module reaches that C API with ctypes:
 it finds the library next to the installed embreex package, builds the two levels, and
 answers nearest-hit and any-hit queries in packets (rtcIntersectN and rtcOccludedN on
 64-byte aligned structure-of-arrays packets of the widest width the CPU's kernels take
@@ -36,12 +37,14 @@ LANES = 16  # the widest packet (tests pad against it)
 RAY_FIELDS = 12  # org xyz, tnear, dir xyz, time, tfar, mask, id, flags
 HIT_U, HIT_V, HIT_PRIM, HIT_GEOM, HIT_INST = 15, 16, 17, 18, 19
 TFAR = 8
-PACKET_FIELDS = 32  # room for the hit's instance stack (up to 6 levels)
+PACKET_FIELDS = 32  # room for the hit's instance stack (instID, instPrimID: up to 6 levels)
 ALIGN = 64
 
-GEOMETRY_TRIANGLE, GEOMETRY_INSTANCE = 0, 121
-BUFFER_INDEX, BUFFER_VERTEX = 0, 1
-FORMAT_UINT3, FORMAT_FLOAT3, FORMAT_FLOAT3X4_ROW_MAJOR = 0x5003, 0x9003, 0x9134
+GEOMETRY_TRIANGLE, GEOMETRY_INSTANCE_ARRAY = 0, 122
+BUFFER_INDEX, BUFFER_VERTEX, BUFFER_TRANSFORM = 0, 1, 23
+FORMAT_UINT, FORMAT_UINT3, FORMAT_FLOAT3, FORMAT_FLOAT3X4_ROW_MAJOR = 0x5001, 0x5003, 0x9003, 0x9134
+DEVICE_VERSION = 0  # RTC_DEVICE_PROPERTY_VERSION: 40400 for Embree 4.4.0
+INSTANCE_ARRAY_VERSION = 40300  # the first Embree with instance arrays
 SCENE_FLAG_ROBUST = 1 << 2
 INVALID_ID = 0xFFFFFFFF
 
@@ -63,8 +66,7 @@ _SIGNATURES = {
     "rtcSetSharedGeometryBuffer": (None, [_VOID_P, ctypes.c_int, ctypes.c_uint, ctypes.c_int,
                                           _VOID_P, ctypes.c_size_t, ctypes.c_size_t,
                                           ctypes.c_size_t]),
-    "rtcSetGeometryInstancedScene": (None, [_VOID_P, _VOID_P]),
-    "rtcSetGeometryTransform": (None, [_VOID_P, ctypes.c_uint, ctypes.c_int, _VOID_P]),
+    "rtcSetGeometryInstancedScenes": (None, [_VOID_P, _VOID_P, ctypes.c_size_t]),
     "rtcCommitGeometry": (None, [_VOID_P]),
     "rtcAttachGeometryByID": (None, [_VOID_P, _VOID_P, ctypes.c_uint]),
     "rtcReleaseGeometry": (None, [_VOID_P]),
@@ -140,6 +142,11 @@ class NativeDevice:
             raise NativeError("rtcNewDevice failed")
         self.scenes = []
         self.keep = []  # numpy buffers Embree shares: alive as long as the device
+        version = lib.rtcGetDeviceProperty(self.handle, DEVICE_VERSION)
+        if version < INSTANCE_ARRAY_VERSION:
+            self.release()
+            raise NativeError(f"libembree4 {version // 10000}.{version // 100 % 100} has no "
+                              "instance arrays (Embree 4.3 and newer)")
 
     def new_scene(self, owned=True):
         """A robust-mode scene; owned: released with the device (else by the caller)."""
@@ -156,6 +163,50 @@ class NativeDevice:
         code = self.lib.rtcGetDeviceError(self.handle)
         if code:
             raise NativeError(f"Embree error {code} while building the instance scene")
+
+    def attach(self, scene, geometry, geometry_id):
+        """Commit a geometry and hand it to `scene` under `geometry_id`."""
+        if not geometry:
+            raise NativeError(f"Embree error {self.lib.rtcGetDeviceError(self.handle)} "
+                              "while making a geometry of the instance scene")
+        self.lib.rtcCommitGeometry(geometry)
+        self.lib.rtcAttachGeometryByID(scene, geometry, geometry_id)
+        self.lib.rtcReleaseGeometry(geometry)
+
+    def triangles(self, scene, vertices, faces, geometry_id=0, keep=None):
+        """A triangle geometry on numpy buffers of (V, 3) vertices and (F, 3) faces in
+        `scene`; keep: the list holding the buffers (the device's when None)."""
+        lib = self.lib
+        # Embree reads vertices with 16-byte loads: one float of padding past the last.
+        v = np.zeros(3 * len(vertices) + 1, np.float32)
+        v[:-1] = np.asarray(vertices, np.float32).ravel()
+        f = np.ascontiguousarray(faces, np.uint32)
+        (self.keep if keep is None else keep).extend([v, f])
+        geometry = lib.rtcNewGeometry(self.handle, GEOMETRY_TRIANGLE)
+        lib.rtcSetSharedGeometryBuffer(geometry, BUFFER_VERTEX, 0, FORMAT_FLOAT3,
+                                       v.ctypes.data, 0, 12, len(vertices))
+        lib.rtcSetSharedGeometryBuffer(geometry, BUFFER_INDEX, 0, FORMAT_UINT3,
+                                       f.ctypes.data, 0, 12, len(f))
+        self.attach(scene, geometry, geometry_id)
+
+    def instance_array(self, scene, scene_array, object_to_world, prototype, keep):
+        """One instance array geometry (ID 0 of `scene`) placing the scenes of
+        `scene_array` (a ctypes array) by (I, 4, 4) matrices, instance i instancing
+        scene prototype[i]: Embree reports i as the hit's instPrimID[0]. The float32 3x4
+        row-major matrices and the indices are numpy buffers Embree shares (held in keep)."""
+        lib = self.lib
+        matrices = np.ascontiguousarray(np.asarray(object_to_world)[:, :3, :4], np.float32)
+        index = np.ascontiguousarray(prototype, np.uint32)
+        keep.extend([matrices, index])
+        geometry = lib.rtcNewGeometry(self.handle, GEOMETRY_INSTANCE_ARRAY)
+        if geometry:
+            lib.rtcSetGeometryInstancedScenes(geometry, scene_array, len(scene_array))
+            lib.rtcSetSharedGeometryBuffer(geometry, BUFFER_TRANSFORM, 0,
+                                           FORMAT_FLOAT3X4_ROW_MAJOR, matrices.ctypes.data,
+                                           0, 48, len(matrices))
+            lib.rtcSetSharedGeometryBuffer(geometry, BUFFER_INDEX, 0, FORMAT_UINT,
+                                           index.ctypes.data, 0, 4, len(index))
+        self.attach(scene, geometry, 0)
 
     def release(self):
         """Free the scenes and the device (also on garbage collection)."""
@@ -179,49 +230,66 @@ class NativePrototypes:
     def __init__(self, lib, prototypes):
         self.device = NativeDevice(lib)
         self.scenes = [self._triangle_scene(p.vertices, p.faces) for p in prototypes]
+        self.scene_array = (_VOID_P * len(self.scenes))(*self.scenes)
+        self.index_field = instance_index_field(self.device)
 
     def _triangle_scene(self, vertices, faces):
-        device = self.device
-        lib = device.lib
-        # Embree reads vertices with 16-byte loads: one float of padding past the last.
-        v = np.zeros(3 * len(vertices) + 1, np.float32)
-        v[:-1] = np.asarray(vertices, np.float32).ravel()
-        f = np.ascontiguousarray(faces, np.uint32)
-        device.keep += [v, f]
-        scene = device.new_scene()
-        geometry = lib.rtcNewGeometry(device.handle, GEOMETRY_TRIANGLE)
-        lib.rtcSetSharedGeometryBuffer(geometry, BUFFER_VERTEX, 0, FORMAT_FLOAT3,
-                                       v.ctypes.data, 0, 12, len(vertices))
-        lib.rtcSetSharedGeometryBuffer(geometry, BUFFER_INDEX, 0, FORMAT_UINT3,
-                                       f.ctypes.data, 0, 12, len(f))
-        lib.rtcCommitGeometry(geometry)
-        lib.rtcAttachGeometryByID(scene, geometry, 0)
-        lib.rtcReleaseGeometry(geometry)
-        device.commit(scene)
+        scene = self.device.new_scene()
+        self.device.triangles(scene, vertices, faces)
+        self.device.commit(scene)
         return scene
 
 
+def instance_index_field(device):
+    """The packet field of the hit's instPrimID[0]: HIT_INST + the library's instance level
+    count (a compile-time constant of Embree, 1 in embreex's wheels), read off one ray
+    traced into the second of two instances of a triangle (cached per library)."""
+    if id(device.lib) in _INDEX_FIELDS:
+        return _INDEX_FIELDS[id(device.lib)]
+    keep = []
+    triangle = device.new_scene(owned=False)
+    device.triangles(triangle, [(-1, -1, 0), (1, -1, 0), (0, 1, 0)], [(0, 1, 2)], keep=keep)
+    device.commit(triangle)
+    top = device.new_scene(owned=False)
+    placements = np.tile(np.eye(4), (2, 1, 1))
+    placements[1, 0, 3] = 10.0  # the second instance at x = 10
+    device.instance_array(top, (_VOID_P * 1)(triangle), placements, [0, 0], keep)
+    device.commit(top)
+    buffer, _ = packets(np.array([[10.0, 0.0, 1.0]], np.float32),
+                        np.array([[0.0, 0.0, -1.0]], np.float32), np.ones(1, np.float32), 4)
+    ints = buffer.view(np.uint32)
+    ints[:, HIT_GEOM * 4:] = INVALID_ID
+    valid = aligned_empty(4, np.int32)
+    valid[:] = [-1, 0, 0, 0]
+    device.lib.rtcIntersect4(valid.ctypes.data, top, buffer.ctypes.data, None)
+    device.lib.rtcReleaseScene(top)
+    device.lib.rtcReleaseScene(triangle)
+    lanes = ints[0, (HIT_INST + 1) * 4::4]
+    found = np.flatnonzero(lanes == 1)
+    if ints[0, HIT_INST * 4] != 0 or not len(found):
+        raise NativeError("libembree4's instance arrays did not report the instance hit")
+    return _INDEX_FIELDS.setdefault(id(device.lib), HIT_INST + 1 + int(found[0]))
+
+
+_INDEX_FIELDS = {}
+
+
 class NativeInstances:
-    """One Embree instance per placement (its float32 3x4 matrix) of the prototypes'
-    scenes, under a top-level scene, answering queries in packets of 16 rays."""
+    """Every placement of the prototypes' scenes in one instance array (its float32 3x4
+    matrices), under a top-level scene, answering queries in packets of the CPU's width."""
 
     def __init__(self, prototypes, object_to_world, prototype, width=None):
         """width: rays a packet (the widest the CPU's kernels take natively when None)."""
         self.prototypes = prototypes  # NativePrototypes: alive as long as this level
         device = prototypes.device
         lib = self.lib = device.lib
-        # Its own scene, released with it (a viewport makes a new level per update).
-        self.scene = device.new_scene(owned=False)
-        matrices = np.ascontiguousarray(np.asarray(object_to_world)[:, :3, :4], np.float32)
-        base, step = matrices.ctypes.data, matrices.strides[0]
-        for i, p in enumerate(np.asarray(prototype)):
-            geometry = lib.rtcNewGeometry(device.handle, GEOMETRY_INSTANCE)
-            lib.rtcSetGeometryInstancedScene(geometry, prototypes.scenes[p])
-            lib.rtcSetGeometryTransform(geometry, 0, FORMAT_FLOAT3X4_ROW_MAJOR, base + i * step)
-            lib.rtcCommitGeometry(geometry)
-            lib.rtcAttachGeometryByID(self.scene, geometry, i)
-            lib.rtcReleaseGeometry(geometry)
+        # Its own scene, released with it (a viewport makes a new level per update), and
+        # the buffers Embree shares with it.
+        self.scene, self.keep = device.new_scene(owned=False), []
+        device.instance_array(self.scene, prototypes.scene_array, object_to_world,
+                              prototype, self.keep)
         device.commit(self.scene)
+        self.index_field = prototypes.index_field
         self.width = width or native_width(lib, device.handle)
         self.valid = aligned_empty(self.width, np.int32)
         self.valid[:] = -1
@@ -250,12 +318,11 @@ class NativeInstances:
         w = self.width
         buffer, n = packets(origins, directions, t_max, w)
         ints = buffer.view(np.uint32)
-        ints[:, HIT_GEOM * w:(HIT_GEOM + 1) * w] = INVALID_ID
-        ints[:, HIT_INST * w:(HIT_INST + 1) * w] = INVALID_ID
+        ints[:, HIT_GEOM * w:(self.index_field + 1) * w] = INVALID_ID
         buffer[:, HIT_U * w:(HIT_V + 1) * w] = 0.0  # a miss's barycentrics: zero
         self._run(self.intersect, buffer)
-        instance = lane_field(ints, HIT_INST, n, w).astype(np.int64)
-        instance[instance == INVALID_ID] = -1
+        instance = lane_field(ints, self.index_field, n, w).astype(np.int64)
+        instance[lane_field(ints, HIT_INST, n, w) == INVALID_ID] = -1
         prim = np.where(instance >= 0, lane_field(ints, HIT_PRIM, n, w).astype(np.int64), -1)
         return (lane_field(buffer, TFAR, n, w), prim, instance, lane_field(buffer, HIT_U, n, w),
                 lane_field(buffer, HIT_V, n, w))

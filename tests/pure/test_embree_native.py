@@ -75,6 +75,42 @@ def test_native_hits_are_the_walks(scene):
         assert (du <= 2e-5).mean() >= 0.995 and du.max() <= 1e-3
 
 
+def interleaved_scene(count=12):
+    """Two prototypes told apart by height and face count, placed alternately along x:
+    instance i is prototype i % 2, a square at z = 0 (2 faces) or, raised, at z = 0.5
+    after 3 faces placed far off (so its square's faces are rows 3 and 4 of it)."""
+    low, faces = ground(0.4)
+    far = low + (50.0, 0.0, 0.0)
+    high = np.concatenate([far, low + (0.0, 0.0, 0.5)])
+    high_faces = np.concatenate([faces, [(0, 1, 2)], faces + 4])
+    matrices = np.tile(np.eye(4), (count, 1, 1))
+    matrices[:, 0, 3] = np.arange(count)
+    scene = random_instance_scene(1)
+    instances = Instances(matrices, np.arange(count) % 2, object_id=np.arange(count) + 1,
+                          slot_materials=[[0]])
+    return dataclasses.replace(scene, prototypes=[Prototype(low, faces, name="low"),
+                                                  Prototype(high, high_faces, name="high")],
+                               instances=instances)
+
+
+def test_interleaved_prototypes_map_each_hit_to_its_instance():
+    """A ray straight down onto instance i reports instance i (the instance array's
+    instPrimID, not the array's own ID), a face of i's own prototype, and its height."""
+    scene = interleaved_scene()
+    native = NativeInstanceSet(load_library()[0], scene.prototypes, scene.instances)
+    assert native.native.index_field == embree_native.HIT_INST + 1  # one instance level
+    count = len(scene.instances)
+    o = np.stack([np.arange(count) + 0.1, np.full(count, 0.05), np.full(count, 2.0)])
+    d = np.tile([[0.0], [0.0], [-1.0]], (1, count))
+    rows, t, instance, prim, _, _ = nearest(native, o.astype(np.float32), d.astype(np.float32))
+    np.testing.assert_array_equal(rows, np.arange(count))
+    np.testing.assert_array_equal(instance, np.arange(count))
+    own = prim - native.table.offset[np.arange(count) % 2]  # the face in its prototype
+    assert ((own[0::2] >= 0) & (own[0::2] <= 1)).all()
+    assert ((own[1::2] >= 3) & (own[1::2] <= 4)).all()
+    np.testing.assert_allclose(t, np.where(np.arange(count) % 2, 1.5, 2.0), atol=1e-5)
+
+
 def test_native_shadow_rays_are_the_walks():
     scene = random_instance_scene(2)
     native, walk = both_queries(scene)

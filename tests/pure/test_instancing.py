@@ -79,7 +79,14 @@ def assert_same_hits(scene, flat, seed, n=20000):
     np.testing.assert_array_equal(hit_a, hit_b)
     np.testing.assert_array_equal(obj_a, obj_b)
     np.testing.assert_array_equal(mat_a, mat_b)
-    np.testing.assert_allclose(t_a[hit_a], t_b[hit_b], rtol=1e-5, atol=1e-5)
+    # t to float32 rounding across the surface: an origin rounded in object space moves a
+    # hit along the ray by the rounding over the cosine (measured: 2.1e-5 at t = 0.018 on
+    # a ray 0.2 degrees off the surface with Embree's instance arrays, seed 7's crowd).
+    rows = np.flatnonzero(hit_b)
+    normal = b.triangles.normal[:, b.intersect(o, d, t_max).prim[rows]]
+    across = np.abs(t_a[rows] - t_b[rows]) * np.abs((normal * d[:, rows]).sum(axis=0))
+    assert (across <= 1e-5 + 1e-5 * t_b[rows]).all()
+    np.testing.assert_allclose(t_a[hit_a], t_b[hit_b], rtol=1e-5, atol=1e-4)
     # Shadow rays of several lengths stop at the first instance.
     lengths = rng.uniform(0.05, 4.0, n)
     np.testing.assert_array_equal(a.occluded(o.T.copy(), d.T.copy(), lengths),
