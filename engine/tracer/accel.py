@@ -99,6 +99,17 @@ class TriangleTable:
         self.corner_normals = self.table[12:21] if corner_normals is not None else None
 
 
+# A relative nudge of a few float32 ulps, different per axis.
+VERTEX_NUDGE = np.array([1.0 + 2.0 ** -20, 1.0 - 2.0 ** -20, 1.0 + 2.0 ** -20])
+
+
+def vertex_nudged(directions):
+    """(N, 3) float32 unit directions nudged by VERTEX_NUDGE: the retry of a ray that
+    slipped between the triangles round a vertex (Accelerator._retry_vertex_misses)."""
+    nudged = directions.astype(np.float64) * VERTEX_NUDGE
+    return (nudged / row_lengths(nudged)[:, None]).astype(np.float32)
+
+
 class RayStats:
     """Rays traced by kind and the time spent inside Embree, safe to update from threads."""
 
@@ -138,10 +149,13 @@ class Accelerator:
         start = time.perf_counter()
         self.spheres = SphereSet(scene.spheres, self.recorded) if len(scene.spheres) else None
         self.instances = instance_set(scene, self.recorded, reuse)
+        # Embree's own instancing traces the flat triangles too: one query a ray.
+        self.one_query = isinstance(self.instances, NativeInstanceSet)
         if len(scene.faces):
             if not view:  # a view only finds hits; its parent's table shades them
                 self.triangles = TriangleTable(scene.vertices, scene.faces,
                                                scene.corner_normals)
+        if len(scene.faces) and not self.one_query:
             self._scene = EmbreeScene(robust=True)
             self._mesh = TriangleMesh(self._scene, scene.vertices, scene.faces)
             self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
@@ -168,8 +182,11 @@ class Accelerator:
         view = self.views.get(VIEW_OF_KIND.get(kind, kind)) if isinstance(kind, str) else None
         if view is not None:
             return view.intersect(origins, directions, t_max, kind)
-        hits, embree_rays = self._intersect_triangles(origins, directions, t_max, kind)
-        if self.instances is not None and len(hits.t):
+        if self.one_query:
+            hits, embree_rays = self._intersect_one_query(origins, directions, t_max, kind)
+        else:
+            hits, embree_rays = self._intersect_triangles(origins, directions, t_max, kind)
+        if self.instances is not None and not self.one_query and len(hits.t):
             self._intersect_instances(hits, origins, directions, t_max, embree_rays)
         if self.spheres is not None and len(hits.t):
             hits.t = hits.t.astype(np.float64)  # a sphere's t must stay float64
@@ -198,6 +215,29 @@ class Accelerator:
         hits.t[rows], hits.prim[rows], hits.instance[rows] = t, prim, instance
         hits.u[rows], hits.v[rows] = u, v
 
+    def _intersect_one_query(self, origins, directions, t_max, kind):
+        """Flat and instanced triangle hits from Embree's own instancing in one query, and
+        the float32 (N, 3) rays handed to it. Misses are retried as the flat query retries
+        them (_retry_vertex_misses), keeping what the retry finds on a flat triangle."""
+        n = origins.shape[1]
+        o, d = aos(origins), aos(directions)
+        limit = np.broadcast_to(np.asarray(t_max, np.float64), (n,))
+        start = time.perf_counter()
+        t, prim, instance, u, v = self.instances.nearest_all(o, d, limit)
+        miss = np.flatnonzero(prim < 0)
+        if len(miss):
+            again = self.instances.nearest_all(np.ascontiguousarray(o[miss]),
+                                               vertex_nudged(d[miss]), t[miss])
+            found = np.flatnonzero((again[1] >= 0) & (again[2] < 0))
+            rows = miss[found]
+            for field, retried in zip((t, prim, instance, u, v), again):
+                field[rows] = retried[found]
+        seconds = time.perf_counter() - start
+        for name, count in (kind.items() if isinstance(kind, dict) else [(kind, n)]):
+            self.stats.add(name, count, seconds * count / max(n, 1))
+        self.stats.add(self.instances.ray_kind, n, 0.0)  # the same query found them
+        return Hits(t=t, prim=prim, u=u, v=v, instance=instance), (o, d)
+
     def _intersect_triangles(self, origins, directions, t_max, kind):
         """Triangle hits, and the float32 (N, 3) rays handed to Embree (or None)."""
         n = origins.shape[1]
@@ -217,9 +257,6 @@ class Accelerator:
             self.stats.add(name, count, seconds * count / n)
         return Hits(t=out["tfar"], prim=out["primID"], u=out["u"], v=out["v"]), (o, d)
 
-    # A relative nudge of a few float32 ulps, different per axis.
-    VERTEX_NUDGE = np.array([1.0 + 2.0 ** -20, 1.0 - 2.0 ** -20, 1.0 + 2.0 ** -20])
-
     def _retry_vertex_misses(self, o, d, limit, out):
         """Embree's robust mode is watertight across edges but not exactly at vertices: a
         float32 ray aimed at a shared vertex can slip between its triangles (measured: 4 of
@@ -229,9 +266,7 @@ class Accelerator:
         miss = np.flatnonzero(out["primID"] < 0)
         if len(miss) == 0:
             return
-        nudged = d[miss].astype(np.float64) * self.VERTEX_NUDGE
-        nudged /= row_lengths(nudged)[:, None]
-        retry = (np.ascontiguousarray(o[miss]), nudged.astype(np.float32), limit[miss])
+        retry = (np.ascontiguousarray(o[miss]), vertex_nudged(d[miss]), limit[miss])
         if self.recorded is not None:  # rays Embree traces, so part of the benchmark's floor
             self.recorded.append(("INTERSECT", *retry))
         again = self._scene.run(retry[0], retry[1], dists=retry[2].copy(), output=1)
@@ -251,9 +286,13 @@ class Accelerator:
         # Embree's layout once: contiguous float32 rows, shared by both scenes.
         o = np.ascontiguousarray(origins, np.float32)
         d = np.ascontiguousarray(directions, np.float32)
-        blocked = self._occluded_triangles(o, d, t_max, kind, live)
+        if self.one_query:
+            blocked = self._occluded_one_query(o, d, t_max, kind, live)
+        else:
+            blocked = self._occluded_triangles(o, d, t_max, kind, live)
         instance_kind = getattr(self.instances, "ray_kind", None)
-        for name, part, aimed in ((instance_kind, self.instances, {}),
+        for name, part, aimed in ((instance_kind, None if self.one_query else self.instances,
+                                   {}),
                                   ("sphere proxy", self.spheres, {"aim": aim})):
             if part is None or not len(blocked):
                 continue
@@ -264,6 +303,15 @@ class Accelerator:
                     gather(np.asarray(t_max), rows).astype(np.float64), **aimed)
                 self.stats.add(name, traced, 0.0)
                 blocked[rows[by_part]] = True
+        return blocked
+
+    def _occluded_one_query(self, o, d, t_max, kind, live):
+        """Flat and instanced occlusion of contiguous float32 (N, 3) rays in one query."""
+        n = len(o)
+        start = time.perf_counter()
+        blocked = self.instances.occluded_all(o, d, t_max)
+        self.stats.add(kind, n if live is None else live, time.perf_counter() - start)
+        self.stats.add(self.instances.ray_kind, n if live is None else live, 0.0)
         return blocked
 
     def _occluded_triangles(self, o, d, t_max, kind, live):
@@ -356,7 +404,8 @@ def instance_set(scene, recorded, reuse=None):
     instancing (embree_native.NativeInstanceSet) where the library loads, else Lumina's
     walk (instances.InstanceSet). Its prototype BVHs are a visibility view's parent's (the
     subset names it: shared_instances), or reuse's when that was built for the very same
-    prototypes by the same kind of query."""
+    prototypes by the same kind of query. Embree's instancing takes the scene's flat
+    triangles into its top level too (Accelerator.one_query)."""
     instances = scene_instances(scene)
     if not len(instances):
         return None
@@ -366,8 +415,9 @@ def instance_set(scene, recorded, reuse=None):
     table = prototype_table(scene, None if shared is None else shared.table)
     lib = native_library()
     if lib is not None and (shared is None or isinstance(shared, NativeInstanceSet)):
+        flat = (scene.vertices, scene.faces) if len(scene.faces) else None
         try:
-            return NativeInstanceSet(lib, scene.prototypes, instances, shared, table)
+            return NativeInstanceSet(lib, scene.prototypes, instances, shared, table, flat)
         except NativeError as error:
             tell_fallback(str(error))
     walk_shared = shared if isinstance(shared, InstanceSet) else None

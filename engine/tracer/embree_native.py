@@ -274,12 +274,19 @@ def instance_index_field(device):
 _INDEX_FIELDS = {}
 
 
+# The top level's geometry IDs: the instance array, and the scene's flat triangles.
+FLAT_GEOMETRY = 1
+
+
 class NativeInstances:
     """Every placement of the prototypes' scenes in one instance array (its float32 3x4
-    matrices), under a top-level scene, answering queries in packets of the CPU's width."""
+    matrices) and the scene's flat triangles, under one top-level scene, answering queries
+    in packets of the CPU's width: one Embree call a packet finds either."""
 
-    def __init__(self, prototypes, object_to_world, prototype, width=None):
-        """width: rays a packet (the widest the CPU's kernels take natively when None)."""
+    def __init__(self, prototypes, object_to_world, prototype, width=None, flat=None):
+        """width: rays a packet (the widest the CPU's kernels take natively when None);
+        flat: the scene's (V, 3) vertices and (F, 3) faces traced beside the instances
+        (world space, geometry FLAT_GEOMETRY), or None."""
         self.prototypes = prototypes  # NativePrototypes: alive as long as this level
         device = prototypes.device
         lib = self.lib = device.lib
@@ -288,6 +295,8 @@ class NativeInstances:
         self.scene, self.keep = device.new_scene(owned=False), []
         device.instance_array(self.scene, prototypes.scene_array, object_to_world,
                               prototype, self.keep)
+        if flat is not None and len(flat[1]):
+            device.triangles(self.scene, *flat, geometry_id=FLAT_GEOMETRY, keep=self.keep)
         device.commit(self.scene)
         self.index_field = prototypes.index_field
         self.width = width or native_width(lib, device.handle)
@@ -310,7 +319,8 @@ class NativeInstances:
 
     def nearest(self, origins, directions, t_max):
         """Nearest hits of (N, 3) float32 rays within t_max (N,) float32: t (float32,
-        t_max where none), prototype face (-1: none), instance (-1: none), u, v."""
+        t_max where none), face (-1: none; a prototype's face where instance >= 0, else a
+        flat face), instance (-1: none or a flat triangle), u, v."""
         parts = [self._nearest_chunk(*chunk) for chunk in chunks(origins, directions, t_max)]
         return tuple(np.concatenate(p) for p in zip(*parts))
 
@@ -323,7 +333,8 @@ class NativeInstances:
         self._run(self.intersect, buffer)
         instance = lane_field(ints, self.index_field, n, w).astype(np.int64)
         instance[lane_field(ints, HIT_INST, n, w) == INVALID_ID] = -1
-        prim = np.where(instance >= 0, lane_field(ints, HIT_PRIM, n, w).astype(np.int64), -1)
+        hit = lane_field(ints, HIT_GEOM, n, w) != INVALID_ID
+        prim = np.where(hit, lane_field(ints, HIT_PRIM, n, w).astype(np.int64), -1)
         return (lane_field(buffer, TFAR, n, w), prim, instance, lane_field(buffer, HIT_U, n, w),
                 lane_field(buffer, HIT_V, n, w))
 
@@ -427,14 +438,16 @@ class NativeInstanceSet(PlacedInstances):
 
     ray_kind = "instance (Embree)"
 
-    def __init__(self, lib, prototypes, instances, shared=None, table=None):
+    def __init__(self, lib, prototypes, instances, shared=None, table=None, flat=None):
         """shared: a NativeInstanceSet of the same prototypes whose BVHs and table this
-        one uses (a visibility view, the viewport when only matrices changed)."""
+        one uses (a visibility view, the viewport when only matrices changed); flat: the
+        scene's flat (vertices, faces), traced by the same top level (nearest_all,
+        occluded_all), or None."""
         super().__init__(prototypes, instances, shared, table)
         self.native_prototypes = (shared.native_prototypes if shared is not None
                                   else NativePrototypes(lib, prototypes))
         self.native = NativeInstances(self.native_prototypes, instances.object_to_world,
-                                      instances.prototype)
+                                      instances.prototype, flat=flat)
 
     @property
     def scenes(self):
@@ -453,6 +466,23 @@ class NativeInstanceSet(PlacedInstances):
         inst = instance[rows].astype(np.int32)
         return (rows, t[rows].astype(np.float64), inst, self.row_offset[inst] + face[rows],
                 u[rows], v[rows], n)
+
+    def nearest_all(self, origins, directions, t_max):
+        """Nearest hits of flat triangles and instances along (N, 3) float32 rows within
+        t_max, in one Embree call a packet: t (float64, t_max where none), prim (int32:
+        a flat face, or where instance >= 0 a prototype table row; -1: none), instance
+        (int32, -1: none or flat), u, v."""
+        t, prim, instance, u, v = self.native.nearest(origins, directions,
+                                                      embree_limit(t_max, len(origins)))
+        placed = np.flatnonzero(instance >= 0)
+        prim[placed] += self.row_offset[instance[placed]]
+        return (t.astype(np.float64), prim.astype(np.int32), instance.astype(np.int32),
+                u, v)
+
+    def occluded_all(self, origins, directions, t_max):
+        """True where a flat triangle or an instance lies along (N, 3) float32 rows within
+        t_max (one Embree call a packet; t_max < 0: an inactive ray, never blocked)."""
+        return self.native.occluded(origins, directions, embree_limit(t_max, len(origins)))
 
     def any_hit(self, origins, directions, t_max):
         """True where an instance lies along (N, 3) float32 rows within t_max (shadow

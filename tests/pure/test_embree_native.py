@@ -17,6 +17,7 @@ from engine.tracer.embree_native import (
     load_library,
 )
 from engine.tracer.instances import InstanceSet, flatten_instances
+from engine.tracer.integrate import object_ids
 from engine.tracer.interaction import offset_ray_origin, surface_interaction
 from engine.tracer.scene import VISIBLE_ALL, VISIBLE_SHADOW, Instances, Prototype
 from tests.pure.test_instancing import random_rays
@@ -111,6 +112,64 @@ def test_interleaved_prototypes_map_each_hit_to_its_instance():
     np.testing.assert_allclose(t, np.where(np.arange(count) % 2, 1.5, 2.0), atol=1e-5)
 
 
+def two_query_hits(scene, o, d, t_max):
+    """The result of the two queries a ray made before one query answered both: embreex's
+    flat triangles, then Embree's instances up to the flat hit (Hits' fields)."""
+    flat = Accelerator(dataclasses.replace(scene, prototypes=[], instances=Instances.empty()))
+    hits = flat.intersect(o, d, t_max)
+    native = NativeInstanceSet(load_library()[0], scene.prototypes, scene.instances)
+    rows, t, instance, prim, u, v, _ = native.nearest_hits(o, d, hits.t.astype(np.float64))
+    out = [hits.t.astype(np.float64), hits.prim.astype(np.int32), hits.instance.copy(),
+           hits.u.copy(), hits.v.copy()]
+    for field, value in zip(out, (t, prim, instance, u, v)):
+        field[rows] = value
+    return out, flat, native
+
+
+def assert_one_query_is_two(scene, seed, n=20000):
+    """Nearest hits and shadow rays of one query against the two-query result: the same
+    face or prototype row, instance, t and barycentrics, bit for bit."""
+    accel = Accelerator(scene)
+    assert accel.one_query and accel._scene is None  # no embreex scene of its own
+    o, d = random_rays(np.random.default_rng(seed), n)
+    t_max = np.full(n, 1e30)
+    hits = accel.intersect(o, d, t_max)
+    (t, prim, instance, u, v), flat, native = two_query_hits(scene, o, d, t_max)
+    assert (hits.instance >= 0).mean() > 0.1 and ((hits.prim >= 0) & (hits.instance < 0)).any()
+    for a, b in ((hits.prim, prim), (hits.instance, instance), (hits.t, t), (hits.u, u),
+                 (hits.v, v)):
+        np.testing.assert_array_equal(a, b)
+    lengths = np.random.default_rng(seed + 1).uniform(0.05, 4.0, n)
+    lengths[::9] = -1.0  # inactive rays (embreex's flat query called them blocked)
+    rows = (o.T.copy(), d.T.copy())
+    two = flat.occluded(*rows, lengths) | native.any_hit(*rows, lengths)[0]
+    one = accel.occluded(*rows, lengths)
+    active = lengths > 0
+    np.testing.assert_array_equal(one[active], two[active])
+    assert not one[~active].any() and 0.1 < two[active].mean() < 0.9
+
+
+@pytest.mark.parametrize("scene", [random_instance_scene(1), random_instance_scene(5),
+                                   grid_instance_scene(12, spacing=0.6)],
+                         ids=["random-1", "random-5-mirrored", "grid-overlapping"])
+def test_one_query_answers_what_two_queries_did(scene):
+    assert_one_query_is_two(scene, 7)
+
+
+def test_one_query_sees_only_what_each_kind_of_ray_sees():
+    """Visibility views build their own top level of their flat faces and instances; hits
+    map back to the scene's faces (camera rays skip what the camera does not see)."""
+    scene = random_instance_scene(3)
+    bits = np.full(len(scene.object_names), VISIBLE_ALL, np.uint8)
+    bits[1::2] = VISIBLE_SHADOW  # hidden from camera rays
+    viewed = dataclasses.replace(scene, object_visibility=bits)
+    o, d = random_rays(np.random.default_rng(2), 8000)
+    hits = Accelerator(viewed).intersect(o, d, np.full(8000, 1e30))
+    seen = object_ids(scene, hits)[hits.hit]
+    assert hits.hit.mean() > 0.3 and (bits[seen] == VISIBLE_ALL).all()
+    assert (seen == 0).any() and (seen > 0).any()  # the flat ground and instances
+
+
 def test_native_shadow_rays_are_the_walks():
     scene = random_instance_scene(2)
     native, walk = both_queries(scene)
@@ -159,29 +218,34 @@ def test_every_packet_width_answers_the_same():
             np.testing.assert_array_equal(a, b)
 
 
-def placed_plane_scene(matrix):
+def placed_plane_scene(matrix, beside=None):
     """A lit plane prototype modelled at (3000, -2000, 1000) placed back round the origin
     by `matrix` @ (the move back): large object-space coordinates, as in
-    test_instancing's far plane, under a mirrored or sheared matrix."""
+    test_instancing's far plane, under a mirrored or sheared matrix; beside: a world
+    offset where the same placed plane lies again as flat triangles, or None."""
     offset = np.array([3.0e3, -2.0e3, 1.0e3])
     v, f = ground(1.5)
     back = np.eye(4)
     back[:3, 3] = -offset
     scene = random_instance_scene(1)
     instances = Instances((matrix @ back)[None], [0], object_id=[1], slot_materials=[[0]])
+    flat = np.zeros((0, 3)) if beside is None else v @ matrix[:3, :3].T + matrix[:3, 3] + beside
+    faces = np.zeros((0, 3), np.int32) if beside is None else np.asarray(f)
     return dataclasses.replace(
         scene, prototypes=[Prototype(v + offset, f, name="plane")], instances=instances,
         lights=type(scene.lights).from_list([point_light((0.3, -0.5, 2.0), (1, 1, 1), 300.0)]),
-        vertices=np.zeros((0, 3)), faces=np.zeros((0, 3)), face_material=np.zeros(0),
-        face_object=np.zeros(0, np.int32))
+        vertices=flat, faces=faces, face_material=np.zeros(len(faces), np.int32),
+        face_object=np.zeros(len(faces), np.int32))
 
 
-def shadow_rays_off_the_plane(mirrored, shear):
+def shadow_rays_off_the_plane(mirrored, shear, flat_beside=False):
     """(blocked above, blocked below): shadow rays leaving the lit side of a far-modelled
-    plane under a mirroring or shearing matrix, and leaving its other side towards it."""
+    plane under a mirroring or shearing matrix, and leaving its other side towards it;
+    flat_beside: half the rays leave a flat copy of the plane in the same top level."""
     m = random_affine(np.random.default_rng(9), mirrored=mirrored, shear=shear,
                       scale=(0.8, 1.2))
-    scene = placed_plane_scene(m)
+    beside = 4.0 * m[:3, 0] if flat_beside else None  # 4 object units along its x
+    scene = placed_plane_scene(m, beside)
     accel = Accelerator(scene)
     assert isinstance(accel.instances, NativeInstanceSet)
     normal = np.linalg.solve(m[:3, :3].T, [0.0, 0.0, 1.0])
@@ -189,10 +253,14 @@ def shadow_rays_off_the_plane(mirrored, shear):
     n = 4000
     rng = np.random.default_rng(3)
     o = rng.uniform(-0.8, 0.8, (n, 2)) @ m[:3, :2].T + 3.0 * normal  # above the plane
+    if flat_beside:
+        o[::2] += beside
     o, d = o.T.astype(np.float32), np.tile(-normal[:, None], (1, n)).astype(np.float32)
     hits = accel.intersect(o, d, np.full(n, 1e30))
     rows = np.flatnonzero(hits.hit)
     assert len(rows) > n // 2
+    if flat_beside:  # the even rays meet the flat copy, the odd ones the instance
+        assert ((hits.instance[rows] < 0) == (rows % 2 == 0)).all()
     si = surface_interaction(scene, accel, hits, rows, o, d)
     w = normal[:, None] + rng.normal(0, 0.3, (3, len(rows)))
     w = (w / np.linalg.norm(w, axis=0)).astype(np.float32)
@@ -209,6 +277,16 @@ def test_shadow_rays_leave_mirrored_and_sheared_instances(mirrored, shear):
     plane, those leaving the other side always do (the error bound covers the
     object-space rounding, where Embree meets the ray)."""
     above, below = shadow_rays_off_the_plane(mirrored, shear)
+    assert not above.any()
+    assert below.all()
+
+
+@pytest.mark.parametrize("mirrored, shear", [(True, 0.0), (True, 0.6)])
+def test_shadow_rays_leave_flat_and_instanced_surfaces_of_one_query(mirrored, shear):
+    """The flat triangles in the instances' top level: rays leaving a flat plane and an
+    instanced one (one query each) never meet their own surface, and always meet it from
+    the other side."""
+    above, below = shadow_rays_off_the_plane(mirrored, shear, flat_beside=True)
     assert not above.any()
     assert below.all()
 
