@@ -217,18 +217,19 @@ class Accelerator:
 
     def _intersect_one_query(self, origins, directions, t_max, kind):
         """Flat and instanced triangle hits from Embree's own instancing in one query, and
-        the float32 (N, 3) rays handed to it. Misses are retried as the flat query retries
-        them (_retry_vertex_misses), keeping what the retry finds on a flat triangle."""
+        the float32 (N, 3) rays handed to it. Misses that pass near the flat triangles are
+        retried against them alone, as the flat query retries them (_retry_vertex_misses)."""
         n = origins.shape[1]
         o, d = aos(origins), aos(directions)
         limit = np.broadcast_to(np.asarray(t_max, np.float64), (n,))
         start = time.perf_counter()
         t, prim, instance, u, v = self.instances.nearest_all(o, d, limit)
         miss = np.flatnonzero(prim < 0)
+        miss = miss[self.instances.may_meet_flat(o[miss], d[miss], t[miss])]
         if len(miss):
             again = self.instances.nearest_all(np.ascontiguousarray(o[miss]),
-                                               vertex_nudged(d[miss]), t[miss])
-            found = np.flatnonzero((again[1] >= 0) & (again[2] < 0))
+                                               vertex_nudged(d[miss]), t[miss], flat_only=True)
+            found = np.flatnonzero(again[1] >= 0)
             rows = miss[found]
             for field, retried in zip((t, prim, instance, u, v), again):
                 field[rows] = retried[found]

@@ -24,6 +24,7 @@ import os
 
 import numpy as np
 
+from .box_neighbours import box_span
 from .instances import T_INFINITY, PlacedInstances
 from .spheres import transform_rays
 from .vec import aos
@@ -164,18 +165,21 @@ class NativeDevice:
         if code:
             raise NativeError(f"Embree error {code} while building the instance scene")
 
-    def attach(self, scene, geometry, geometry_id):
-        """Commit a geometry and hand it to `scene` under `geometry_id`."""
+    def attach(self, scenes, geometry, geometry_id):
+        """Commit a geometry and hand it to a scene (or each of a list) under
+        `geometry_id`."""
         if not geometry:
             raise NativeError(f"Embree error {self.lib.rtcGetDeviceError(self.handle)} "
                               "while making a geometry of the instance scene")
         self.lib.rtcCommitGeometry(geometry)
-        self.lib.rtcAttachGeometryByID(scene, geometry, geometry_id)
+        for scene in scenes if isinstance(scenes, list) else [scenes]:
+            self.lib.rtcAttachGeometryByID(scene, geometry, geometry_id)
         self.lib.rtcReleaseGeometry(geometry)
 
-    def triangles(self, scene, vertices, faces, geometry_id=0, keep=None):
+    def triangles(self, scenes, vertices, faces, geometry_id=0, keep=None):
         """A triangle geometry on numpy buffers of (V, 3) vertices and (F, 3) faces in
-        `scene`; keep: the list holding the buffers (the device's when None)."""
+        each of `scenes` (a scene or a list of them: one geometry may sit in several);
+        keep: the list holding the buffers (the device's when None)."""
         lib = self.lib
         # Embree reads vertices with 16-byte loads: one float of padding past the last.
         v = np.zeros(3 * len(vertices) + 1, np.float32)
@@ -187,7 +191,7 @@ class NativeDevice:
                                        v.ctypes.data, 0, 12, len(vertices))
         lib.rtcSetSharedGeometryBuffer(geometry, BUFFER_INDEX, 0, FORMAT_UINT3,
                                        f.ctypes.data, 0, 12, len(f))
-        self.attach(scene, geometry, geometry_id)
+        self.attach(scenes, geometry, geometry_id)
 
     def instance_array(self, scene, scene_array, object_to_world, prototype, keep):
         """One instance array geometry (ID 0 of `scene`) placing the scenes of
@@ -295,8 +299,14 @@ class NativeInstances:
         self.scene, self.keep = device.new_scene(owned=False), []
         device.instance_array(self.scene, prototypes.scene_array, object_to_world,
                               prototype, self.keep)
+        # The flat triangles also alone in a scene of their own (the same geometry): the
+        # retry of rays that slipped through a vertex asks only them, as embreex's did.
+        self.flat_scene = None
         if flat is not None and len(flat[1]):
-            device.triangles(self.scene, *flat, geometry_id=FLAT_GEOMETRY, keep=self.keep)
+            self.flat_scene = device.new_scene(owned=False)
+            device.triangles([self.scene, self.flat_scene], *flat, geometry_id=FLAT_GEOMETRY,
+                             keep=self.keep)
+            device.commit(self.flat_scene)
         device.commit(self.scene)
         self.index_field = prototypes.index_field
         self.width = width or native_width(lib, device.handle)
@@ -306,31 +316,37 @@ class NativeInstances:
         self.occlude = getattr(lib, f"rtcOccluded{self.width}")
 
     def __del__(self):
-        scene, self.scene = getattr(self, "scene", None), None
-        if scene:
-            self.lib.rtcReleaseScene(scene)
+        for name in ("scene", "flat_scene"):
+            scene = getattr(self, name, None)
+            setattr(self, name, None)
+            if scene:
+                self.lib.rtcReleaseScene(scene)
 
-    def _run(self, function, buffer):
-        """One Embree call per packet (the chunk loop: about 0.9 us a packet)."""
-        valid, scene = self.valid.ctypes.data, self.scene
+    def _run(self, function, buffer, scene=None):
+        """One Embree call per packet (the chunk loop: about 0.9 us a packet), into
+        `scene` (the top level when None)."""
+        valid, scene = self.valid.ctypes.data, scene or self.scene
         base, step = buffer.ctypes.data, buffer.strides[0]
         for address in range(base, base + len(buffer) * step, step):
             function(valid, scene, address, None)
 
-    def nearest(self, origins, directions, t_max):
+    def nearest(self, origins, directions, t_max, flat_only=False):
         """Nearest hits of (N, 3) float32 rays within t_max (N,) float32: t (float32,
         t_max where none), face (-1: none; a prototype's face where instance >= 0, else a
-        flat face), instance (-1: none or a flat triangle), u, v."""
-        parts = [self._nearest_chunk(*chunk) for chunk in chunks(origins, directions, t_max)]
+        flat face), instance (-1: none or a flat triangle), u, v. flat_only: only the flat
+        triangles' scene is asked."""
+        scene = self.flat_scene if flat_only else self.scene
+        parts = [self._nearest_chunk(*chunk, scene)
+                 for chunk in chunks(origins, directions, t_max)]
         return tuple(np.concatenate(p) for p in zip(*parts))
 
-    def _nearest_chunk(self, origins, directions, t_max):
+    def _nearest_chunk(self, origins, directions, t_max, scene):
         w = self.width
         buffer, n = packets(origins, directions, t_max, w)
         ints = buffer.view(np.uint32)
         ints[:, HIT_GEOM * w:(self.index_field + 1) * w] = INVALID_ID
         buffer[:, HIT_U * w:(HIT_V + 1) * w] = 0.0  # a miss's barycentrics: zero
-        self._run(self.intersect, buffer)
+        self._run(self.intersect, buffer, scene)
         instance = lane_field(ints, self.index_field, n, w).astype(np.int64)
         instance[lane_field(ints, HIT_INST, n, w) == INVALID_ID] = -1
         hit = lane_field(ints, HIT_GEOM, n, w) != INVALID_ID
@@ -448,6 +464,7 @@ class NativeInstanceSet(PlacedInstances):
                                   else NativePrototypes(lib, prototypes))
         self.native = NativeInstances(self.native_prototypes, instances.object_to_world,
                                       instances.prototype, flat=flat)
+        self.flat_box = flat_bounds(flat)
 
     @property
     def scenes(self):
@@ -467,17 +484,31 @@ class NativeInstanceSet(PlacedInstances):
         return (rows, t[rows].astype(np.float64), inst, self.row_offset[inst] + face[rows],
                 u[rows], v[rows], n)
 
-    def nearest_all(self, origins, directions, t_max):
+    def nearest_all(self, origins, directions, t_max, flat_only=False):
         """Nearest hits of flat triangles and instances along (N, 3) float32 rows within
         t_max, in one Embree call a packet: t (float64, t_max where none), prim (int32:
         a flat face, or where instance >= 0 a prototype table row; -1: none), instance
-        (int32, -1: none or flat), u, v."""
-        t, prim, instance, u, v = self.native.nearest(origins, directions,
-                                                      embree_limit(t_max, len(origins)))
+        (int32, -1: none or flat), u, v. flat_only: the flat triangles alone (a scene with
+        some)."""
+        t, prim, instance, u, v = self.native.nearest(
+            origins, directions, embree_limit(t_max, len(origins)), flat_only)
         placed = np.flatnonzero(instance >= 0)
         prim[placed] += self.row_offset[instance[placed]]
         return (t.astype(np.float64), prim.astype(np.int32), instance.astype(np.int32),
                 u, v)
+
+    def may_meet_flat(self, origins, directions, t_max):
+        """Which (N, 3) float32 rays pass through the flat triangles' box within t_max,
+        padded by 1e-5 of the box's size plus the origin's distance: several times what
+        a ray moves there when its direction is nudged by a few ulps (the retry of rays
+        that slipped through a vertex need not ask the others)."""
+        if self.flat_box is None:
+            return np.zeros(len(origins), bool)
+        low, high, size = self.flat_box
+        o, d = origins.T.astype(np.float64), directions.T.astype(np.float64)
+        pad = 1e-5 * (size + np.abs(o).max(axis=0))
+        near, far = box_span(low[:, None] - pad, high[:, None] + pad, o, d)
+        return (far >= np.maximum(near, 0.0)) & (near <= t_max)
 
     def occluded_all(self, origins, directions, t_max):
         """True where a flat triangle or an instance lies along (N, 3) float32 rows within
@@ -501,6 +532,16 @@ class NativeInstanceSet(PlacedInstances):
         inverse = np.abs(np.take(self.to_object, instance, axis=1))
         local = gamma(PLACEMENT_ROUNDINGS) * transform_rays(inverse, magnitude, zero)[0]
         return transform_rays(to_world_abs, zero, local)[1]  # to_world_abs: |M| per hit
+
+
+def flat_bounds(flat):
+    """(low, high, size) of the flat triangles' corners (size: their largest coordinate
+    magnitude, at least 1), or None without flat triangles."""
+    if flat is None or not len(flat[1]):
+        return None
+    corners = np.asarray(flat[0], np.float64)[np.unique(np.asarray(flat[1]))]
+    low, high = corners.min(axis=0), corners.max(axis=0)
+    return low, high, max(1.0, float(np.abs(np.concatenate([low, high])).max()))
 
 
 # Float32 roundings between the world origin and Embree's object-space origin: the matrix

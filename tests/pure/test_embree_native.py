@@ -22,7 +22,13 @@ from engine.tracer.interaction import offset_ray_origin, surface_interaction
 from engine.tracer.scene import VISIBLE_ALL, VISIBLE_SHADOW, Instances, Prototype
 from tests.pure.test_instancing import random_rays
 from tests.pure.test_instancing_walk import grid_instance_scene
-from tests.support.scenes_pure import ground, point_light, random_affine, random_instance_scene
+from tests.support.scenes_pure import (
+    ground,
+    icosphere,
+    point_light,
+    random_affine,
+    random_instance_scene,
+)
 
 
 @pytest.fixture(autouse=True)
@@ -168,6 +174,28 @@ def test_one_query_sees_only_what_each_kind_of_ray_sees():
     seen = object_ids(scene, hits)[hits.hit]
     assert hits.hit.mean() > 0.3 and (bits[seen] == VISIBLE_ALL).all()
     assert (seen == 0).any() and (seen > 0).any()  # the flat ground and instances
+
+
+def test_one_query_retries_rays_that_slip_through_a_flat_vertex(monkeypatch):
+    """A closed flat icosphere beside an instance: rays from inside aimed at every
+    vertex all meet it, as embreex's flat query with its retry does (without the retry
+    of rays near the flat triangles a few slip between the triangles round a vertex)."""
+    vertices, faces, _ = icosphere((0.0, 0.0, 0.0), 1.0, 4)
+    scene = dataclasses.replace(
+        random_instance_scene(1, count=1, nested=0), vertices=vertices, faces=faces,
+        face_material=np.zeros(len(faces), np.int32),
+        face_object=np.zeros(len(faces), np.int32))
+    eye = np.array([[0.13], [-0.07], [0.21]])  # (measured: 4 of 2562 rays slip from here)
+    d = np.asarray(scene.vertices, np.float32).T - eye
+    d = (d / np.linalg.norm(d, axis=0)).astype(np.float32)
+    o = np.repeat(eye, len(vertices), axis=1).astype(np.float32)
+    t_max = np.full(len(vertices), 1e30)
+    accel = Accelerator(scene)
+    assert accel.one_query
+    assert accel.intersect(o, d, t_max).hit.all()
+    monkeypatch.setattr(NativeInstanceSet, "may_meet_flat",
+                        lambda self, o, d, t: np.zeros(len(o), bool))
+    assert not accel.intersect(o, d, t_max).hit.all()
 
 
 def test_native_shadow_rays_are_the_walks():
