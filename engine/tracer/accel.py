@@ -21,7 +21,7 @@ from .embree_native import NativeError, NativeInstanceSet, native_library, tell_
 from .instances import InstanceSet, prototype_table
 from .scene import VISIBLE_CAMERA, VISIBLE_SHADOW, Instances, Spheres
 from .spheres import SphereSet
-from .vec import aos, cross, gather, normalize
+from .vec import aos, cross, gather_unchecked, normalize
 
 try:
     from embreex.mesh_construction import TriangleMesh
@@ -261,7 +261,8 @@ class Accelerator:
             if len(rows):
                 by_part, traced = part.any_hit(
                     np.take(o, rows, axis=0), np.take(d, rows, axis=0),
-                    gather(np.asarray(t_max), rows).astype(np.float64), **aimed)
+                    gather_unchecked(np.asarray(t_max), rows).astype(np.float64),
+                    **aimed)
                 self.stats.add(name, traced, 0.0)
                 blocked[rows[by_part]] = True
         return blocked

@@ -28,7 +28,7 @@ from .optics import beer_transmittance, fresnel_dielectric, fresnel_schlick, ref
 from .shading import ShadingPlan, direct_lighting
 from .surface import material_rows_at_hits
 from .transmittance import hit_material
-from .vec import as_index, dot, gather, scatter
+from .vec import as_index, dot, gather, gather_unchecked, scatter
 
 
 @dataclass
@@ -80,7 +80,7 @@ class RayBatch:
         if isinstance(rows, np.ndarray) and rows.dtype == np.bool_ and rows.all():
             return self
         rows = as_index(rows)
-        return RayBatch(*(None if a is None else gather(a, rows)
+        return RayBatch(*(None if a is None else gather_unchecked(a, rows)
                           for a in (self.origins, self.directions, self.t_max, self.weight,
                                     self.pixel, self.medium, self.refracted, self.glossy,
                                     self.cone)))
@@ -89,10 +89,11 @@ class RayBatch:
         """What shading and the next bounce read of the rays at `rows` that hit something:
         weight, camera sample, medium and glossy code (the rays themselves are not
         gathered)."""
-        return RayBatch(None, None, None, gather(self.weight, rows), gather(self.pixel, rows),
-                        gather(self.medium, rows), None,
-                        None if self.glossy is None else gather(self.glossy, rows),
-                        None if self.cone is None else gather(self.cone, rows))
+        take = gather_unchecked  # rows: the batch's hits, from flatnonzero
+        return RayBatch(None, None, None, take(self.weight, rows), take(self.pixel, rows),
+                        take(self.medium, rows), None,
+                        None if self.glossy is None else take(self.glossy, rows),
+                        None if self.cone is None else take(self.cone, rows))
 
     def after_glossy(self):
         """(N,) bool: rays of paths that had a glossy bounce (they take one ray per lobe)."""

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .spheres import matrix_rows, transform_rays
-from .vec import as_index, dot, gather, normalize, signs
+from .vec import as_index, dot, gather_unchecked, normalize, signs
 
 FLOAT32_UNIT_ROUNDOFF = 2.0 ** -24
 
@@ -68,7 +68,7 @@ class SurfaceInteraction:
         """The interactions at `rows` (index array or mask); with `names`, only those
         fields (the others None)."""
         rows = as_index(rows)
-        return SurfaceInteraction(*(gather(getattr(self, f.name), rows)
+        return SurfaceInteraction(*(gather_unchecked(getattr(self, f.name), rows)
                                     if (names is None or f.name in names)
                                     and getattr(self, f.name) is not None else None
                                     for f in fields(self)))
@@ -82,7 +82,7 @@ def triangle_interaction(triangles, face_material, prim, u, v, directions, t, ro
     # Float32 throughout, as in pbrt-v4: the bound below covers float32 evaluation.
     # One gather of every per-triangle row (corners, normal, corner normals).
     if rows is None:
-        rows = gather(triangles.table, prim)
+        rows = gather_unchecked(triangles.table, prim)
     corners = rows[0:9]
     p0, p1, p2 = corners[0:3], corners[3:6], corners[6:9]
     b0 = np.float32(1.0) - u - v
@@ -99,7 +99,7 @@ def triangle_interaction(triangles, face_material, prim, u, v, directions, t, ro
     p_shadow = terminator_safe_point(triangles, prim, p, corners, (b0, u, v), ns,
                                      corner_normals)
     return SurfaceInteraction(p=p, p_error=p_error, ng=ng, ns=ns, wo=wo,
-                              material=gather(face_material, prim) if material is None
+                              material=gather_unchecked(face_material, prim) if material is None
                               else material,
                               prim=prim,
                               t=np.asarray(t, np.float32), front=front, p_shadow=p_shadow,
@@ -116,7 +116,8 @@ def terminator_safe_point(triangles, prim, p, corners, b, ns, corner_normals=Non
     """
     if triangles.corner_normals is None:
         return p
-    n = gather(triangles.corner_normals, prim) if corner_normals is None else corner_normals
+    n = (gather_unchecked(triangles.corner_normals, prim) if corner_normals is None
+         else corner_normals)
     lifted = p.copy()
     for i in range(3):
         ni = n[3 * i:3 * i + 3]
@@ -134,8 +135,8 @@ def sphere_interaction(spheres, sphere, origins, directions, t, rows=None):
     (object_to_world, world_to_object) as matrix_rows tables, if the caller keeps them."""
     if rows is None:
         rows = matrix_rows(spheres.object_to_world), matrix_rows(spheres.world_to_object)
-    m = gather(rows[0], sphere)
-    inv = gather(rows[1], sphere)
+    m = gather_unchecked(rows[0], sphere)
+    inv = gather_unchecked(rows[1], sphere)
     o, d = transform_rays(inv, np.asarray(origins, np.float64),
                           np.asarray(directions, np.float64))
     p_obj = normalize(o + t * d)
@@ -172,21 +173,22 @@ def surface_interaction(scene, accel, hits, rows, origins, directions):
     if placed.any():
         from .instances import instance_interaction  # instances imports this module
         return instance_interaction(scene, accel, hits, rows, origins, directions, placed)
-    prim = gather(hits.prim, rows)
+    # rows passed the bounds check of the fancy index above: the gathers skip theirs.
+    prim = gather_unchecked(hits.prim, rows)
     tri = prim >= 0
     if tri.all():
         return triangle_interaction(accel.triangles, scene.face_material, prim,
-                                    gather(hits.u, rows), gather(hits.v, rows),
-                                    gather(directions, rows), gather(hits.t, rows))
+                                    *(gather_unchecked(a, rows)
+                                      for a in (hits.u, hits.v, directions, hits.t)))
     sph = rows[~tri]
     tables = accel.spheres.object_to_world, accel.spheres.world_to_object
-    spheres = sphere_interaction(scene.spheres, hits.sphere[sph], gather(origins, sph),
-                                 gather(directions, sph), hits.t[sph], tables)
+    spheres = sphere_interaction(scene.spheres, hits.sphere[sph], gather_unchecked(origins, sph),
+                                 gather_unchecked(directions, sph), hits.t[sph], tables)
     if not tri.any():
         return spheres
     tr = rows[tri]
     triangles = triangle_interaction(accel.triangles, scene.face_material, hits.prim[tr],
-                                     hits.u[tr], hits.v[tr], gather(directions, tr),
+                                     hits.u[tr], hits.v[tr], gather_unchecked(directions, tr),
                                      hits.t[tr])
     return merge_interactions(triangles, tri, spheres)
 
@@ -208,7 +210,7 @@ def merge_interactions(first, first_mask, second):
             continue
         dtype = np.result_type(a.dtype, b.dtype)
         both = np.concatenate([a, b], axis=-1, dtype=dtype)
-        values[f.name] = gather(both, order)
+        values[f.name] = gather_unchecked(both, order)
     return SurfaceInteraction(**values)
 
 
@@ -218,7 +220,8 @@ def shading_normals(triangles, prim, b0, b1, b2, ng, corner_normals=None):
     corner_normals: the (9, N) rows of prim, if the caller gathered them already."""
     if triangles.corner_normals is None:
         return ng.copy()
-    n = gather(triangles.corner_normals, prim) if corner_normals is None else corner_normals
+    n = (gather_unchecked(triangles.corner_normals, prim) if corner_normals is None
+         else corner_normals)
     ns = normalize(b0 * n[0:3] + b1 * n[3:6] + b2 * n[6:9])
     ns *= signs(dot(ns, ng) < 0.0)
     degenerate = dot(ns, ns) == 0.0

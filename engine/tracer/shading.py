@@ -17,7 +17,7 @@ from .scene import LIGHT_SUN
 from .spheres import ShadowAim
 from .surface import bump_shadowing, driven_rows, material_rows_at_hits, scene_programs
 from .transmittance import GlassFilter, shadow_transmittance
-from .vec import aos, dot, gather, scatter
+from .vec import aos, dot, gather, gather_unchecked, scatter
 
 # A shadow ray ends this fraction short of the light, as pbrt-v4's SpawnRayTo does
 # (ShadowEpsilon), so geometry at the light's own position never occludes it.
@@ -360,8 +360,9 @@ def specular_where_lit(mat, si, to_light, weight):
     rows = np.flatnonzero(weight)
     if len(rows) >= COMPACT_BELOW * len(weight):
         return blinn_phong_specular(mat, si, to_light)
-    lit = SimpleNamespace(wo=gather(si.wo, rows), ns=gather(si.ns, rows))
+    take = gather_unchecked  # rows: flatnonzero of the batch's own weights
+    lit = SimpleNamespace(wo=take(si.wo, rows), ns=take(si.ns, rows))
     lobe = np.zeros(len(weight), np.float32)
-    lobe[rows] = blinn_phong_specular(SimpleNamespace(shininess=gather(mat.shininess, rows)),
-                                      lit, gather(to_light, rows))
+    lobe[rows] = blinn_phong_specular(SimpleNamespace(shininess=take(mat.shininess, rows)),
+                                      lit, take(to_light, rows))
     return lobe

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .vec import aos, dot, gather, matrix_times_rows, soa
+from .vec import aos, dot, gather, gather_unchecked, matrix_times_rows, soa
 
 try:
     from embreex.mesh_construction import TriangleMesh
@@ -299,7 +299,8 @@ class SphereSet:
             tested += len(rays)
             if len(rays) == 0:
                 continue
-            t = intersect_unit_spheres(gather(o, rays), gather(d, rays),
+            # rays: flatnonzero of the cull's mask over these rays (in range).
+            t = intersect_unit_spheres(gather_unchecked(o, rays), gather_unchecked(d, rays),
                                        self.world_to_object[:, s:s + 1], 0.0, best_t[rays])
             closer = t < best_t[rays]
             best_t[rays[closer]] = t[closer]

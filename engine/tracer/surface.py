@@ -14,7 +14,7 @@ import numpy as np
 from .instances import prototype_table
 from .scene import Materials
 from .shader_program import HitInputs, evaluate
-from .vec import dot, gather, normalize, scatter
+from .vec import dot, gather, gather_unchecked, normalize, scatter
 
 # Bump's offsets along the surface: this fraction of the ray distance (about a pixel's
 # footprint at a 50 degree field of view and 1000 pixels), at least BUMP_OFFSET_MIN.
@@ -35,7 +35,8 @@ def driven_rows(materials):
 def material_rows_at_hits(plan, scene, si):
     """(K, N) float32 rows laid out as Materials.TABLE_ROWS for the interactions si; may
     replace si.ns where a program computes the shading normal."""
-    values = gather(plan.table, si.material)
+    # Material ids are checked against the table when the SceneData is made (scene.py).
+    values = gather_unchecked(plan.table, si.material)
     for (_, program), rows in zip(plan.programs, hits_by_material(plan, si.material)):
         if len(rows):
             run_program(program, scene, si, rows, values)

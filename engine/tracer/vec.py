@@ -69,19 +69,32 @@ def as_index(rows):
 
 
 def gather(a, rows):
-    """a[..., rows] for (N,) or (k, N) arrays and an index array, a boolean mask or a slice.
-    np.take, not fancy indexing: in numpy 1.26 `a[:, index]` costs four times
-    `np.take(a, index, axis=1)` (measured on (3, 65536) float32), a mask twice its indices.
-    mode="wrap": the same elements for every index in [-N, N) as the default "raise", whose
-    per-element bounds check made it 1.7-1.9x slower (a (21, 16000) table at 40 000 hits:
-    0.89 against 0.50 ms; (3, 65536) at 40 000 rows: 0.124 against 0.069 ms); indices here
-    come from flatnonzero, Embree's primitive ids and material ids, all in range."""
+    """a[..., rows] for (N,) or (k, N) arrays and an index array, a boolean mask or a slice;
+    an index outside [-N, N) raises IndexError (numpy's bounds check). np.take, not fancy
+    indexing: in numpy 1.26 `a[:, index]` costs four times `np.take(a, index, axis=1)`
+    (measured on (3, 65536) float32), a mask twice its indices. The hot sites whose
+    indices are in range by construction take gather_unchecked."""
+    return _take(a, rows, "raise")
+
+
+def gather_unchecked(a, rows):
+    """gather without the bounds check, for the profile's hot sites only: indices from
+    flatnonzero of a mask of the same length, Embree's primitive ids of the geometry it
+    was built from, or rows of a batch already gathered. mode="wrap" gives the same
+    elements as gather for every index in [-N, N); the check made a take 1.7-1.9x slower
+    (a (21, 16000) table at 40 000 hits: 0.89 against 0.50 ms; (3, 65536) at 40 000 rows:
+    0.124 against 0.069 ms). tests/pure/test_perf_equivalence.py renders with every
+    unchecked site checked."""
+    return _take(a, rows, "wrap")
+
+
+def _take(a, rows, mode):
     if isinstance(rows, slice):
         return a[..., rows]
     rows = np.asarray(rows)
     if rows.dtype == np.bool_:
         rows = np.flatnonzero(rows)
-    return np.take(a, rows, axis=-1, mode="wrap")
+    return np.take(a, rows, axis=-1, mode=mode)
 
 
 def scatter(out, rows, values):

@@ -10,7 +10,7 @@ import pytest
 
 from engine.tracer.sampling import EDGE_WINDOW_ROWS, NEIGHBOUR_OFFSETS, edge_pixels, pair_slices
 from engine.tracer.spheres import intersect_unit_spheres, matrix_rows, transform_rays
-from engine.tracer.vec import gather, scatter
+from engine.tracer.vec import gather, gather_unchecked, scatter
 
 
 def whole_frame_edges(width, height, colour, object_id, depth, normal, threshold,
@@ -113,15 +113,84 @@ def test_gather_and_scatter_match_fancy_indexing():
     # triangle hits gather it.
     repeated = rng.integers(-40, 40, 300)
     for rows in (index, mask, slice(3, 30), repeated, repeated.astype(np.int32)):
-        np.testing.assert_array_equal(gather(a, rows), a[:, rows])
-        np.testing.assert_array_equal(gather(a[0], rows), a[0][rows])
+        for take in (gather, gather_unchecked):
+            np.testing.assert_array_equal(take(a, rows), a[:, rows])
+            np.testing.assert_array_equal(take(a[0], rows), a[0][rows])
     table = rng.random((21, 500), dtype=np.float32)
     prim = rng.integers(0, 500, 4000).astype(np.int32)
-    np.testing.assert_array_equal(gather(table, prim), np.take(table, prim, axis=1))
+    np.testing.assert_array_equal(gather_unchecked(table, prim), np.take(table, prim, axis=1))
     out, expected = np.zeros((3, 40), np.float32), np.zeros((3, 40), np.float32)
     scatter(out, index, a[:, :17])
     expected[:, index] = a[:, :17]
     np.testing.assert_array_equal(out, expected)
+
+
+def test_gather_raises_on_an_index_out_of_range():
+    """The checked gather (every site but the profile's hot ones) keeps numpy's bounds
+    check: an index past either end raises instead of wrapping round to another ray's or
+    material's row; so does a checked site of the integrator (a medium id past the
+    materials)."""
+    from engine.tracer.integrate import attenuate_inside_media
+
+    a = np.arange(12, dtype=np.float32).reshape(3, 4)
+    for rows in ([4], [-5], np.array([0, 7], np.int32)):
+        with pytest.raises(IndexError):
+            gather(a, rows)
+        with pytest.raises(IndexError):
+            gather(a[0], rows)
+    np.testing.assert_array_equal(gather_unchecked(a, [4, -5]), a[:, [0, 3]])  # wrapped
+    plan = SimpleNamespace(bounces=True, absorption=np.ones((3, 2), np.float32))
+    batch = SimpleNamespace(medium=np.array([0, 2, -1], np.int32),
+                            weight=np.ones((3, 3), np.float32))
+    with pytest.raises(IndexError):
+        attenuate_inside_media(plan, batch, SimpleNamespace(t=np.ones(3, np.float32)))
+
+
+# The hot sites that skip the bounds check (vec.gather_unchecked), by function name.
+UNCHECKED_SITES = {"take", "arrivals", "triangle_interaction", "sphere_interaction",
+                   "surface_interaction", "merge_interactions", "material_rows_at_hits",
+                   "specular_where_lit", "_all_pairs_hits", "occluded"}
+
+
+def test_every_unchecked_gather_of_a_render_is_in_range(monkeypatch):
+    """gather_unchecked's precondition, at every hot site a render reaches: each index is
+    in [0, N) (checked here by a strict stand-in, patched into every tracer module that
+    imports it), and the render with the checks gives the same film bit for bit. The scene
+    (aimed_scene: triangles and analytic spheres in one batch, specular lobes, a mirror,
+    shadows of four hard lights, one below the ground) reaches every site of
+    UNCHECKED_SITES."""
+    import sys
+
+    from engine import tracer
+    from engine.tracer.bands import render_scene
+
+    scene = aimed_scene(light_below=True)
+    unchecked = render_scene(scene).film
+    sites = set()
+
+    def site():  # the calling function, a generator expression's named by its own
+        return sys._getframe(2).f_code.co_qualname.split(".<locals>")[0].split(".")[-1]
+
+    def checked(a, rows):
+        if not isinstance(rows, slice):
+            index = np.asarray(rows)
+            index = np.flatnonzero(index) if index.dtype == np.bool_ else index
+            n = np.shape(a)[-1]
+            assert not len(index) or (index.min() >= 0 and index.max() < n), \
+                f"{site()}: index outside [0, {n})"
+        sites.add(site())
+        return gather(a, rows)
+
+    patched = [m for name, m in sorted(sys.modules.items())
+               if name.startswith(tracer.__name__ + ".") and name != tracer.vec.__name__
+               and getattr(m, "gather_unchecked", None) is gather_unchecked]
+    assert len(patched) >= 5
+    for module in patched:
+        monkeypatch.setattr(module, "gather_unchecked", checked)
+    film = render_scene(scene).film
+    assert UNCHECKED_SITES <= sites, UNCHECKED_SITES - sites
+    for name in ("rgb_sum", "alpha_sum", "count", "depth"):
+        np.testing.assert_array_equal(getattr(film, name), getattr(unchecked, name))
 
 
 def random_spheres(rng, count, spread):
@@ -671,7 +740,9 @@ def test_aimed_shadow_rays_render_the_same_image(monkeypatch):
         np.testing.assert_array_equal(getattr(with_aim, name), getattr(without, name))
 
 
-def aimed_scene():
+def aimed_scene(light_below=False):
+    """light_below: a fourth point light under the ground, which most points face away
+    from (their specular lobe is then taken on the few lit rows alone)."""
     from dataclasses import replace
 
     from engine.tracer.scene import Lights, Materials, Settings, Spheres
@@ -698,7 +769,8 @@ def aimed_scene():
     lights = Lights.from_list([
         point_light((2.5, -3.0, 3.5), (1.0, 0.9, 0.8), 500.0),
         spot_light((-2.5, -2.0, 4.0), (0.0, 0.0, 0.0), (0.6, 0.7, 1.0), 800.0, 50.0, 0.2),
-        sun_light((0.4, 0.7, -0.6), (0.5, 0.6, 0.9), 0.8)])
+        sun_light((0.4, 0.7, -0.6), (0.5, 0.6, 0.9), 0.8)]
+        + ([point_light((0.0, 0.0, -1.5), (1.0, 1.0, 1.0), 300.0)] if light_below else []))
     camera = perspective_camera((0.5, -5.0, 2.4), (0.0, 0.0, 0.5), lens=35.0, size=(96, 64))
     settings = Settings(antialiasing="UNIFORM", samples=2, max_depth=3)
     scene = mesh.scene(mats, lights, camera, world=(0.05, 0.06, 0.08), smooth=True,
