@@ -291,9 +291,9 @@ def trace_paths(scene, accel, plan, batch, hits, rgb, primary_background=True, s
         unique = bounce == 0  # camera rays: one per sample, so a plain indexed add
         if (bounce or primary_background) and miss.any():
             away = np.flatnonzero(miss)  # gathers, not masks: a (3, N) mask costs 5x
-            splat(rgb, gather(batch.pixel, away),
-                  gather(batch.weight, away) * world_radiance(scene, batch.directions, away),
-                  unique)
+            radiance = world_radiance(scene, batch.directions, away)
+            splat(rgb, gather_unchecked(batch.pixel, away),
+                  gather_unchecked(batch.weight, away) * radiance, unique)
         if alpha_paths is not None and bounce == 0:
             alpha_paths.reach_background(batch, miss)
         rows = np.flatnonzero(hits.hit)
@@ -424,8 +424,8 @@ def attenuate_inside_media(plan, batch, hits):
     if len(inside) == 0:
         return
     # Gathers and row-by-row updates, not (3, N) fancy indexing (4x the cost in numpy 1.26).
-    sigma = gather(plan.absorption, gather(batch.medium, inside))
-    transmittance = beer_transmittance(sigma, gather(hits.t, inside)).astype(np.float32)
+    sigma = gather_unchecked(plan.absorption, gather_unchecked(batch.medium, inside))
+    transmittance = beer_transmittance(sigma, gather_unchecked(hits.t, inside)).astype(np.float32)
     for c in range(3):
         batch.weight[c][inside] *= transmittance[c]
 
@@ -449,11 +449,11 @@ def spawn_secondary_rays(si, arriving, plan, settings, values=None):
     if mirror.any():
         rows = np.flatnonzero(mirror)
         sub = si.take(rows, SPAWN_FIELDS)
-        parts.append(reflection_rays(sub, gather(d, rows), arriving.take(rows),
-                                     gather(mat.mirror, rows)))
+        parts.append(reflection_rays(sub, gather_unchecked(d, rows), arriving.take(rows),
+                                     gather_unchecked(mat.mirror, rows)))
     if glass.any():
         rows = np.flatnonzero(glass)
-        parts += dielectric_rays(si.take(rows, SPAWN_FIELDS), gather(d, rows),
+        parts += dielectric_rays(si.take(rows, SPAWN_FIELDS), gather_unchecked(d, rows),
                                  arriving.take(rows),
                                  mat.ior[rows], si.material[rows], settings.fresnel,
                                  *lobe_weights(mat, rows))
@@ -465,8 +465,8 @@ def lobe_weights(mat, rows):
     `rows`, each None where no material of the scene has one below 1 (nothing multiplied:
     clear glass as before)."""
     return (None if mat.partial is None else mat.partial[rows],
-            None if mat.tint is None else gather(mat.tint, rows),
-            None if mat.reflection_tint is None else gather(mat.reflection_tint, rows))
+            None if mat.tint is None else gather_unchecked(mat.tint, rows),
+            None if mat.reflection_tint is None else gather_unchecked(mat.reflection_tint, rows))
 
 
 def trace_glossy_lobes(scene, accel, plan, si, arriving, batch, rgb, bounce, values=None,
@@ -648,13 +648,13 @@ def dielectric_rays(si, d, arriving, ior, material, fresnel, partial=None, tint=
     rows = np.flatnonzero(~tir)
     crossed = np.where(entering, material, -1)[rows].astype(np.int32)
     sub = si.take(rows, ("p", "p_error", "ng"))
-    t_dir = gather(t_dir, rows)
+    t_dir = gather_unchecked(t_dir, rows)
     origins = offset_ray_origin(sub.p, sub.p_error, sub.ng, t_dir)
     cone = None if arriving.cone is None else child_cone(
         arriving.cone, refraction_bend(eta_i / eta_t, cos_i, cos_t)[rows], rows)
-    weight = gather(arriving.weight, rows) * transmitted[rows]
+    weight = gather_unchecked(arriving.weight, rows) * transmitted[rows]
     if tint is not None:
-        weight *= gather(tint, rows)
+        weight *= gather_unchecked(tint, rows)
     refracted = RayBatch(origins, t_dir, np.full(len(rows), np.inf, np.float32), weight,
                          arriving.pixel[rows], crossed, np.ones(len(rows), bool),
                          arriving.descendants_glossy(rows), cone)

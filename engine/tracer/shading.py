@@ -176,7 +176,8 @@ def trace_shadow_rays(accel, origins, to_light, dist, lit, aim=None):
         return lit
     if live < COMPACT_BELOW * len(lit):
         rows = np.flatnonzero(lit)
-        blocked = accel.occluded(np.take(origins, rows, axis=0), aos(gather(to_light, rows)),
+        blocked = accel.occluded(np.take(origins, rows, axis=0),
+                                 aos(gather_unchecked(to_light, rows)),
                                  shadow_ray_t_max(dist[rows]), live=live, aim=aim)
         visible = lit.copy()
         visible[rows[blocked]] = False

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .vec import aos, dot, gather, gather_unchecked, matrix_times_rows, soa
+from .vec import aos, dot, gather_unchecked, matrix_times_rows, soa
 
 try:
     from embreex.mesh_construction import TriangleMesh
@@ -224,7 +224,8 @@ class SphereSet:
         else:
             prim, t_face = (self._query_rows(*(np.take(a, queried, axis=0) for a in embree_rays))
                             if embree_rays is not None else
-                            self._query(gather(origins, queried), gather(directions, queried)))
+                            self._query(gather_unchecked(origins, queried),
+                                        gather_unchecked(directions, queried)))
             traced = len(queried)
             found = np.flatnonzero(prim >= 0)
             walked = queried[found]
@@ -233,8 +234,10 @@ class SphereSet:
         best_t = (t_max if c_t is None else c_t)[walked]
         best = np.full(len(walked), -1, np.int32) if c_best is None else c_best[walked]
         pos = np.arange(len(walked))
-        o = gather(origins, walked).astype(np.float64)
-        d = gather(directions, walked).astype(np.float64)
+        # The walk's gathers skip numpy's bounds check (vec.gather_unchecked): its rows are
+        # flatnonzero of its own masks, its spheres proxy ids // 20 of this set's proxies.
+        o = gather_unchecked(origins, walked).astype(np.float64)
+        d = gather_unchecked(directions, walked).astype(np.float64)
         start = np.zeros(len(walked))
         for query in range(self.max_queries):
             if len(pos) == 0:
@@ -245,8 +248,8 @@ class SphereSet:
                 found = np.flatnonzero(prim >= 0)
                 pos, t_face, sphere = pos[found], t_face[found].astype(np.float64), \
                     prim[found] // 20
-                o, d, start = gather(o, found), gather(d, found), start[found]
-            t = intersect_unit_spheres(o, d, gather(self.world_to_object, sphere),
+                o, d, start = gather_unchecked(o, found), gather_unchecked(d, found), start[found]
+            t = intersect_unit_spheres(o, d, gather_unchecked(self.world_to_object, sphere),
                                        0.0, best_t[pos])
             closer = t < best_t[pos]
             best_t[pos[closer]] = t[closer]
@@ -262,12 +265,13 @@ class SphereSet:
             missed = np.flatnonzero(isolated & ~closer)
             if len(missed):
                 start[missed] = np.maximum(start[missed], self._bound_exit(
-                    gather(o, missed), gather(d, missed), sphere[missed]))
+                    gather_unchecked(o, missed), gather_unchecked(d, missed), sphere[missed]))
             # A hit on a sphere whose proxy overlaps no other proxy is final: a nearer sphere
             # would need its proxy to start between this proxy's face and this hit.
             settled = closer if first_hit else closer & isolated
             keep = np.flatnonzero(~settled & (start < best_t[pos]))
-            pos, o, d, start = pos[keep], gather(o, keep), gather(d, keep), start[keep]
+            pos, o, d = pos[keep], gather_unchecked(o, keep), gather_unchecked(d, keep)
+            start = start[keep]
         hit = np.flatnonzero(best >= 0)
         rows, t, sphere = walked[hit], best_t[hit], best[hit]
         if c_best is not None:  # rays whose only hit is the sphere round their origin
@@ -375,9 +379,9 @@ class SphereSet:
                                               origins)
         if len(rays) == 0:
             return
-        t = intersect_unit_spheres(gather(origins, rays), gather(directions, rays),
-                                   gather(self.world_to_object, spheres), 0.0,
-                                   best_t[rays])
+        take = gather_unchecked  # rays and spheres: containing_candidates' pairs
+        t = intersect_unit_spheres(take(origins, rays), take(directions, rays),
+                                   take(self.world_to_object, spheres), 0.0, best_t[rays])
         nearest = best_t.copy()
         np.minimum.at(nearest, rays, t)  # a ray may sit inside several proxies
         won = (t == nearest[rays]) & (t < best_t[rays])

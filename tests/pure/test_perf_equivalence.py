@@ -128,9 +128,9 @@ def test_gather_and_scatter_match_fancy_indexing():
 def test_gather_raises_on_an_index_out_of_range():
     """The checked gather (every site but the profile's hot ones) keeps numpy's bounds
     check: an index past either end raises instead of wrapping round to another ray's or
-    material's row; so does a checked site of the integrator (a medium id past the
-    materials)."""
-    from engine.tracer.integrate import attenuate_inside_media
+    material's row; so does a checked site of the integrator (the environment's radiance
+    of the missed rays)."""
+    from engine.tracer.integrate import world_radiance
 
     a = np.arange(12, dtype=np.float32).reshape(3, 4)
     for rows in ([4], [-5], np.array([0, 7], np.int32)):
@@ -139,33 +139,29 @@ def test_gather_raises_on_an_index_out_of_range():
         with pytest.raises(IndexError):
             gather(a[0], rows)
     np.testing.assert_array_equal(gather_unchecked(a, [4, -5]), a[:, [0, 3]])  # wrapped
-    plan = SimpleNamespace(bounces=True, absorption=np.ones((3, 2), np.float32))
-    batch = SimpleNamespace(medium=np.array([0, 2, -1], np.int32),
-                            weight=np.ones((3, 3), np.float32))
+    scene = SimpleNamespace(environment=SimpleNamespace(radiance=lambda d: d))
+    np.testing.assert_array_equal(world_radiance(scene, a, np.array([3])), a[:, [3]])
     with pytest.raises(IndexError):
-        attenuate_inside_media(plan, batch, SimpleNamespace(t=np.ones(3, np.float32)))
+        world_radiance(scene, a, np.array([1, 4]))
 
 
-# The hot sites that skip the bounds check (vec.gather_unchecked), by function name.
+# The hot sites that skip the bounds check (vec.gather_unchecked), by function name: those
+# a render reaches (the spheres' proxy walk: test_sphere_walk_equals_brute_force).
 UNCHECKED_SITES = {"take", "arrivals", "triangle_interaction", "sphere_interaction",
                    "surface_interaction", "merge_interactions", "material_rows_at_hits",
-                   "specular_where_lit", "_all_pairs_hits", "occluded"}
+                   "specular_where_lit", "_all_pairs_hits", "occluded", "trace_paths",
+                   "attenuate_inside_media", "spawn_secondary_rays", "dielectric_rays",
+                   "trace_shadow_rays"}
 
 
-def test_every_unchecked_gather_of_a_render_is_in_range(monkeypatch):
-    """gather_unchecked's precondition, at every hot site a render reaches: each index is
-    in [0, N) (checked here by a strict stand-in, patched into every tracer module that
-    imports it), and the render with the checks gives the same film bit for bit. The scene
-    (aimed_scene: triangles and analytic spheres in one batch, specular lobes, a mirror,
-    shadows of four hard lights, one below the ground) reaches every site of
-    UNCHECKED_SITES."""
+def check_unchecked_gathers(monkeypatch):
+    """Patch a strict stand-in for gather_unchecked into every tracer module that imports
+    it: each index must lie in [0, N) (its precondition, and stricter than the [-N, N) of
+    mode "wrap"). Returns the set of calling functions' names, filled as they call."""
     import sys
 
     from engine import tracer
-    from engine.tracer.bands import render_scene
 
-    scene = aimed_scene(light_below=True)
-    unchecked = render_scene(scene).film
     sites = set()
 
     def site():  # the calling function, a generator expression's named by its own
@@ -187,6 +183,20 @@ def test_every_unchecked_gather_of_a_render_is_in_range(monkeypatch):
     assert len(patched) >= 5
     for module in patched:
         monkeypatch.setattr(module, "gather_unchecked", checked)
+    return sites
+
+
+def test_every_unchecked_gather_of_a_render_is_in_range(monkeypatch):
+    """gather_unchecked's precondition at every hot site a render reaches
+    (check_unchecked_gathers), and the render with the checks gives the same film bit for
+    bit. The scene (aimed_scene: triangles and analytic spheres in one batch, specular
+    lobes, a mirror, a glass ball, shadows of four hard lights, one below the ground)
+    reaches every site of UNCHECKED_SITES."""
+    from engine.tracer.bands import render_scene
+
+    scene = aimed_scene(more=True)
+    unchecked = render_scene(scene).film
+    sites = check_unchecked_gathers(monkeypatch)
     film = render_scene(scene).film
     assert UNCHECKED_SITES <= sites, UNCHECKED_SITES - sites
     for name in ("rgb_sum", "alpha_sum", "count", "depth"):
@@ -215,13 +225,14 @@ def random_spheres(rng, count, spread):
 @pytest.mark.parametrize("seed, count, spread", [(0, 3, 4.0), (1, 8, 1.0), (2, 12, 0.3),
                                                  (3, 80, 3.0), (4, 1, 0.0), (5, 27, -1.5)])
 @pytest.mark.parametrize("broad_phase", ["proxy walk", "all pairs"])
-def test_sphere_walk_equals_brute_force(seed, count, spread, broad_phase):
+def test_sphere_walk_equals_brute_force(seed, count, spread, broad_phase, monkeypatch):
     """The broad phase's shortcuts (origin containment only where proxies overlap, the walk
     resuming past a missed isolated proxy, state only for rays that met a proxy, shadow rays
     stopping at the first hit) find what testing every ray against every sphere finds, for
     rays starting anywhere: outside, inside proxies, inside spheres."""
     from engine.tracer.spheres import SphereSet
 
+    sites = check_unchecked_gathers(monkeypatch)  # and every gather of the walk in range
     rng = np.random.default_rng(seed)
     spheres = random_spheres(rng, count, spread)
     sphere_set = SphereSet(spheres, all_pairs_max=0 if broad_phase == "proxy walk" else count)
@@ -262,6 +273,7 @@ def test_sphere_walk_equals_brute_force(seed, count, spread, broad_phase):
                                                        axis=0), 0.0, t_max)
                       for s in range(count)])
     np.testing.assert_array_equal(blocked, np.isfinite(any32).any(axis=0))
+    assert ("sphere_hits" if broad_phase == "proxy walk" else "_all_pairs_hits") in sites
 
 
 def test_flat_corner_normals_equal_the_fancy_indexed_cross_product():
@@ -767,9 +779,10 @@ def test_aimed_shadow_rays_render_the_same_image(monkeypatch):
         np.testing.assert_array_equal(getattr(with_aim, name), getattr(without, name))
 
 
-def aimed_scene(light_below=False):
-    """light_below: a fourth point light under the ground, which most points face away
-    from (their specular lobe is then taken on the few lit rows alone)."""
+def aimed_scene(more=False):
+    """more: a fourth point light under the ground, which most points face away from
+    (their specular lobe and shadow rays then take the few lit rows alone), and the mirror
+    ball turned glass."""
     from dataclasses import replace
 
     from engine.tracer.scene import Lights, Materials, Settings, Spheres
@@ -788,6 +801,8 @@ def aimed_scene(light_below=False):
         dict(name="ground", diffuse=(0.7, 0.7, 0.65)),
         dict(name="glossy", diffuse=(0.2, 0.3, 0.6), specular=(0.5, 0.5, 0.5), shininess=40.0),
         dict(name="mirror", diffuse=(0.1, 0.1, 0.1), mirror=(0.8, 0.8, 0.8)),
+        dict(name="glass", diffuse=(0.0, 0.0, 0.0), transmission=True, ior=1.5,
+             absorption_color=(0.7, 0.9, 0.95), absorption_distance=0.5),
     ])
     ball = icosphere((0.9, 0.4, 0.5), 0.5, 1)
     mesh = (MeshBuilder().add(ground(4.0), 0)
@@ -797,7 +812,7 @@ def aimed_scene(light_below=False):
         point_light((2.5, -3.0, 3.5), (1.0, 0.9, 0.8), 500.0),
         spot_light((-2.5, -2.0, 4.0), (0.0, 0.0, 0.0), (0.6, 0.7, 1.0), 800.0, 50.0, 0.2),
         sun_light((0.4, 0.7, -0.6), (0.5, 0.6, 0.9), 0.8)]
-        + ([point_light((0.0, 0.0, -1.5), (1.0, 1.0, 1.0), 300.0)] if light_below else []))
+        + ([point_light((0.0, 0.0, -1.5), (1.0, 1.0, 1.0), 300.0)] if more else []))
     camera = perspective_camera((0.5, -5.0, 2.4), (0.0, 0.0, 0.5), lens=35.0, size=(96, 64))
     settings = Settings(antialiasing="UNIFORM", samples=2, max_depth=3)
     scene = mesh.scene(mats, lights, camera, world=(0.05, 0.06, 0.08), smooth=True,
@@ -805,7 +820,7 @@ def aimed_scene(light_below=False):
     stretched = np.diag([0.7, 0.25, 0.4, 1.0])
     stretched[:3, 3] = (0.3, -1.3, 0.4)
     spheres = Spheres.from_list([
-        dict(centre=(-0.3, -0.9, 0.35), radius=0.35, material=2),
+        dict(centre=(-0.3, -0.9, 0.35), radius=0.35, material=3 if more else 2),
         dict(centre=(1.6, -0.6, 0.3), radius=0.3, material=1),
         dict(centre=(-1.6, -0.4, 0.6), radius=0.25, material=0),
         dict(matrix=stretched, material=1)])
