@@ -10,7 +10,7 @@ import pytest
 
 from engine.tracer.sampling import EDGE_WINDOW_ROWS, NEIGHBOUR_OFFSETS, edge_pixels, pair_slices
 from engine.tracer.spheres import intersect_unit_spheres, matrix_rows, transform_rays
-from engine.tracer.vec import gather, scatter
+from engine.tracer.vec import gather, gather_unchecked, scatter
 
 
 def whole_frame_edges(width, height, colour, object_id, depth, normal, threshold,
@@ -113,15 +113,94 @@ def test_gather_and_scatter_match_fancy_indexing():
     # triangle hits gather it.
     repeated = rng.integers(-40, 40, 300)
     for rows in (index, mask, slice(3, 30), repeated, repeated.astype(np.int32)):
-        np.testing.assert_array_equal(gather(a, rows), a[:, rows])
-        np.testing.assert_array_equal(gather(a[0], rows), a[0][rows])
+        for take in (gather, gather_unchecked):
+            np.testing.assert_array_equal(take(a, rows), a[:, rows])
+            np.testing.assert_array_equal(take(a[0], rows), a[0][rows])
     table = rng.random((21, 500), dtype=np.float32)
     prim = rng.integers(0, 500, 4000).astype(np.int32)
-    np.testing.assert_array_equal(gather(table, prim), np.take(table, prim, axis=1))
+    np.testing.assert_array_equal(gather_unchecked(table, prim), np.take(table, prim, axis=1))
     out, expected = np.zeros((3, 40), np.float32), np.zeros((3, 40), np.float32)
     scatter(out, index, a[:, :17])
     expected[:, index] = a[:, :17]
     np.testing.assert_array_equal(out, expected)
+
+
+def test_gather_raises_on_an_index_out_of_range():
+    """The checked gather (every site but the profile's hot ones) keeps numpy's bounds
+    check: an index past either end raises instead of wrapping round to another ray's or
+    material's row; so does a checked site of the integrator (the environment's radiance
+    of the missed rays)."""
+    from engine.tracer.integrate import world_radiance
+
+    a = np.arange(12, dtype=np.float32).reshape(3, 4)
+    for rows in ([4], [-5], np.array([0, 7], np.int32)):
+        with pytest.raises(IndexError):
+            gather(a, rows)
+        with pytest.raises(IndexError):
+            gather(a[0], rows)
+    np.testing.assert_array_equal(gather_unchecked(a, [4, -5]), a[:, [0, 3]])  # wrapped
+    scene = SimpleNamespace(environment=SimpleNamespace(radiance=lambda d: d))
+    np.testing.assert_array_equal(world_radiance(scene, a, np.array([3])), a[:, [3]])
+    with pytest.raises(IndexError):
+        world_radiance(scene, a, np.array([1, 4]))
+
+
+# The hot sites that skip the bounds check (vec.gather_unchecked), by function name: those
+# a render reaches (the spheres' proxy walk: test_sphere_walk_equals_brute_force).
+UNCHECKED_SITES = {"take", "arrivals", "triangle_interaction", "sphere_interaction",
+                   "surface_interaction", "merge_interactions", "material_rows_at_hits",
+                   "specular_where_lit", "_all_pairs_hits", "occluded", "trace_paths",
+                   "attenuate_inside_media", "spawn_secondary_rays", "dielectric_rays",
+                   "trace_shadow_rays"}
+
+
+def check_unchecked_gathers(monkeypatch):
+    """Patch a strict stand-in for gather_unchecked into every tracer module that imports
+    it: each index must lie in [0, N) (its precondition, and stricter than the [-N, N) of
+    mode "wrap"). Returns the set of calling functions' names, filled as they call."""
+    import sys
+
+    from engine import tracer
+
+    sites = set()
+
+    def site():  # the calling function, a generator expression's named by its own
+        return sys._getframe(2).f_code.co_qualname.split(".<locals>")[0].split(".")[-1]
+
+    def checked(a, rows):
+        if not isinstance(rows, slice):
+            index = np.asarray(rows)
+            index = np.flatnonzero(index) if index.dtype == np.bool_ else index
+            n = np.shape(a)[-1]
+            assert not len(index) or (index.min() >= 0 and index.max() < n), \
+                f"{site()}: index outside [0, {n})"
+        sites.add(site())
+        return gather(a, rows)
+
+    patched = [m for name, m in sorted(sys.modules.items())
+               if name.startswith(tracer.__name__ + ".") and name != tracer.vec.__name__
+               and getattr(m, "gather_unchecked", None) is gather_unchecked]
+    assert len(patched) >= 5
+    for module in patched:
+        monkeypatch.setattr(module, "gather_unchecked", checked)
+    return sites
+
+
+def test_every_unchecked_gather_of_a_render_is_in_range(monkeypatch):
+    """gather_unchecked's precondition at every hot site a render reaches
+    (check_unchecked_gathers), and the render with the checks gives the same film bit for
+    bit. The scene (aimed_scene: triangles and analytic spheres in one batch, specular
+    lobes, a mirror, a glass ball, shadows of four hard lights, one below the ground)
+    reaches every site of UNCHECKED_SITES."""
+    from engine.tracer.bands import render_scene
+
+    scene = aimed_scene(more=True)
+    unchecked = render_scene(scene).film
+    sites = check_unchecked_gathers(monkeypatch)
+    film = render_scene(scene).film
+    assert UNCHECKED_SITES <= sites, UNCHECKED_SITES - sites
+    for name in ("rgb_sum", "alpha_sum", "count", "depth"):
+        np.testing.assert_array_equal(getattr(film, name), getattr(unchecked, name))
 
 
 def random_spheres(rng, count, spread):
@@ -146,13 +225,14 @@ def random_spheres(rng, count, spread):
 @pytest.mark.parametrize("seed, count, spread", [(0, 3, 4.0), (1, 8, 1.0), (2, 12, 0.3),
                                                  (3, 80, 3.0), (4, 1, 0.0), (5, 27, -1.5)])
 @pytest.mark.parametrize("broad_phase", ["proxy walk", "all pairs"])
-def test_sphere_walk_equals_brute_force(seed, count, spread, broad_phase):
+def test_sphere_walk_equals_brute_force(seed, count, spread, broad_phase, monkeypatch):
     """The broad phase's shortcuts (origin containment only where proxies overlap, the walk
     resuming past a missed isolated proxy, state only for rays that met a proxy, shadow rays
     stopping at the first hit) find what testing every ray against every sphere finds, for
     rays starting anywhere: outside, inside proxies, inside spheres."""
     from engine.tracer.spheres import SphereSet
 
+    sites = check_unchecked_gathers(monkeypatch)  # and every gather of the walk in range
     rng = np.random.default_rng(seed)
     spheres = random_spheres(rng, count, spread)
     sphere_set = SphereSet(spheres, all_pairs_max=0 if broad_phase == "proxy walk" else count)
@@ -193,6 +273,7 @@ def test_sphere_walk_equals_brute_force(seed, count, spread, broad_phase):
                                                        axis=0), 0.0, t_max)
                       for s in range(count)])
     np.testing.assert_array_equal(blocked, np.isfinite(any32).any(axis=0))
+    assert ("sphere_hits" if broad_phase == "proxy walk" else "_all_pairs_hits") in sites
 
 
 def test_flat_corner_normals_equal_the_fancy_indexed_cross_product():
@@ -249,6 +330,33 @@ def test_a_render_keeps_freed_memory_mapped(monkeypatch):
     assert allocator._applied is glibc
     monkeypatch.setattr(allocator, "_mallopt_all", lambda settings: 1 / 0)  # not called again
     assert allocator.retain_freed_memory() is glibc
+
+
+def test_a_renderer_naming_worker_chunk_rays_cuts_items_of_that_size():
+    """ITEM_RAYS picks the Settings field that sizes a renderer's work items: threads take
+    chunk_rays, a renderer of worker processes worker_chunk_rays (first-pass bands and
+    refinement groups alike), and the film is the same bit for bit."""
+    from dataclasses import replace
+
+    from engine.tracer.bands import BandRenderer
+
+    class WorkerItems(BandRenderer):
+        ITEM_RAYS = "worker_chunk_rays"
+
+    scene = aimed_scene()
+    scene = replace(scene, settings=replace(scene.settings, antialiasing="ADAPTIVE",
+                                            samples=2, chunk_rays=1500,
+                                            worker_chunk_rays=3000))
+    threads, workers = BandRenderer(scene), WorkerItems(scene)
+    assert (threads.item_rays, workers.item_rays) == (1500, 3000)
+    width = scene.camera.region_size[0]
+    for renderer, rays in ((threads, 1500), (workers, 3000)):
+        assert max((b.y1 - b.y0) * width for b in renderer.bands) == rays // width * width
+        renderer.run()
+        assert max(len(item.pixels) for item in renderer.refinements()) == rays // 4
+    assert len(workers.bands) < len(threads.bands)
+    for name in ("rgb_sum", "alpha_sum", "count", "depth"):
+        np.testing.assert_array_equal(getattr(workers.film, name), getattr(threads.film, name))
 
 
 # Issue 17 item 2, second pass: kernels rewritten in place (fewer temporaries) against
@@ -671,7 +779,10 @@ def test_aimed_shadow_rays_render_the_same_image(monkeypatch):
         np.testing.assert_array_equal(getattr(with_aim, name), getattr(without, name))
 
 
-def aimed_scene():
+def aimed_scene(more=False):
+    """more: a fourth point light under the ground, which most points face away from
+    (their specular lobe and shadow rays then take the few lit rows alone), and the mirror
+    ball turned glass."""
     from dataclasses import replace
 
     from engine.tracer.scene import Lights, Materials, Settings, Spheres
@@ -690,6 +801,8 @@ def aimed_scene():
         dict(name="ground", diffuse=(0.7, 0.7, 0.65)),
         dict(name="glossy", diffuse=(0.2, 0.3, 0.6), specular=(0.5, 0.5, 0.5), shininess=40.0),
         dict(name="mirror", diffuse=(0.1, 0.1, 0.1), mirror=(0.8, 0.8, 0.8)),
+        dict(name="glass", diffuse=(0.0, 0.0, 0.0), transmission=True, ior=1.5,
+             absorption_color=(0.7, 0.9, 0.95), absorption_distance=0.5),
     ])
     ball = icosphere((0.9, 0.4, 0.5), 0.5, 1)
     mesh = (MeshBuilder().add(ground(4.0), 0)
@@ -698,7 +811,8 @@ def aimed_scene():
     lights = Lights.from_list([
         point_light((2.5, -3.0, 3.5), (1.0, 0.9, 0.8), 500.0),
         spot_light((-2.5, -2.0, 4.0), (0.0, 0.0, 0.0), (0.6, 0.7, 1.0), 800.0, 50.0, 0.2),
-        sun_light((0.4, 0.7, -0.6), (0.5, 0.6, 0.9), 0.8)])
+        sun_light((0.4, 0.7, -0.6), (0.5, 0.6, 0.9), 0.8)]
+        + ([point_light((0.0, 0.0, -1.5), (1.0, 1.0, 1.0), 300.0)] if more else []))
     camera = perspective_camera((0.5, -5.0, 2.4), (0.0, 0.0, 0.5), lens=35.0, size=(96, 64))
     settings = Settings(antialiasing="UNIFORM", samples=2, max_depth=3)
     scene = mesh.scene(mats, lights, camera, world=(0.05, 0.06, 0.08), smooth=True,
@@ -706,7 +820,7 @@ def aimed_scene():
     stretched = np.diag([0.7, 0.25, 0.4, 1.0])
     stretched[:3, 3] = (0.3, -1.3, 0.4)
     spheres = Spheres.from_list([
-        dict(centre=(-0.3, -0.9, 0.35), radius=0.35, material=2),
+        dict(centre=(-0.3, -0.9, 0.35), radius=0.35, material=3 if more else 2),
         dict(centre=(1.6, -0.6, 0.3), radius=0.3, material=1),
         dict(centre=(-1.6, -0.4, 0.6), radius=0.25, material=0),
         dict(matrix=stretched, material=1)])
