@@ -221,6 +221,83 @@ def uniform_items(tracer):
         pooled.guided_bands, pooled.guided_refinements = guided
 
 
+@contextlib.contextmanager
+def guided_for_two(tracer):
+    """One worker's first pass cut into the bands two workers get (bands.guided_bands for
+    2): the same items (pixel spans) on 1 and 2 workers, compared band by band."""
+    pooled = tracer.pooled
+    shipped = pooled.PoolRenderer.first_pass_bands
+
+    def first_pass_bands(renderer):
+        return tracer.bands.guided_bands(renderer.scene.camera.region,
+                                         renderer.band_pixels, 2)
+    pooled.PoolRenderer.first_pass_bands = first_pass_bands
+    try:
+        yield
+    finally:
+        pooled.PoolRenderer.first_pass_bands = shipped
+
+
+def same_items(name, pools, repeats, scale):
+    """The first pass's bands (the same pixel spans on both pools) rendered round robin on
+    1 and 2 workers: {"bands": {workers: [{band number: CPU s}, one a run]}, "rank":
+    [run -> {band: its rank in its worker's sequence}], "refine": {workers: [CPU s of the
+    refinements, one a run]}, "choice": {workers: [choice CPU s]}}. Whether two workers'
+    extra CPU is uniform or in each worker's first items is read from it (print_same)."""
+    addon, data, _ = export(name, scale)
+    tracer = addon.engine.tracer
+    out = {"bands": {1: [], 2: []}, "rank": [], "refine": {1: [], 2: []},
+           "choice": {1: [], 2: []}}
+    with guided_for_two(tracer):
+        for count in (1, 2):
+            pooled_render(tracer, data, pools[count])  # the BVH: not measured
+        for _ in range(repeats):
+            for count in (1, 2):
+                timeline = pooled_render(tracer, data, pools[count])[3]
+                bands = [i for i in timeline.items if i.stage == 0]
+                out["bands"][count].append({i.number: i.cpu for i in bands})
+                out["refine"][count].append(sum(i.cpu for i in timeline.items if i.stage))
+                out["choice"][count].append(timeline.choice_cpu)
+                if count == 2:
+                    rank, seen = {}, [0, 0]
+                    for i in sorted(timeline.items, key=lambda i: i.began):
+                        if i.stage == 0:
+                            rank[i.number] = seen[i.worker]
+                        seen[i.worker] += 1
+                    out["rank"].append(rank)
+    return out
+
+
+def print_same(name, m):
+    """One row: the bands' CPU 2 / 1 over all runs (each band's median over the runs), by
+    the band's rank in its worker's sequence (first, second, later), the spread of the
+    per-band ratios, the refinements' and the choice's CPU 2 / 1."""
+    import statistics as st
+
+    one = {b: st.median(run[b] for run in m["bands"][1]) for b in m["bands"][1][0]}
+    ratios, by_rank = [], {0: [0.0, 0.0], 1: [0.0, 0.0], 2: [0.0, 0.0]}
+    for run, rank in zip(m["bands"][2], m["rank"]):
+        for b, cpu in run.items():
+            ratios.append(cpu / one[b])
+            slot = by_rank[min(2, rank[b])]
+            slot[0] += cpu
+            slot[1] += one[b]
+    total2 = sum(st.median(run[b] for run in m["bands"][2]) for b in one)
+    quart = st.quantiles(ratios, n=4)
+    ranks = " / ".join(f"{a / max(b, 1e-9):.3f}" for a, b in by_rank.values())
+    refine = st.median(m["refine"][2]) / max(st.median(m["refine"][1]), 1e-9)
+    choice = st.median(m["choice"][2]) / max(st.median(m["choice"][1]), 1e-9)
+    print(f"| {name} | {len(one)} | {sum(one.values()):.3f} | {total2 / sum(one.values()):.3f} "
+          f"| {ranks} | {quart[0]:.3f} / {quart[1]:.3f} / {quart[2]:.3f} | {refine:.3f} | "
+          f"{choice:.3f} |", flush=True)
+
+
+def print_same_head():
+    print_head(("scene", "bands", "bands' CPU 1 worker s", "bands' CPU 2 / 1",
+                "2 / 1 by rank in its worker (1st / 2nd / later)",
+                "per-band 2 / 1 quartiles", "refinements' CPU 2 / 1", "choice CPU 2 / 1"))
+
+
 def print_head(columns):
     """A markdown table's head of `columns`."""
     print("| " + " | ".join(columns) + " |")
@@ -419,6 +496,8 @@ def main():
     parser.add_argument("--scenes", default=",".join(TABLE_SCENES))
     parser.add_argument("--cluster-only", action="store_true", help="the Dask part alone")
     parser.add_argument("--f12-only", action="store_true", help="the F12 CPU split alone")
+    parser.add_argument("--same-items", action="store_true",
+                        help="each band's CPU on 1 and 2 workers, the same bands")
     parser.add_argument("--workers-only", action="store_true",
                         help="the scenes' tables alone (no F12, no cluster)")
     args = parser.parse_args()
@@ -441,6 +520,15 @@ def main():
           f"{pools[2].start_seconds:.2f} s (started one after the other, "
           f"{time.perf_counter() - start:.2f} s in all)")
     idle = max(private_mib(pid) for pid in pools[2].pids)
+    if args.same_items:
+        print(f"\nThe same bands on 1 and 2 workers, {repeats} runs round robin:\n")
+        print_same_head()
+        for name in args.scenes.split(","):
+            print_same(name, same_items(name, pools, repeats, scale))
+        for pool in pools.values():
+            pool.close()
+        print_load("after")
+        return
     print(f"\nBest of {repeats}, round robin; BVH built before timing (F12 after F12).\n")
     print_table_head()
     rows = []
