@@ -19,6 +19,7 @@ import contextlib
 import gc
 import importlib
 import json
+import statistics
 import time
 
 import bpy
@@ -30,6 +31,10 @@ from tests.support.blender import register_addon
 # The scenes of this table (the 1080p and 4K showcases repeat the showcase, larger).
 TABLE_SCENES = ("showcase", "diffuse", "suzanne-1M", "spheres-10k", "deep-glass",
                 "suzanne-15k")
+# Scenes whose one-worker render takes less than SHORT_SECONDS get SHORT_ROUNDS times the
+# rounds: a sub-second frame's 2 / 1 moves with every other process's burst.
+SHORT_SECONDS = 1.5
+SHORT_ROUNDS = 3
 # The scenes whose F12 CPU split is printed (issue 17's serial-part target).
 F12_SCENES = ("showcase", "diffuse")
 
@@ -148,14 +153,18 @@ def bench_scene(name, pools, repeats, scale):
     del bvh
     row = {"scene": name, "pixels": pixels, "triangles": len(data.faces), "bvh_mib": bvh_mib}
     best = {1: None, 2: None, "barrier": None}
-    for count in (1, 2):  # the first render of each pool builds its BVH: not timed
-        pooled_render(tracer, data, pools[count])
-    for _ in range(repeats):
+    # The first render of each pool builds its BVH: not timed.
+    first = [pooled_render(tracer, data, pools[count])[0] for count in (1, 2)]
+    rounds = repeats * (SHORT_ROUNDS if first[0] < SHORT_SECONDS else 1)
+    walls = {way: [] for way in best}
+    for _ in range(rounds):
         for way in best:  # round robin: 1 worker, 2, 2 with the barrier between the passes
             with barrier(tracer, way == "barrier"):
                 run = pooled_render(tracer, data, pools[2 if way == "barrier" else way])
+            walls[way].append(run[0])
             if best[way] is None or run[0] < best[way][0]:
                 best[way] = run
+    row["rounds"] = walls
     row["threads"] = {t: min(thread_render(tracer, data, t) for _ in range(repeats))
                       for t in (1, 2)}
     row["workers"] = best
@@ -306,10 +315,19 @@ def print_head(columns):
 
 def print_table_head():
     print_head(("scene", "pixels", "1 worker s", "2 workers s", "2 / 1",
-                "2 / 1 with the barrier", "threads 2 / 1",
+                "2 / 1 per round: median (min-max, rounds)", "2 / 1 with the barrier",
+                "threads 2 / 1",
                 "1 worker render / floor", "workers' CPU 2 / 1",
                 "Blender CPU / workers' CPU (2)",
                 "Amdahl 8 / 16 cores", "worker private MiB (idle)", "BVH MiB"))
+
+
+def round_ratios(walls):
+    """The 2 / 1 of each round robin round (1 worker's wall over 2 workers' in the same
+    round): its median, spread and count, as a cell."""
+    ratios = sorted(a / b for a, b in zip(walls[1], walls[2]))
+    median = statistics.median(ratios)
+    return f"{median:.2f}x ({ratios[0]:.2f}-{ratios[-1]:.2f}, {len(ratios)})"
 
 
 def print_scene_rows(rows, idle_mib):
@@ -318,7 +336,8 @@ def print_scene_rows(rows, idle_mib):
         speedup = one[0] / two[0]
         serial = max(0.0, 2.0 / speedup - 1.0)  # from S2 = 1 / (f + (1 - f) / 2)
         print(f"| {r['scene']} | {r['pixels']} | {one[0]:.3f} | {two[0]:.3f} | "
-              f"{speedup:.2f}x | {one[0] / r['workers']['barrier'][0]:.2f}x | "
+              f"{speedup:.2f}x | {round_ratios(r['rounds'])} | "
+              f"{one[0] / r['workers']['barrier'][0]:.2f}x | "
               f"{r['threads'][1] / r['threads'][2]:.2f}x | "
               f"{one[0] / r['floor_1']:.2f} | {two[2] / max(one[2], 1e-9):.3f} | "
               f"{two[1] / max(two[2], 1e-9):.1%} | "

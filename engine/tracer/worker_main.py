@@ -8,7 +8,9 @@ and embreex. It exits when its connection closes or its parent process goes away
 Messages in (tuples): ("load", scene spec, scene key, tracing key, film spec);
 ("band", number, band) and ("refine", number, band, pixels, lens, strata_depth), a band
 as (x0, y0, x1, y1), queued: the scheduler keeps two in each worker so the next is there
-when one is written; ("refinements", bands, span or None); ("cancel",): drop every item
+when one is written; ("refinements", bands, span or None, ahead): ahead, taken before the
+work items queued behind the last other message (the choice is what releases the next
+refinements; its rows are written already); ("cancel",): drop every item
 not yet written; ("stop",). Messages out: ("ready", build seconds, built, slices, cpu
 seconds at the start, (items traced and dropped, items dropped untraced) since the last
 load), ("refinements", items, refined pixels, lens pixels, cpu seconds), ("written",
@@ -18,16 +20,18 @@ once no item of the render will be written, ("error", text).
 """
 
 import os
-import queue
 import threading
 import time
 import traceback
+from collections import deque
 
 from .bands import Band, BandRenderer, Refinement, build_tracing, effective_mode
 from .shared import close_when_unused, open_shared
 
 # How often a worker checks that its parent still runs (seconds).
 PARENT_POLL = 0.25
+# The messages that are work items (a choice sent ahead goes before those queued).
+WORK = ("band", "refine")
 
 
 def watch_parent(parent):
@@ -122,8 +126,29 @@ class Inbox:
         self.conn = conn
         self.lock = threading.Lock()
         self.cancelled = False  # set by a cancel, cleared where its marker is taken
-        self.messages = queue.SimpleQueue()
+        self.messages = deque()
+        self.arrived = threading.Condition()
         threading.Thread(target=self.listen, name="lumina-inbox", daemon=True).start()
+
+    def put(self, message):
+        """Queue a message; a choice sent `ahead` goes before the work items queued after
+        the last other message (never before a cancel or a load: those order renders)."""
+        with self.arrived:
+            at = len(self.messages)
+            if message[0] == "refinements" and message[-1]:
+                while at and self.messages[at - 1][0] in WORK:
+                    at -= 1
+            self.messages.insert(at, message)
+            self.arrived.notify()
+
+    def get(self):
+        with self.arrived:
+            while not self.messages:
+                self.arrived.wait()
+            return self.messages.popleft()
+
+    def queued(self):
+        return len(self.messages)
 
     def listen(self):
         while True:
@@ -137,7 +162,7 @@ class Inbox:
                 with self.lock:
                     self.cancelled = True
                     self.conn.send(("cancelled",))
-            self.messages.put(message)
+            self.put(message)
 
     def send(self, message, unless_cancelled=False):
         """Send under the lock; unless_cancelled: not if a cancel came meanwhile (it was
@@ -151,7 +176,7 @@ def serve(conn):
     """Answer messages until the connection closes or "stop" comes."""
     inbox, state = Inbox(conn), WorkerState()
     while True:
-        message = inbox.messages.get()
+        message = inbox.get()
         try:
             if message[0] == "cancel":  # what follows is the next render's
                 with inbox.lock:
@@ -161,7 +186,7 @@ def serve(conn):
             elif inbox.cancelled:
                 state.skipped += message[0] != "refinements"  # queued behind a cancel
             elif message[0] == "refinements":
-                inbox.send(state.refinements(*message[1:]), unless_cancelled=True)
+                inbox.send(state.refinements(*message[1:3]), unless_cancelled=True)
             else:
                 work(inbox, state, message)
         except Exception:  # the scheduler reports it and renders the rest itself
@@ -182,7 +207,7 @@ def work(inbox, state, message):
         write()
         now = time.process_time()
         inbox.conn.send(("written", number, dict(state.renderer.accel.stats.rays), now,
-                         now - cpu, time.perf_counter() - start, inbox.messages.qsize(),
+                         now - cpu, time.perf_counter() - start, inbox.queued(),
                          start))
 
 

@@ -50,6 +50,10 @@ DEPTH = 2
 # worker early could leave the other idle at the end of the pass (deep glass's items take
 # 1-5 s).
 PIPELINE_SECONDS = 0.25
+# Whether a span's refinement choice goes before the items its worker has queued (it
+# releases the span's refinements; its rows are written): else after them (the A / B of
+# scripts/bench_workers.py).
+CHOICE_AHEAD = True
 # Name the tracer package is imported under in a worker.
 WORKER_PACKAGE = "lumina_tracer"
 
@@ -362,7 +366,7 @@ class WorkerPool:
         y1) each): ([(band number, pixels, lens, strata_depth)], refined, lens pixels)."""
         start, worker = time.perf_counter(), self.workers[0]
         try:
-            worker.conn.send(("refinements", bands, None))
+            worker.conn.send(("refinements", bands, None, False))
         except OSError as error:
             raise WorkerLost(f"a worker process stopped ({error})") from None
         reply = self._receive(worker)
@@ -443,7 +447,7 @@ class WorkerPool:
             choice.last_band = time.perf_counter()
         for span in choice.ready():
             conn = min(held, key=lambda c: len(held[c]) + len(choice.sent.get(c, ())))
-            conn.send(("refinements", choice.bands, choice.spans[span]))
+            conn.send(("refinements", choice.bands, choice.spans[span], CHOICE_AHEAD))
             choice.sent.setdefault(conn, deque()).append(span)
 
     def _top_up(self, items, message, held):

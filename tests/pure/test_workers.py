@@ -8,13 +8,14 @@ import dataclasses
 import os
 import signal
 import textwrap
+import threading
 import time
 
 import numpy as np
 import pytest
 
 from engine.tracer import pooled as pooled_module
-from engine.tracer import workers
+from engine.tracer import worker_main, workers
 from engine.tracer.attributes import prototype_corner_attributes
 from engine.tracer.bands import (
     Band,
@@ -417,3 +418,36 @@ def test_the_film_segment_is_reused_once_no_film_views_it():
     third = pooled(adaptive_boxes(), pool)  # nothing views the second: filled again
     assert pool.film_share is segment
     assert_same_film(third, reference)
+
+
+class ScriptedConnection:
+    """A worker's connection that delivers `messages`, then waits (a closed one would end
+    the process: Inbox exits on EOF)."""
+
+    def __init__(self, messages):
+        self.messages, self.sent = list(messages), []
+
+    def recv(self):
+        if not self.messages:
+            threading.Event().wait()
+        return self.messages.pop(0)
+
+    def send(self, message):
+        self.sent.append(message)
+
+
+def test_a_choice_sent_ahead_goes_before_the_queued_items_but_never_past_a_cancel():
+    bands = [(0, 0, 4, 2), (0, 2, 4, 4)]
+    messages = [("band", 0, bands[0]), ("band", 1, bands[1]),
+                ("refinements", bands, (0, 1), True), ("cancel",), ("band", 2, bands[0]),
+                ("refinements", bands, (1, 2), True), ("refinements", bands, None, False)]
+    conn = ScriptedConnection(messages)
+    inbox = worker_main.Inbox(conn)
+    deadline = time.monotonic() + 5.0
+    while inbox.queued() < len(messages) and time.monotonic() < deadline:
+        time.sleep(0.005)
+    order = [inbox.get() for _ in messages]
+    # The choice jumps the work queued since the last control message, and no further: a
+    # cancel (and a load) order one render's messages from the next.
+    assert order == [messages[i] for i in (2, 0, 1, 3, 5, 4, 6)]
+    assert conn.sent == [("cancelled",)]
