@@ -34,6 +34,9 @@ REFRESH = 0.25
 def render_final(engine, depsgraph):
     """Render the depsgraph's frame into `engine`'s RenderResult; the render's statistics
     (trace_into_result), or None when nothing was traced (the problem is reported)."""
+    # This process's CPU seconds (every thread) where each phase ends: what F12 costs
+    # Blender's process beside the workers (scripts/bench_workers.py's F12 split).
+    cpu_marks = {"entry": time.process_time()}
     report = ExportReport()
     engine.update_stats("", "Lumina | Exporting scene")
     try:
@@ -55,6 +58,7 @@ def render_final(engine, depsgraph):
         except ValueError as error:
             engine.report({"ERROR"}, f"Lumina: {error}")
             return None
+    cpu_marks["exported"] = time.process_time()
     engine.update_stats("", "Lumina | Building BVH")
     try:
         renderer = make_renderer(engine, data, getattr(depsgraph.scene.lumina, "cluster", ""))
@@ -65,7 +69,10 @@ def render_final(engine, depsgraph):
         engine.report({"WARNING"}, f"Lumina: motion blur: the scene is large, so the shutter "
                                    f"is sampled at {renderer.slices.count} times (time "
                                    "slices) to bound memory; fewer than asked for")
-    return trace_into_result(engine, depsgraph, renderer, report, encoder)
+    cpu_marks["built"] = time.process_time()
+    stats = trace_into_result(engine, depsgraph, renderer, report, encoder)
+    stats["cpu_marks"] = dict(cpu_marks, traced=time.process_time())
+    return stats
 
 
 def make_renderer(engine, data, cluster=""):

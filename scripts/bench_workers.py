@@ -385,12 +385,13 @@ def f12_share(name, scale, repeats):
         for _ in range(repeats):
             for refresh in (0.0, shipped):
                 final_render.REFRESH = refresh
-                cpu, start = time.process_time(), time.perf_counter()
+                start_cpu, start = time.process_time(), time.perf_counter()
                 bpy.ops.render.render()
-                wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+                wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
                 pool = addon.engine.tracer.workers.worker_pool(2)
-                run = (wall, cpu, sum(w.cpu for w in pool.workers),
-                       latest_render_stats()["export_seconds"])
+                stats = latest_render_stats()
+                run = (wall, cpu, sum(w.cpu for w in pool.workers), stats["export_seconds"],
+                       cpu_phases(start_cpu, stats["cpu_marks"], time.process_time()))
                 if refresh not in best or run[1] / run[2] < best[refresh][1] / best[refresh][2]:
                     best[refresh] = run
     finally:
@@ -419,12 +420,27 @@ def print_idle_row(name, m):
     print(f"| {name} | {m['run']:.3f} | " + " | ".join(cells) + " |", flush=True)
 
 
+# Where Blender's CPU of an F12 goes: before engine.render is called (the depsgraph's
+# evaluation: modifiers, Subdivision), Lumina's export, the renderer's set-up (scene keys,
+# shared memory, the workers' load), the render (scheduling, RenderResult writes), after
+# it (Blender's own: the image editor, freeing the render's depsgraph).
+F12_PHASES = ("depsgraph", "export", "set-up", "render", "after")
+
+
+def cpu_phases(start, marks, end):
+    """Blender's CPU seconds of one F12 by F12_PHASES, from final_render's cpu_marks."""
+    points = (start, marks["entry"], marks["exported"], marks["built"], marks["traced"], end)
+    return dict(zip(F12_PHASES, (b - a for a, b in zip(points, points[1:]))))
+
+
 def print_f12(name, best):
-    for refresh, (wall, cpu, workers_cpu, export) in best.items():
+    for refresh, (wall, cpu, workers_cpu, export, phases) in best.items():
         how = "every refinement written" if refresh == 0 else f"REFRESH {refresh} s"
+        split = ", ".join(f"{phase} {seconds:.3f} s ({seconds / max(workers_cpu, 1e-9):.1%})"
+                          for phase, seconds in phases.items())
         print(f"- F12 of {name}, 2 workers, {how}: {wall:.2f} s (export {export:.2f} s); "
               f"Blender's CPU {cpu:.2f} s against the workers' {workers_cpu:.2f} s "
-              f"(**{cpu / max(workers_cpu, 1e-9):.1%}**)", flush=True)
+              f"(**{cpu / max(workers_cpu, 1e-9):.1%}**): {split}", flush=True)
 
 
 def bench_cluster(scale, repeats):
