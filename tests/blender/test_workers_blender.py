@@ -29,6 +29,10 @@ def test_threads_sets_the_worker_count_and_the_pool_is_kept(tmp_path):
     assert workers_module()._POOL.count == 1
     np.testing.assert_array_equal(first, one)
     assert not stats()["cancelled"]
+    # Blender's CPU where each phase of the F12 ended (scripts/bench_workers.py's split).
+    marks = stats()["cpu_marks"]
+    assert list(marks) == ["entry", "exported", "built", "traced"]
+    assert sorted(marks.values()) == list(marks.values()) and marks["traced"] > marks["entry"]
 
 
 def test_the_performance_panel_shows_the_choice():
