@@ -166,6 +166,9 @@ class Film:
         """Averaged RGBA as float32 (N, 4) of the given pixels (all by default)."""
         inv = 1.0 / np.maximum(self.count[pixels], 1.0)
         out = np.empty((len(inv), 4), np.float32)
-        out[:, :3] = (self.rgb_sum[:, pixels] * inv).T
-        out[:, 3] = self.alpha_sum[pixels] * inv
+        # A channel at a time into its column: the (3, N) product and its transposed copy
+        # took 4x as long, and F12 writes every band this way in Blender's process.
+        for c in range(3):
+            np.multiply(self.rgb_sum[c, pixels], inv, out=out[:, c])
+        np.multiply(self.alpha_sum[pixels], inv, out=out[:, 3])
         return out

@@ -12,7 +12,6 @@ loop), after a report.
 import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import astuple
 
 import numpy as np
 
@@ -38,6 +37,12 @@ CHOICE_SPANS = 4
 # dispatch, tracer/overlapped.py) when the choice is local; False: after the whole first
 # pass (the A / B of scripts/bench_workers.py).
 OVERLAP_PASSES = True
+
+
+def corners(band):
+    """A band as the (x0, y0, x1, y1) a message carries (dataclasses.astuple deep-copies
+    each field: 15 us a band against 0.1 us, for every item sent)."""
+    return band.x0, band.y0, band.x1, band.y1
 
 
 def row_spans(bands, count):
@@ -130,7 +135,7 @@ class PoolRenderer(BandRenderer):
         else:
             try:
                 items, self.refined_pixels, self.lens_pixels = self.pool.refinements(
-                    [astuple(band) for band in self.bands])
+                    [corners(band) for band in self.bands])
             except WorkerLost as lost:
                 self._fall_back(lost)
                 return super().refinements()
@@ -149,7 +154,7 @@ class PoolRenderer(BandRenderer):
         if not (self.refines and self.local_choice):
             return None
         spans = row_spans(self.bands, CHOICE_SPANS * self.pool.count)
-        return EarlyChoice([astuple(band) for band in self.bands], spans)
+        return EarlyChoice([corners(band) for band in self.bands], spans)
 
     def _overlapped(self, choice, on_band, should_stop):
         """Both passes in one dispatch (tracer/overlapped.py): a span's refinements start
@@ -224,8 +229,8 @@ class PoolRenderer(BandRenderer):
         def message(number):
             item = items[number]
             if isinstance(item, Band):
-                return ("band", number, astuple(item))
-            return ("refine", number, astuple(item.band), item.pixels, item.lens,
+                return ("band", number, corners(item))
+            return ("refine", number, corners(item.band), item.pixels, item.lens,
                     item.strata_depth)
         return message
 
