@@ -564,7 +564,8 @@ def main():
             pool.close()
         print_load("after")
         return
-    print(f"\nBest of {repeats}, round robin; BVH built before timing (F12 after F12).\n")
+    print(f"\nBest of {repeats} ({repeats * SHORT_ROUNDS} where one worker takes under "
+          f"{SHORT_SECONDS} s), round robin; BVH built before timing (F12 after F12).\n")
     print_table_head()
     rows = []
     for name in args.scenes.split(","):
