@@ -31,8 +31,8 @@ from tests.support.blender import register_addon
 # The scenes of this table (the 1080p and 4K showcases repeat the showcase, larger).
 TABLE_SCENES = ("showcase", "diffuse", "suzanne-1M", "spheres-10k", "deep-glass",
                 "suzanne-15k")
-# Scenes whose one-worker render takes less than SHORT_SECONDS get SHORT_ROUNDS times the
-# rounds: a sub-second frame's 2 / 1 moves with every other process's burst.
+# Scenes whose one-worker render takes less than SHORT_SECONDS of CPU get SHORT_ROUNDS times
+# the rounds: a sub-second frame's 2 / 1 moves with every other process's burst.
 SHORT_SECONDS = 1.5
 SHORT_ROUNDS = 3
 # The scenes whose F12 CPU split is printed (issue 17's serial-part target).
@@ -153,8 +153,9 @@ def bench_scene(name, pools, repeats, scale):
     del bvh
     row = {"scene": name, "pixels": pixels, "triangles": len(data.faces), "bvh_mib": bvh_mib}
     best = {1: None, 2: None, "barrier": None}
-    # The first render of each pool builds its BVH: not timed.
-    first = [pooled_render(tracer, data, pools[count])[0] for count in (1, 2)]
+    # The first render of each pool builds its BVH: not timed. Short is judged by the one
+    # worker's CPU seconds, which the load changes less than its wall.
+    first = [pooled_render(tracer, data, pools[count])[2] for count in (1, 2)]
     rounds = repeats * (SHORT_ROUNDS if first[0] < SHORT_SECONDS else 1)
     walls = {way: [] for way in best}
     for _ in range(rounds):
@@ -565,7 +566,7 @@ def main():
         print_load("after")
         return
     print(f"\nBest of {repeats} ({repeats * SHORT_ROUNDS} where one worker takes under "
-          f"{SHORT_SECONDS} s), round robin; BVH built before timing (F12 after F12).\n")
+          f"{SHORT_SECONDS} s of CPU), round robin; BVH built before timing (F12 after F12).\n")
     print_table_head()
     rows = []
     for name in args.scenes.split(","):
