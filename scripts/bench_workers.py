@@ -19,6 +19,7 @@ import contextlib
 import gc
 import importlib
 import json
+import statistics
 import time
 
 import bpy
@@ -30,6 +31,10 @@ from tests.support.blender import register_addon
 # The scenes of this table (the 1080p and 4K showcases repeat the showcase, larger).
 TABLE_SCENES = ("showcase", "diffuse", "suzanne-1M", "spheres-10k", "deep-glass",
                 "suzanne-15k")
+# Scenes whose one-worker render takes less than SHORT_SECONDS of CPU get SHORT_ROUNDS times
+# the rounds: a sub-second frame's 2 / 1 moves with every other process's burst.
+SHORT_SECONDS = 1.5
+SHORT_ROUNDS = 3
 # The scenes whose F12 CPU split is printed (issue 17's serial-part target).
 F12_SCENES = ("showcase", "diffuse")
 
@@ -148,14 +153,19 @@ def bench_scene(name, pools, repeats, scale):
     del bvh
     row = {"scene": name, "pixels": pixels, "triangles": len(data.faces), "bvh_mib": bvh_mib}
     best = {1: None, 2: None, "barrier": None}
-    for count in (1, 2):  # the first render of each pool builds its BVH: not timed
-        pooled_render(tracer, data, pools[count])
-    for _ in range(repeats):
+    # The first render of each pool builds its BVH: not timed. Short is judged by the one
+    # worker's CPU seconds, which the load changes less than its wall.
+    first = [pooled_render(tracer, data, pools[count])[2] for count in (1, 2)]
+    rounds = repeats * (SHORT_ROUNDS if first[0] < SHORT_SECONDS else 1)
+    walls = {way: [] for way in best}
+    for _ in range(rounds):
         for way in best:  # round robin: 1 worker, 2, 2 with the barrier between the passes
             with barrier(tracer, way == "barrier"):
                 run = pooled_render(tracer, data, pools[2 if way == "barrier" else way])
+            walls[way].append(run[0])
             if best[way] is None or run[0] < best[way][0]:
                 best[way] = run
+    row["rounds"] = walls
     row["threads"] = {t: min(thread_render(tracer, data, t) for _ in range(repeats))
                       for t in (1, 2)}
     row["workers"] = best
@@ -221,6 +231,83 @@ def uniform_items(tracer):
         pooled.guided_bands, pooled.guided_refinements = guided
 
 
+@contextlib.contextmanager
+def guided_for_two(tracer):
+    """One worker's first pass cut into the bands two workers get (bands.guided_bands for
+    2): the same items (pixel spans) on 1 and 2 workers, compared band by band."""
+    pooled = tracer.pooled
+    shipped = pooled.PoolRenderer.first_pass_bands
+
+    def first_pass_bands(renderer):
+        return tracer.bands.guided_bands(renderer.scene.camera.region,
+                                         renderer.band_pixels, 2)
+    pooled.PoolRenderer.first_pass_bands = first_pass_bands
+    try:
+        yield
+    finally:
+        pooled.PoolRenderer.first_pass_bands = shipped
+
+
+def same_items(name, pools, repeats, scale):
+    """The first pass's bands (the same pixel spans on both pools) rendered round robin on
+    1 and 2 workers: {"bands": {workers: [{band number: CPU s}, one a run]}, "rank":
+    [run -> {band: its rank in its worker's sequence}], "refine": {workers: [CPU s of the
+    refinements, one a run]}, "choice": {workers: [choice CPU s]}}. Whether two workers'
+    extra CPU is uniform or in each worker's first items is read from it (print_same)."""
+    addon, data, _ = export(name, scale)
+    tracer = addon.engine.tracer
+    out = {"bands": {1: [], 2: []}, "rank": [], "refine": {1: [], 2: []},
+           "choice": {1: [], 2: []}}
+    with guided_for_two(tracer):
+        for count in (1, 2):
+            pooled_render(tracer, data, pools[count])  # the BVH: not measured
+        for _ in range(repeats):
+            for count in (1, 2):
+                timeline = pooled_render(tracer, data, pools[count])[3]
+                bands = [i for i in timeline.items if i.stage == 0]
+                out["bands"][count].append({i.number: i.cpu for i in bands})
+                out["refine"][count].append(sum(i.cpu for i in timeline.items if i.stage))
+                out["choice"][count].append(timeline.choice_cpu)
+                if count == 2:
+                    rank, seen = {}, [0, 0]
+                    for i in sorted(timeline.items, key=lambda i: i.began):
+                        if i.stage == 0:
+                            rank[i.number] = seen[i.worker]
+                        seen[i.worker] += 1
+                    out["rank"].append(rank)
+    return out
+
+
+def print_same(name, m):
+    """One row: the bands' CPU 2 / 1 over all runs (each band's median over the runs), by
+    the band's rank in its worker's sequence (first, second, later), the spread of the
+    per-band ratios, the refinements' and the choice's CPU 2 / 1."""
+    import statistics as st
+
+    one = {b: st.median(run[b] for run in m["bands"][1]) for b in m["bands"][1][0]}
+    ratios, by_rank = [], {0: [0.0, 0.0], 1: [0.0, 0.0], 2: [0.0, 0.0]}
+    for run, rank in zip(m["bands"][2], m["rank"]):
+        for b, cpu in run.items():
+            ratios.append(cpu / one[b])
+            slot = by_rank[min(2, rank[b])]
+            slot[0] += cpu
+            slot[1] += one[b]
+    total2 = sum(st.median(run[b] for run in m["bands"][2]) for b in one)
+    quart = st.quantiles(ratios, n=4)
+    ranks = " / ".join(f"{a / max(b, 1e-9):.3f}" for a, b in by_rank.values())
+    refine = st.median(m["refine"][2]) / max(st.median(m["refine"][1]), 1e-9)
+    choice = st.median(m["choice"][2]) / max(st.median(m["choice"][1]), 1e-9)
+    print(f"| {name} | {len(one)} | {sum(one.values()):.3f} | {total2 / sum(one.values()):.3f} "
+          f"| {ranks} | {quart[0]:.3f} / {quart[1]:.3f} / {quart[2]:.3f} | {refine:.3f} | "
+          f"{choice:.3f} |", flush=True)
+
+
+def print_same_head():
+    print_head(("scene", "bands", "bands' CPU 1 worker s", "bands' CPU 2 / 1",
+                "2 / 1 by rank in its worker (1st / 2nd / later)",
+                "per-band 2 / 1 quartiles", "refinements' CPU 2 / 1", "choice CPU 2 / 1"))
+
+
 def print_head(columns):
     """A markdown table's head of `columns`."""
     print("| " + " | ".join(columns) + " |")
@@ -229,10 +316,19 @@ def print_head(columns):
 
 def print_table_head():
     print_head(("scene", "pixels", "1 worker s", "2 workers s", "2 / 1",
-                "2 / 1 with the barrier", "threads 2 / 1",
+                "2 / 1 per round: median (min-max, rounds)", "2 / 1 with the barrier",
+                "threads 2 / 1",
                 "1 worker render / floor", "workers' CPU 2 / 1",
                 "Blender CPU / workers' CPU (2)",
                 "Amdahl 8 / 16 cores", "worker private MiB (idle)", "BVH MiB"))
+
+
+def round_ratios(walls):
+    """The 2 / 1 of each round robin round (1 worker's wall over 2 workers' in the same
+    round): its median, spread and count, as a cell."""
+    ratios = sorted(a / b for a, b in zip(walls[1], walls[2]))
+    median = statistics.median(ratios)
+    return f"{median:.2f}x ({ratios[0]:.2f}-{ratios[-1]:.2f}, {len(ratios)})"
 
 
 def print_scene_rows(rows, idle_mib):
@@ -241,7 +337,8 @@ def print_scene_rows(rows, idle_mib):
         speedup = one[0] / two[0]
         serial = max(0.0, 2.0 / speedup - 1.0)  # from S2 = 1 / (f + (1 - f) / 2)
         print(f"| {r['scene']} | {r['pixels']} | {one[0]:.3f} | {two[0]:.3f} | "
-              f"{speedup:.2f}x | {one[0] / r['workers']['barrier'][0]:.2f}x | "
+              f"{speedup:.2f}x | {round_ratios(r['rounds'])} | "
+              f"{one[0] / r['workers']['barrier'][0]:.2f}x | "
               f"{r['threads'][1] / r['threads'][2]:.2f}x | "
               f"{one[0] / r['floor_1']:.2f} | {two[2] / max(one[2], 1e-9):.3f} | "
               f"{two[1] / max(two[2], 1e-9):.1%} | "
@@ -289,12 +386,13 @@ def f12_share(name, scale, repeats):
         for _ in range(repeats):
             for refresh in (0.0, shipped):
                 final_render.REFRESH = refresh
-                cpu, start = time.process_time(), time.perf_counter()
+                start_cpu, start = time.process_time(), time.perf_counter()
                 bpy.ops.render.render()
-                wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+                wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
                 pool = addon.engine.tracer.workers.worker_pool(2)
-                run = (wall, cpu, sum(w.cpu for w in pool.workers),
-                       latest_render_stats()["export_seconds"])
+                stats = latest_render_stats()
+                run = (wall, cpu, sum(w.cpu for w in pool.workers), stats["export_seconds"],
+                       cpu_phases(start_cpu, stats["cpu_marks"], time.process_time()))
                 if refresh not in best or run[1] / run[2] < best[refresh][1] / best[refresh][2]:
                     best[refresh] = run
     finally:
@@ -323,12 +421,27 @@ def print_idle_row(name, m):
     print(f"| {name} | {m['run']:.3f} | " + " | ".join(cells) + " |", flush=True)
 
 
+# Where Blender's CPU of an F12 goes: before engine.render is called (the depsgraph's
+# evaluation: modifiers, Subdivision), Lumina's export, the renderer's set-up (scene keys,
+# shared memory, the workers' load), the render (scheduling, RenderResult writes), after
+# it (Blender's own: the image editor, freeing the render's depsgraph).
+F12_PHASES = ("depsgraph", "export", "set-up", "render", "after")
+
+
+def cpu_phases(start, marks, end):
+    """Blender's CPU seconds of one F12 by F12_PHASES, from final_render's cpu_marks."""
+    points = (start, marks["entry"], marks["exported"], marks["built"], marks["traced"], end)
+    return dict(zip(F12_PHASES, (b - a for a, b in zip(points, points[1:]))))
+
+
 def print_f12(name, best):
-    for refresh, (wall, cpu, workers_cpu, export) in best.items():
+    for refresh, (wall, cpu, workers_cpu, export, phases) in best.items():
         how = "every refinement written" if refresh == 0 else f"REFRESH {refresh} s"
+        split = ", ".join(f"{phase} {seconds:.3f} s ({seconds / max(workers_cpu, 1e-9):.1%})"
+                          for phase, seconds in phases.items())
         print(f"- F12 of {name}, 2 workers, {how}: {wall:.2f} s (export {export:.2f} s); "
               f"Blender's CPU {cpu:.2f} s against the workers' {workers_cpu:.2f} s "
-              f"(**{cpu / max(workers_cpu, 1e-9):.1%}**)", flush=True)
+              f"(**{cpu / max(workers_cpu, 1e-9):.1%}**): {split}", flush=True)
 
 
 def bench_cluster(scale, repeats):
@@ -419,6 +532,8 @@ def main():
     parser.add_argument("--scenes", default=",".join(TABLE_SCENES))
     parser.add_argument("--cluster-only", action="store_true", help="the Dask part alone")
     parser.add_argument("--f12-only", action="store_true", help="the F12 CPU split alone")
+    parser.add_argument("--same-items", action="store_true",
+                        help="each band's CPU on 1 and 2 workers, the same bands")
     parser.add_argument("--workers-only", action="store_true",
                         help="the scenes' tables alone (no F12, no cluster)")
     args = parser.parse_args()
@@ -441,7 +556,17 @@ def main():
           f"{pools[2].start_seconds:.2f} s (started one after the other, "
           f"{time.perf_counter() - start:.2f} s in all)")
     idle = max(private_mib(pid) for pid in pools[2].pids)
-    print(f"\nBest of {repeats}, round robin; BVH built before timing (F12 after F12).\n")
+    if args.same_items:
+        print(f"\nThe same bands on 1 and 2 workers, {repeats} runs round robin:\n")
+        print_same_head()
+        for name in args.scenes.split(","):
+            print_same(name, same_items(name, pools, repeats, scale))
+        for pool in pools.values():
+            pool.close()
+        print_load("after")
+        return
+    print(f"\nBest of {repeats} ({repeats * SHORT_ROUNDS} where one worker takes under "
+          f"{SHORT_SECONDS} s of CPU), round robin; BVH built before timing (F12 after F12).\n")
     print_table_head()
     rows = []
     for name in args.scenes.split(","):
