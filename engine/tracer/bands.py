@@ -272,27 +272,17 @@ class BandRenderer:
         guided ones for its workers)."""
         return split_into_bands(self.scene.camera.region, self.band_pixels)
 
-    # The Settings field that sizes this renderer's work items: chunk_rays for threads,
-    # which share one process's memory; a renderer whose items go to worker processes
-    # names worker_chunk_rays.
-    ITEM_RAYS = "chunk_rays"
-
-    @property
-    def item_rays(self):
-        """Camera rays of a full work item (the ITEM_RAYS setting)."""
-        return int(getattr(self.scene.settings, self.ITEM_RAYS))
-
     @property
     def band_pixels(self):
-        """Pixels of a full band: about item_rays camera rays (n x n a pixel under
+        """Pixels of a full band: about chunk_rays camera rays (n x n a pixel under
         UNIFORM)."""
         per_pixel = self.n * self.n if self.mode == "UNIFORM" else 1
-        return max(1, self.item_rays // per_pixel)
+        return max(1, self.scene.settings.chunk_rays // per_pixel)
 
     @property
     def refinement_pixels(self):
-        """Pixels of a full refinement item: about item_rays camera rays, n x n a pixel."""
-        return max(1, self.item_rays // (self.n * self.n))
+        """Pixels of a full refinement item: about chunk_rays camera rays, n x n a pixel."""
+        return max(1, int(self.scene.settings.chunk_rays) // (self.n * self.n))
 
     def render_band(self, band):
         """First pass of a band: centre rays, or every stratum under UNIFORM."""

@@ -550,11 +550,6 @@ class Settings:
     # Camera rays per work item; bounds its memory (about 20 MB). 2^16 measured 8 % faster
     # than 2^15 on two threads (fewer, larger numpy calls contend less for the GIL).
     chunk_rays: int = 1 << 16
-    # Camera rays per work item traced by a worker process (a renderer whose ITEM_RAYS
-    # names this field, tracer/bands.py). 2^17 kept a worker within its memory target
-    # (+11-12 MiB private) but was not reliably faster on the loaded machine it was
-    # measured on (docs/benchmarks.md, "Fifth pass"), so it stays chunk_rays' value.
-    worker_chunk_rays: int = 1 << 16
     # "NONE", "UNIFORM" or "ADAPTIVE". The tracer's own default is one centre ray per pixel
     # (what the reference tests compare); scene.lumina defaults to ADAPTIVE for users.
     antialiasing: str = "NONE"

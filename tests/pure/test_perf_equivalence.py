@@ -332,33 +332,6 @@ def test_a_render_keeps_freed_memory_mapped(monkeypatch):
     assert allocator.retain_freed_memory() is glibc
 
 
-def test_a_renderer_naming_worker_chunk_rays_cuts_items_of_that_size():
-    """ITEM_RAYS picks the Settings field that sizes a renderer's work items: threads take
-    chunk_rays, a renderer of worker processes worker_chunk_rays (first-pass bands and
-    refinement groups alike), and the film is the same bit for bit."""
-    from dataclasses import replace
-
-    from engine.tracer.bands import BandRenderer
-
-    class WorkerItems(BandRenderer):
-        ITEM_RAYS = "worker_chunk_rays"
-
-    scene = aimed_scene()
-    scene = replace(scene, settings=replace(scene.settings, antialiasing="ADAPTIVE",
-                                            samples=2, chunk_rays=1500,
-                                            worker_chunk_rays=3000))
-    threads, workers = BandRenderer(scene), WorkerItems(scene)
-    assert (threads.item_rays, workers.item_rays) == (1500, 3000)
-    width = scene.camera.region_size[0]
-    for renderer, rays in ((threads, 1500), (workers, 3000)):
-        assert max((b.y1 - b.y0) * width for b in renderer.bands) == rays // width * width
-        renderer.run()
-        assert max(len(item.pixels) for item in renderer.refinements()) == rays // 4
-    assert len(workers.bands) < len(threads.bands)
-    for name in ("rgb_sum", "alpha_sum", "count", "depth"):
-        np.testing.assert_array_equal(getattr(workers.film, name), getattr(threads.film, name))
-
-
 # Issue 17 item 2, second pass: kernels rewritten in place (fewer temporaries) against
 # their expression forms as they were, on inputs that reach every branch: axis-aligned
 # normals (zero offset components), a dot of exactly -0.0, float64 sphere points, NaN,
