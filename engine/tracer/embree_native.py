@@ -201,7 +201,12 @@ class NativeDevice:
         lib = self.lib
         matrices = np.ascontiguousarray(np.asarray(object_to_world)[:, :3, :4], np.float32)
         index = np.ascontiguousarray(prototype, np.uint32)
-        keep.extend([matrices, index])
+        if len(index) == 1:
+            # Embree 4.4's InstanceArray::commit takes objects[0] as the instanced scene of
+            # a one-instance array and ignores its index: give it the one scene it places.
+            scene_array = (_VOID_P * 1)(scene_array[int(index[0])])
+            index = np.zeros(1, np.uint32)
+        keep.extend([matrices, index, scene_array])
         geometry = lib.rtcNewGeometry(self.handle, GEOMETRY_INSTANCE_ARRAY)
         if geometry:
             lib.rtcSetGeometryInstancedScenes(geometry, scene_array, len(scene_array))

@@ -374,3 +374,22 @@ def test_views_and_reuse_share_the_native_prototypes():
     assert view.native_prototypes is accel.instances.native_prototypes
     again = Accelerator(scene, reuse=accel.instances)
     assert again.instances.native_prototypes is accel.instances.native_prototypes
+
+
+@pytest.mark.parametrize("placed", [[1], [0], [1, 0]])
+def test_one_instance_of_a_later_prototype_traces_that_prototype(placed):
+    """An instance array holding one instance of prototype 1 (a visibility view of one
+    instance shares all the parent's prototypes): Embree commits a one-instance array as
+    its first scene unless that is the one placed."""
+    vertices, faces = ground(0.5)
+    prototypes = [Prototype(vertices, faces, name="low"),
+                  Prototype(vertices + (0.0, 0.0, 1.0), faces, name="high")]
+    instances = Instances(np.tile(np.eye(4), (len(placed), 1, 1)), placed,
+                          object_id=np.arange(len(placed)) + 1, slot_materials=[[0]])
+    native = NativeInstanceSet(load_library()[0], prototypes, instances)
+    o = np.array([[0.1], [0.1], [3.0]], np.float32)
+    d = np.array([[0.0], [0.0], [-1.0]], np.float32)
+    rows, t, instance, prim, _, _ = nearest(native, o, d)
+    nearest_height = 1.0 if 1 in placed else 0.0
+    np.testing.assert_allclose(t, [3.0 - nearest_height], atol=1e-6)
+    assert placed[instance[0]] == int(nearest_height)
