@@ -183,7 +183,7 @@ class MeshCollector:
 
     def place(self, entry, matrix, key=None):
         """An instance of a mesh_entry at `matrix`: a 4x4 array, or the bytes of a float32
-        matrix_world (memoryview(instance.matrix_world).tobytes(), row-major: the cheapest
+        matrix_world (scene.matrix_bytes(instance.matrix_world), row-major: the cheapest
         read of a matrix, converted for all instances at once). Kept to a few appends:
         a scatter calls it 100 000 times."""
         self.place_all([entry], [matrix], [key])

@@ -77,7 +77,7 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
         kind, entry = plan
         if kind == "mesh":
             entries.append(entry)
-            matrices.append(memoryview(instance.matrix_world).tobytes())
+            matrices.append(matrix_bytes(instance.matrix_world))
             if keys:
                 instance_keys.append(instance_key(instance))
         elif kind == "sphere":
@@ -90,6 +90,16 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
                 light_rows.append(row)
     place_run(geometry, entries, matrices, instance_keys)
     return light_rows
+
+
+def matrix_bytes(matrix):
+    """A mathutils.Matrix as float32 row-major bytes: its buffer where Matrix has one
+    (Blender 5.0; the cheapest read of a matrix), else through numpy (Blender 4.2, whose
+    Matrix has no buffer protocol: memoryview raises TypeError). Same bytes either way."""
+    try:
+        return memoryview(matrix).tobytes()
+    except TypeError:
+        return np.array(matrix, np.float32).tobytes()
 
 
 def shown(obj, parent, honour_hide_render, skip):
