@@ -404,6 +404,19 @@ def triangle_mesh_scratch(mesh, owner, disposable):
 SCRATCH_UV = "Lumina tangents"
 
 
+def set_custom_normals(scratch, normals):
+    """The flat (3C,) float32 corner normals as the scratch mesh's free custom normals.
+    Blender 5.0 stores them as a float "custom_normal" corner attribute (has_custom_normals
+    turns true); Blender 4.2 keeps that as a plain attribute and encodes custom normals
+    per corner fan instead (normals_split_custom_set), which needs the mesh's edges."""
+    attribute = scratch.attributes.new("custom_normal", "FLOAT_VECTOR", "CORNER")
+    attribute.data.foreach_set("vector", normals)
+    if not scratch.has_custom_normals:
+        scratch.attributes.remove(attribute)
+        scratch.update(calc_edges=True)
+        scratch.normals_split_custom_set(normals.reshape(-1, 3))
+
+
 def triangle_tangents(scratch, local, uvs):
     """{UV map: (T, 3, 4) MikkTSpace tangents and bitangent signs} of read_mesh_triangles'
     triangles as Cycles computes them (intern/cycles/scene/mesh.cpp mikk_compute_tangents:
@@ -423,8 +436,7 @@ def triangle_tangents(scratch, local, uvs):
     scratch.polygons.foreach_set("loop_start", np.arange(0, 3 * nt, 3, dtype=np.int32))
     # No edges: MikkTSpace reads corners only (measured on 1M triangles, update(calc_edges)
     # would add 1.8 s). The attribute added last keeps its RNA pointer valid.
-    normals = scratch.attributes.new("custom_normal", "FLOAT_VECTOR", "CORNER")
-    normals.data.foreach_set("vector", corner_normals_of(local).astype(np.float32).ravel())
+    set_custom_normals(scratch, corner_normals_of(local).astype(np.float32).ravel())
     scratch.uv_layers.new(name=SCRATCH_UV)
     out = {}
     for name, uv in uvs.items():

@@ -144,6 +144,18 @@ def numbers(values):
     return [float(v) for v in values]
 
 
+def reference_key(space, direction, reference):
+    """The key of a space's transform to or from its reference ("to" / "from", "scene" /
+    "display"), None if it has none. A scene colour space may use OCIO v1's key names,
+    to_reference / from_reference (Blender 4.2's config does for ACEScg and four more;
+    OpenColorIO v2 reads them as the scene reference's)."""
+    for key in (f"{direction}_{reference}_reference",
+                f"{direction}_reference" if reference == "scene" else None):
+        if key is not None and key in space:
+            return key
+    return None
+
+
 class Config:
     """An OpenColorIO config: its colour spaces by name, alias and role, and the transform
     of any input colour space to the scene_linear role (to_scene_linear, cached)."""
@@ -213,15 +225,17 @@ class Config:
     def to_reference(self, space, reference):
         """The space's values -> its reference (to_*_reference, or the inverse of
         from_*_reference, or nothing: the reference itself)."""
-        if f"to_{reference}_reference" in space:
-            return self.transform(space[f"to_{reference}_reference"])
-        if f"from_{reference}_reference" in space:
-            return self.transform(space[f"from_{reference}_reference"]).inverse()
+        to, back = reference_key(space, "to", reference), reference_key(space, "from", reference)
+        if to is not None:
+            return self.transform(space[to])
+        if back is not None:
+            return self.transform(space[back]).inverse()
         return ct.Identity()
 
     def from_reference(self, space, reference):
-        if f"from_{reference}_reference" in space:
-            return self.transform(space[f"from_{reference}_reference"])
+        back = reference_key(space, "from", reference)
+        if back is not None:
+            return self.transform(space[back])
         return self.to_reference(space, reference).inverse()
 
     def reference_bridge(self, source_reference):

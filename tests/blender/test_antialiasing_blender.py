@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests.support.cycles import ensure_lumina, fresh_scene, plane, render_to, scenes, stats
-from tests.support.exr import render_layers, set_single_layer_exr
+from tests.support.exr import compositor_output, render_layers, set_single_layer_exr
 
 WIDTH, HEIGHT = 96, 64
 LAYER = "ViewLayer"
@@ -115,14 +115,10 @@ def test_samples_pass_in_the_compositor(tmp_path):
     view_layer = scene.view_layers[0]
     view_layer.lumina.use_pass_samples = True
     expected = render_layers(scene, tmp_path / "passes.exr")[SAMPLES]
-    tree = bpy.data.node_groups.new("Samples Compositing", "CompositorNodeTree")
-    scene.compositing_node_group = tree
-    node = tree.nodes.new("CompositorNodeRLayers")
+    tree, node = compositor_output(scene, "Samples Compositing",
+                                   lambda layers: layers.outputs["Lumina Samples"])
     outputs = {o.name: o.enabled for o in node.outputs}
     assert outputs["Image"] and outputs.get("Lumina Samples") is True, outputs
-    tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
-    output = tree.nodes.new("NodeGroupOutput")
-    tree.links.new(node.outputs["Lumina Samples"], output.inputs[0])
     set_single_layer_exr(scene)
     composited = render_to(scene, tmp_path / "composited.exr")
     np.testing.assert_array_equal(composited[..., 0], expected)
@@ -140,9 +136,8 @@ def test_ticking_the_samples_pass_updates_an_existing_render_layers_node():
     """The checkbox itself updates the sockets of a Render Layers node that exists already
     (no other pass toggle, no render in between)."""
     scene = small_scene("ADAPTIVE")
-    tree = bpy.data.node_groups.new("Samples Toggle", "CompositorNodeTree")
-    scene.compositing_node_group = tree
-    name = tree.nodes.new("CompositorNodeRLayers").name
+    tree, node = compositor_output(scene, "Samples Toggle", None)
+    name = node.name
     assert not render_layers_sockets(tree, name).get("Lumina Samples", False)
     view_layer = scene.view_layers[0]
     view_layer.lumina.use_pass_samples = True

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from engine.tracer.attributes import uv_sphere_tangent, uv_sphere_uv
+from tests.support import blender as blender_support
 from tests.support.cycles import ensure_lumina, scenes
 
 
@@ -276,7 +277,10 @@ def test_tangents_are_blender_s_mikktspace_per_corner_in_world_space():
     world = tangents[..., :3] @ linear.T
     world /= np.linalg.norm(world, axis=-1, keepdims=True)
     exported = data.corner_attributes["tangent:"]
-    np.testing.assert_allclose(exported[..., :3], world, atol=1e-5)
+    # Blender 4.2 encodes the scratch mesh's custom normals in 16 bits (5.0 keeps floats),
+    # which moves its tangents by up to 1.4e-5 (measured with bpy 4.2.0).
+    atol = 1e-5 if blender_support.custom_normals_are_floats() else 3e-5
+    np.testing.assert_allclose(exported[..., :3], world, atol=atol)
     np.testing.assert_array_equal(exported[..., 3], tangents[..., 3])
     assert report.warnings == []
 

@@ -131,7 +131,14 @@ def test_a_panoramic_camera_warns_and_renders_as_its_perspective_lens(export, pa
 
 
 def test_a_custom_camera_warns(export):
-    bpy.context.scene.camera.data.type = "CUSTOM"
+    camera = bpy.context.scene.camera.data
+    types = {item.identifier for item in camera.bl_rna.properties["type"].enum_items}
+    if "CUSTOM" not in types:
+        # Blender 4.2 has no custom (OSL) camera (5.0 added it): there is nothing to warn
+        # about, and every camera type it has is one this module tests.
+        assert types == {"PERSP", "ORTHO", "PANO"}
+        return
+    camera.type = "CUSTOM"
     _, report = export()
     assert any("custom (OSL) cameras are not modelled" in w for w in report.warnings)
 

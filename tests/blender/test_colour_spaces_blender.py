@@ -69,12 +69,15 @@ def test_byte_textures_and_environments_are_converted():
 def test_an_unconverted_space_is_reported_on_every_render():
     """A cached Texture's warning is said again by the next export that uses it."""
     fresh_scene()
-    image = graphs.packed_image("agx", graphs.smooth_rgba(4, 4), "AgX Base sRGB")
+    # Khronos PBR Neutral sRGB is only the inverse of a 3D LUT away from scene linear in
+    # Blender 4.2's config and 5.0's alike (4.2's AgX Base sRGB has an analytic way back).
+    image = graphs.packed_image("neutral", graphs.smooth_rgba(4, 4), "Khronos PBR Neutral sRGB")
     _, addon = config()
     cache = addon.engine.export.images.TextureCache()
     for _ in range(2):
         report = addon.engine.export.ExportReport()
         cache.texture(image, None, report, "Material 'M'")
-        assert len(report.warnings) == 1 and "'AgX Base sRGB'" in report.warnings[0]
-        assert "3D LUT AgX_Base_sRGB.cube" in report.warnings[0]
+        assert len(report.warnings) == 1, report.warnings
+        assert "'Khronos PBR Neutral sRGB'" in report.warnings[0]
+        assert "3D LUT pbrNeutral.cube" in report.warnings[0]
     assert cache.reads == 1

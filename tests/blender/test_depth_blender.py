@@ -28,6 +28,7 @@ from tests.support.cycles import (
     stats,
 )
 from tests.support.exr import (
+    compositor_output,
     render_layers,
     set_png_output,
     set_single_layer_exr,
@@ -151,16 +152,12 @@ def test_depth_pass_in_the_compositor(tmp_path):
     view_layer = scene.view_layers[0]
     view_layer.use_pass_normal = True
     view_layer.use_pass_mist = True
-    tree = bpy.data.node_groups.new("Depth Compositing", "CompositorNodeTree")
-    scene.compositing_node_group = tree
-    node = tree.nodes.new("CompositorNodeRLayers")
+    # Depth -> the compositor's output: the composited image is the depth, in every channel.
+    tree, node = compositor_output(scene, "Depth Compositing",
+                                   lambda layers: layers.outputs["Depth"])
     outputs = {o.name: o.enabled for o in node.outputs}
     assert outputs["Image"] and outputs["Depth"] and outputs["Normal"]
     assert not outputs["Mist"]
-    # Depth -> the compositor's output: the composited image is the depth, in every channel.
-    tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
-    output = tree.nodes.new("NodeGroupOutput")
-    tree.links.new(node.outputs["Depth"], output.inputs[0])
     set_single_layer_exr(scene)
     composited = render_to(scene, tmp_path / "composited.exr")
     np.testing.assert_array_equal(composited[..., 0], expected)

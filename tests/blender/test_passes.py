@@ -20,7 +20,7 @@ from tests.support.cycles import (
     set_cycles,
     stats,
 )
-from tests.support.exr import render_layers, set_single_layer_exr
+from tests.support.exr import compositor_output, render_layers, set_single_layer_exr
 
 LAYER = "ViewLayer"
 WIDTH, HEIGHT = 64, 48
@@ -208,13 +208,9 @@ def test_normal_pass_equals_cycles(tmp_path):
 def test_normal_pass_in_the_compositor(tmp_path):
     scene = top_down_scene("NONE")
     expected = normal_of(render_layers(scene, tmp_path / "passes.exr"))
-    tree = bpy.data.node_groups.new("Normal Compositing", "CompositorNodeTree")
-    scene.compositing_node_group = tree
-    node = tree.nodes.new("CompositorNodeRLayers")
+    tree, node = compositor_output(scene, "Normal Compositing",
+                                   lambda layers: layers.outputs["Normal"])
     assert {o.name: o.enabled for o in node.outputs}["Normal"]
-    tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
-    output = tree.nodes.new("NodeGroupOutput")
-    tree.links.new(node.outputs["Normal"], output.inputs[0])
     set_single_layer_exr(scene)
     composited = render_to(scene, tmp_path / "composited.exr")
     np.testing.assert_array_equal(composited[..., :3], expected)

@@ -122,3 +122,17 @@ def draw_panel(panel, **context):
 def drawn_properties(panel, **context):
     """The property names a panel class's draw() shows in `context`."""
     return [entry[1] for entry in draw_panel(panel, **context)[1] if entry[0] == "prop"]
+
+
+def custom_normals_are_floats():
+    """Whether this Blender keeps custom normals as float corner vectors (a "custom_normal"
+    FLOAT_VECTOR attribute: Blender 5.0), rather than encoded in 16 bits per corner fan
+    (Blender 4.2), which moves a normal by up to about 1e-5."""
+    import bpy
+
+    mesh = bpy.data.meshes.new("custom normals probe")
+    try:
+        mesh.attributes.new("custom_normal", "FLOAT_VECTOR", "CORNER")
+        return bool(mesh.has_custom_normals)
+    finally:
+        bpy.data.meshes.remove(mesh)

@@ -149,3 +149,30 @@ def set_png_output(scene, mode="RGB"):
     settings.file_format = "PNG"
     settings.color_mode = mode
     settings.color_depth = "8"
+
+
+def compositor_output(scene, name, socket_of):
+    """Composite `scene`'s renders through a new tree: a Render Layers node, whose output
+    socket_of(node) picks, sent to the composited image. Returns (tree, Render Layers node).
+    Blender 5.0 composites through a node group in scene.compositing_node_group, its Image
+    output the result; Blender 4.2 has no such property: the scene's own tree
+    (scene.node_tree once use_nodes is on, emptied) and a Composite node."""
+    import bpy
+
+    if hasattr(scene, "compositing_node_group"):
+        tree = bpy.data.node_groups.new(name, "CompositorNodeTree")
+        scene.compositing_node_group = tree
+    else:
+        scene.use_nodes = True
+        tree = scene.node_tree
+        tree.nodes.clear()
+    node = tree.nodes.new("CompositorNodeRLayers")
+    if socket_of is None:
+        return tree, node
+    if hasattr(scene, "compositing_node_group"):
+        tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
+        output = tree.nodes.new("NodeGroupOutput")
+    else:
+        output = tree.nodes.new("CompositorNodeComposite")
+    tree.links.new(socket_of(node), output.inputs[0])
+    return tree, node
