@@ -27,6 +27,26 @@ CONVERTED = ["Linear Rec.2020", "ACEScg", "Filmic Log", "AgX Log", "Display P3",
 # LUT, ACES output transforms): read as linear, with one warning each.
 UNCONVERTED = ["AgX Base sRGB", "Khronos PBR Neutral sRGB", "ACES 1.3 sRGB",
                "ACES 2.0 sRGB"]
+# Blender 4.2's config offers other spaces: no ACEScc, ACEScct, Rec.2100 or ACES output
+# spaces, but AgX Base Display P3, Rec.1886 and Rec.2020, which (with AgX Base sRGB) have
+# an analytic way back to scene linear; only Khronos PBR Neutral sRGB needs an inverse LUT.
+CONVERTED_42 = [s for s in CONVERTED if s not in ("ACEScc", "ACEScct", "Rec.2100-PQ",
+                                                  "Rec.2100-HLG")] + [
+    "AgX Base sRGB", "AgX Base Display P3", "AgX Base Rec.1886", "AgX Base Rec.2020"]
+UNCONVERTED_42 = ["Khronos PBR Neutral sRGB"]
+
+
+def offered_spaces():
+    """(converted, unconverted) for the colour spaces this Blender lets an image have:
+    Blender 5.0's lists or 4.2's; any other set of spaces fails (it needs its own lists)."""
+    import bpy
+
+    offered = {item.identifier for item in bpy.types.ColorManagedInputColorspaceSettings
+               .bl_rna.properties["name"].enum_items}
+    for converted, unconverted in ((CONVERTED, UNCONVERTED), (CONVERTED_42, UNCONVERTED_42)):
+        if set(converted) | set(unconverted) <= offered:
+            return converted, unconverted
+    raise AssertionError(f"no list here names every space of this Blender: {sorted(offered)}")
 
 
 def image_material(space):
@@ -49,11 +69,12 @@ def render(spaces, tmp_path, engine):
 
 
 def test_byte_images_convert_as_cycles(tmp_path, export_reports):
-    lumina = render(CONVERTED, tmp_path, "LUMINA")
-    cycles = render(CONVERTED, tmp_path, "CYCLES")
+    converted = offered_spaces()[0]
+    lumina = render(converted, tmp_path, "LUMINA")
+    cycles = render(converted, tmp_path, "CYCLES")
     failures = []
-    for index, space in enumerate(CONVERTED):
-        ys, xs = graphs.tile_window(index, len(CONVERTED), lumina.shape, COLUMNS, PIXELS)
+    for index, space in enumerate(converted):
+        ys, xs = graphs.tile_window(index, len(converted), lumina.shape, COLUMNS, PIXELS)
         lum, cyc = lumina[ys, xs], cycles[ys, xs]
         # relative to the pixel (its brightest channel): a channel near 0 beside a bright
         # one inherits the half floats' quantisation of the bright one through the matrix
@@ -69,9 +90,10 @@ def test_byte_images_convert_as_cycles(tmp_path, export_reports):
 
 
 def test_unconverted_spaces_are_reported(tmp_path, export_reports):
-    render(UNCONVERTED, tmp_path, "LUMINA")
+    unconverted = offered_spaces()[1]
+    render(unconverted, tmp_path, "LUMINA")
     warnings = [w for r in export_reports for w in r.warnings]
-    for space in UNCONVERTED:
+    for space in unconverted:
         named = [w for w in warnings if f"colour space '{space}'" in w]
         assert len(named) == 1, (space, warnings)
         assert "reads the values as linear" in named[0]

@@ -21,6 +21,7 @@ import bpy
 import numpy as np
 import pytest
 
+from tests.support.blender import blender_has
 from tests.support.cycles import (
     alpha_mask,
     assert_finite,
@@ -229,6 +230,12 @@ def test_sun_and_spot_on_a_plane(tmp_path, kind):
 # --- light settings that change Cycles' light: temperature and a scaled spot cone -------
 
 def test_light_temperature(tmp_path):
+    if not blender_has(bpy.types.Light, "use_temperature"):
+        # Blender 4.2 has no light temperature (4.5 added it): a light is its Color, which
+        # every other parity case here checks, and Lumina reads no temperature there.
+        assert "temperature" not in bpy.types.Light.bl_rna.properties
+        return
+
     def warm(light):
         light.data.use_temperature = True
         light.data.temperature = 3000.0

@@ -21,7 +21,7 @@ import bpy
 import numpy as np
 import pytest
 
-from tests.support.blender import drawn_properties
+from tests.support.blender import blender_has, drawn_properties
 from tests.support.cycles import (
     assert_finite,
     diffuse_bsdf_material,
@@ -73,7 +73,10 @@ def test_area_lights_export_in_cycles_units(export):
     area("Disk", "DISK", 1.0)
     area("Ellipse", "ELLIPSE", 2.0, 1.0)
     raw = area("Raw", "SQUARE", 2.0)
-    raw.data.normalize = False
+    # Blender 4.2 has no Normalize: every light is normalised there, Cycles' too.
+    raw_normalize = blender_has(bpy.types.AreaLight, "normalize")
+    if raw_normalize:
+        raw.data.normalize = False
     data, report = export()
     lights = data.lights
     assert [w for w in report.warnings if "light" in w] == []
@@ -90,7 +93,7 @@ def test_area_lights_export_in_cycles_units(export):
         # On-axis intensity L A with Cycles' radiance L = P / (pi A): P / pi; Normalize off:
         # L = P / pi, so I = P A / pi.
         area_m2 = len_u * len_v * (math.pi / 4 if ellipse else 1.0)
-        scale = area_m2 if name == "Raw" else 1.0
+        scale = area_m2 if name == "Raw" and raw_normalize else 1.0
         np.testing.assert_allclose(lights.intensity[i], 100.0 / math.pi * scale, rtol=1e-6)
 
 
@@ -101,7 +104,9 @@ def test_soft_point_spot_and_sun_export(export):
     sphere = scenes.add_light("POINT", "Sphere", (0, 0, 2), 100.0, radius=0.25)
     sphere.data.use_soft_falloff = False
     raw = scenes.add_light("POINT", "Raw", (0, 0, 2), 100.0, radius=0.25)
-    raw.data.normalize = False
+    raw_normalize = blender_has(bpy.types.PointLight, "normalize")  # not in Blender 4.2
+    if raw_normalize:
+        raw.data.normalize = False
     spot = scenes.add_light("SPOT", "Spot", (0, 0, 2), 100.0, radius=0.1)
     spot.data.use_shadow = False
     sun = scenes.add_light("SUN", "Sun", (0, 0, 5), 3.0)
@@ -115,8 +120,10 @@ def test_soft_point_spot_and_sun_export(export):
     assert lights.radius[i("Disk")] == pytest.approx(0.25) and not lights.sphere[i("Disk")]
     assert lights.sphere[i("Sphere")]
     np.testing.assert_allclose(lights.intensity[i("Disk")], 100.0 / (4 * math.pi), rtol=1e-6)
-    # Normalize off: radiance P / pi, kept as I = radiance * pi r^2.
-    np.testing.assert_allclose(lights.intensity[i("Raw")], 100.0 * 0.25**2, rtol=1e-6)
+    # Normalize off: radiance P / pi, kept as I = radiance * pi r^2 (on Blender 4.2,
+    # without Normalize, the normalised intensity).
+    raw_intensity = 100.0 * 0.25**2 if raw_normalize else 100.0 / (4 * math.pi)
+    np.testing.assert_allclose(lights.intensity[i("Raw")], raw_intensity, rtol=1e-6)
     assert not lights.cast_shadow[i("Spot")] and lights.cast_shadow[i("Disk")]
     assert lights.half_angle[i("Sun")] == pytest.approx(math.radians(5.0))
     assert all(lights.is_soft(k) for k in range(len(lights)))
@@ -257,6 +264,12 @@ PARITY_CASES = ["square", "rectangle", "rectangle, Normalize off", "disk", "elli
 
 @pytest.mark.parametrize("case", PARITY_CASES)
 def test_soft_light_parity_with_cycles(tmp_path, case):
+    settings = light_under_test(case)[3]
+    if "normalize" in settings and not blender_has(bpy.types.AreaLight, "normalize"):
+        # Blender 4.2: no Normalize, so this case is the "rectangle" case, run there.
+        assert light_under_test("rectangle")[3] == {
+            k: v for k, v in settings.items() if k != "normalize"}
+        return
     images = {}
     for engine in ("LUMINA", "CYCLES"):
         scene = parity_scene(case, engine)

@@ -120,7 +120,13 @@ def test_tangent_space_normal_map_matches_cycles(tmp_path):
         return scene
 
     lumina, cycles = render_both(build, tmp_path, "normal_map")
-    check("tangent-space normal map", lumina, cycles, TEXTURE_TARGET, min_pixels=3000)
+    # Cycles 4.2 shades this normal map differently from Cycles 5.0: its image differs from
+    # 5.0's by 3.3 % (sum |C42 - C50| / sum C50, growing towards the silhouette), while
+    # Lumina's images on bpy 4.2.0 and 5.0.1 agree to 2e-8 and its tangents match Cycles
+    # 4.2's at the hits (test_attributes_cycles). Lumina follows 5.0; on 4.2 the measured
+    # 2.8 % is held below 4 % (docs/compatibility.md).
+    target = TEXTURE_TARGET if bpy.app.version >= (5, 0, 0) else 0.04
+    check("tangent-space normal map", lumina, cycles, target, min_pixels=3000)
 
 
 @pytest.mark.parametrize("alpha_mode", ["OPAQUE", "MASK", "BLEND"])

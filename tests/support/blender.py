@@ -136,3 +136,17 @@ def custom_normals_are_floats():
         return bool(mesh.has_custom_normals)
     finally:
         bpy.data.meshes.remove(mesh)
+
+
+def blender_has(rna_type, name):
+    """Whether this Blender's `rna_type` (a bpy.types class) has the property `name`. A test
+    of a setting newer than Blender 4.2 (light Normalize, light temperature, ...) branches
+    on it and, where it is missing, says so on the output (BLENDER 4.2 | ...) and checks
+    what that Blender does instead: nothing is skipped (docs/compatibility.md)."""
+    present = name in rna_type.bl_rna.properties
+    if not present:
+        import bpy
+
+        print(f"\nBLENDER {bpy.app.version_string} | {rna_type.__name__}.{name} does not "
+              "exist here: the test checks this Blender's behaviour without it")
+    return present

@@ -19,12 +19,42 @@ def repository_environment(env=None):
     return env
 
 
+# bpy 4.2.0 (Blender as a Python module) crashes (SIGSEGV) after Python has finalised once
+# any property with an update callback was registered (scene.lumina's passes have one):
+# a static SpaceType destructor calls bpy_class_free, which takes the GIL of a finished
+# interpreter. Blender itself exits through WM_exit first; bpy 5.0.1 does not crash.
+# tests/blender/test_blender42.py reproduces it without Lumina. A "-c" child of such a bpy
+# ends with this: Python's exit handlers, the streams flushed, then _exit(0).
+EXIT_BEFORE_BPY_TEARDOWN = """
+import atexit as _atexit, os as _os, sys as _sys
+_atexit._run_exitfuncs()
+_sys.stdout.flush()
+_sys.stderr.flush()
+_os._exit(0)
+"""
+
+
+def bpy_crashes_at_exit():
+    """Whether this environment's bpy is one whose module teardown crashes (bpy 4.x; read
+    from its distribution's version, without importing bpy)."""
+    from importlib import metadata
+
+    try:
+        return int(metadata.version("bpy").split(".")[0]) < 5
+    except metadata.PackageNotFoundError:
+        return False
+
+
 def run_python(arguments, env=None, **kwargs):
     """subprocess.run of this interpreter with `arguments` ("-c", code or "-m", module, ...),
     from the repository root (or kwargs' cwd, which then comes first on the path for "-c");
-    output captured as text unless kwargs say otherwise."""
+    output captured as text unless kwargs say otherwise. A "-c" child of a bpy whose
+    teardown crashes ends before it (EXIT_BEFORE_BPY_TEARDOWN)."""
     kwargs.setdefault("capture_output", True)
     kwargs.setdefault("text", True)
     kwargs.setdefault("cwd", REPO_ROOT)
+    arguments = list(arguments)
+    if arguments[:1] == ["-c"] and bpy_crashes_at_exit():
+        arguments[1] += EXIT_BEFORE_BPY_TEARDOWN
     return subprocess.run([sys.executable, *arguments], env=repository_environment(env),
                           **kwargs)
