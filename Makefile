@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cksum < requirements-dev.txt | cut -d' ' -f1)
 
-.PHONY: demo test test-fast lint bench bench-quick fuzz venv clean extension gallery
+.PHONY: demo test test-fast test-blender42 lint bench bench-quick fuzz venv clean extension gallery
 
 venv: $(STAMP)
 
@@ -26,6 +26,23 @@ test: $(STAMP)
 # The pure tracer tests only (no Blender), for the edit loop.
 test-fast: $(STAMP)
 	$(PY) -m pytest tests/pure -q -m "not slow" --durations=5
+
+# The Blender-side tests (tests/blender, tests/cycles) on bpy 4.2.0, the oldest Blender the
+# manifest accepts, in a second venv, .venv42 (requirements-blender42.txt; docs/compatibility.md).
+VENV42 := .venv42
+PY42 := $(VENV42)/bin/python
+STAMP42 := $(VENV42)/.installed-$(shell cksum < requirements-blender42.txt | cut -d' ' -f1)
+
+$(STAMP42): requirements-blender42.txt
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found: bpy 4.2.0 needs exactly Python 3.11; install python3.11 (or set PYTHON=/path/to/python3.11)"; exit 1; }
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || { echo "make: $(PYTHON) is not Python 3.11, which bpy 4.2.0 needs; set PYTHON=/path/to/python3.11"; exit 1; }
+	@test -x $(PY42) || $(PYTHON) -m venv $(VENV42)
+	$(PY42) -m pip install --quiet --disable-pip-version-check -r requirements-blender42.txt
+	@rm -f $(VENV42)/.installed-*
+	@touch $@
+
+test-blender42: $(STAMP42)
+	$(PY42) -m tests.support.pytest_main tests/blender tests/cycles -q -ra --durations=10
 
 # ruff's checks (configured in pyproject.toml) over the whole tree.
 lint: $(STAMP)

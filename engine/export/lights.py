@@ -18,7 +18,7 @@ def export_light(light, matrix, report):
     colour *= 2.0 ** getattr(light, "exposure", 0.0)
     if getattr(light, "use_temperature", False):  # Blender 4.5+: blackbody tint, as Cycles
         colour *= np.array(light.temperature_color[:3], np.float64)
-    normalize = bool(getattr(light, "normalize", True))  # Blender 4.2+
+    normalize = bool(getattr(light, "normalize", True))  # none in 4.2: all normalised
     if getattr(light, "use_nodes", False) and getattr(light, "node_tree", None) is not None:
         report.warn(f"light '{light.name}' uses shader nodes; Lumina renders its Color and "
                     "Power only (turn Use Nodes off to see the same light in Cycles)")

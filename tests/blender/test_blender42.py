@@ -36,3 +36,80 @@ def test_the_exit_crash_is_bpy_s_and_the_workaround_only_where_it_crashes():
     assert plain.returncode == (-11 if crashes else 0), plain.stderr[-2000:]
     ended = run_python(["-c", UPDATE_CALLBACK], timeout=120)
     assert ended.returncode == 0 and "REGISTERED" in ended.stdout, ended.stderr[-2000:]
+
+
+# Blender 4.2's config names some scene spaces' transforms with OpenColorIO v1's keys
+# (ACEScg: from_reference); OCIO v2 reads them as the scene reference's.
+V1_KEYS = """
+ocio_profile_version: 2
+roles:
+  scene_linear: lin
+colorspaces:
+  - !<ColorSpace>
+    name: lin
+  - !<ColorSpace>
+    name: halved v2
+    from_scene_reference: !<MatrixTransform> {matrix: [0.5, 0, 0, 0, 0, 0.5, 0, 0,
+                                                       0, 0, 0.5, 0, 0, 0, 0, 1]}
+  - !<ColorSpace>
+    name: halved v1
+    from_reference: !<MatrixTransform> {matrix: [0.5, 0, 0, 0, 0, 0.5, 0, 0,
+                                                 0, 0, 0.5, 0, 0, 0, 0, 1]}
+  - !<ColorSpace>
+    name: doubled v1
+    to_reference: !<MatrixTransform> {matrix: [2, 0, 0, 0, 0, 2, 0, 0, 0, 0, 2, 0, 0, 0, 0, 1]}
+display_colorspaces:
+  - !<ColorSpace>
+    name: display
+    from_reference: !<MatrixTransform> {matrix: [3, 0, 0, 0, 0, 3, 0, 0, 0, 0, 3, 0, 0, 0, 0, 1]}
+"""
+
+
+def test_ocio_v1_reference_keys_are_the_scene_reference_s(tmp_path):
+    import numpy as np
+
+    from engine.export.ocio import Config, reference_key
+
+    (tmp_path / "config.ocio").write_text(V1_KEYS)
+    config = Config.read(str(tmp_path / "config.ocio"))
+    value = np.array([[0.2, 0.4, 0.8]])
+    np.testing.assert_allclose(config.to_scene_linear("halved v1")(value), 2.0 * value)
+    np.testing.assert_allclose(config.to_scene_linear("halved v2")(value), 2.0 * value)
+    np.testing.assert_allclose(config.to_scene_linear("doubled v1")(value), 2.0 * value)
+    # A display space's reference is the display reference: v1 keys do not name it.
+    display = config.spaces["display"][0]
+    assert reference_key(display, "from", "display") is None
+    assert reference_key(display, "from", "scene") == "from_reference"
+
+
+def test_matrix_bytes_are_the_float32_rows_on_every_blender():
+    """mathutils.Matrix has a buffer in Blender 5.0 and none in 4.2 (memoryview raises
+    TypeError there): scene.matrix_bytes gives the same row-major float32 bytes either way."""
+    import numpy as np
+    from mathutils import Matrix
+
+    from engine.export.scene import matrix_bytes
+
+    matrix = Matrix(((1.0, 0.5, 0.0, 2.0), (0.0, 1.0, 0.25, -3.0), (0.1, 0.0, 1.0, 4.0),
+                     (0.0, 0.0, 0.0, 1.0)))
+    placed = np.frombuffer(matrix_bytes(matrix), np.float32).reshape(4, 4)
+    np.testing.assert_array_equal(placed, np.array(matrix, np.float32))
+    assert placed[0, 3] == 2.0 and placed[2, 0] == np.float32(0.1)
+
+
+PROBE_TEST = UPDATE_CALLBACK.replace('print("REGISTERED", bpy.app.version_string)', "") + """
+
+def test_probe():
+    assert {outcome}
+"""
+
+
+def test_make_test_blender42_s_pytest_exits_with_pytest_s_status(tmp_path):
+    """tests.support.pytest_main (make test-blender42's pytest) gives pytest's exit code
+    with an update callback registered: 0 when the tests pass, 1 when one fails, never
+    bpy 4.2's -11."""
+    for outcome, expected in (("True", 0), ("False", 1)):
+        (tmp_path / "test_probe.py").write_text(PROBE_TEST.format(outcome=outcome))
+        run = run_python(["-m", "tests.support.pytest_main", str(tmp_path / "test_probe.py"),
+                          "-q", "-p", "no:cacheprovider"], timeout=120)
+        assert run.returncode == expected, run.stdout[-2000:] + run.stderr[-2000:]

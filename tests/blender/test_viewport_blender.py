@@ -438,39 +438,9 @@ def gpu_module():
         bpy.data.scenes.remove(scene)
 
 
-def gpu_draws(gpu):
-    """Whether a draw call reaches an offscreen here: a quad of one colour drawn and read
-    back. bpy 4.2.0's background GPU context on Mesa's llvmpipe (EGL) clears and reads
-    framebuffers but draws nothing (it prints EGL_BAD_MATCH); bpy 5.0.1's draws."""
-    from gpu_extras.batch import batch_for_shader
-    from mathutils import Matrix
-
-    offscreen = gpu.types.GPUOffScreen(4, 4, format="RGBA32F")
-    try:
-        with offscreen.bind():
-            framebuffer = gpu.state.active_framebuffer_get()
-            framebuffer.clear(color=(0.0, 0.0, 0.0, 0.0))
-            with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
-                gpu.matrix.load_identity()
-                gpu.matrix.load_projection_matrix(Matrix.Identity(4))
-                shader = gpu.shader.from_builtin("UNIFORM_COLOR")
-                quad = batch_for_shader(shader, "TRI_FAN",
-                                        {"pos": ((-1, -1), (1, -1), (1, 1), (-1, 1))})
-                shader.uniform_float("color", (0.25, 0.5, 0.75, 1.0))
-                quad.draw(shader)
-            pixels = framebuffer.read_color(0, 0, 4, 4, 4, 0, "FLOAT")
-            return np.allclose(np.array(pixels.to_list(), np.float32).reshape(-1, 4),
-                               (0.25, 0.5, 0.75, 1.0))
-    finally:
-        offscreen.free()
-
-
-def draw_offscreen(gpu, state, engine, context, depsgraph):
-    """ViewportState.draw into an offscreen of the region's size with the region's pixel
-    projection (what Blender sets up before view_draw); the pixels read back, (h, w, 4)."""
-    from mathutils import Matrix
-
-    width, height = context.region.width, context.region.height
+def drawn_offscreen(gpu, width, height, projection, draw):
+    """draw() into a cleared RGBA32F offscreen of width x height under `projection` (a
+    mathutils Matrix); (what draw returned, the pixels read back (h, w, 4))."""
     offscreen = gpu.types.GPUOffScreen(width, height, format="RGBA32F")
     try:
         with offscreen.bind():
@@ -478,15 +448,43 @@ def draw_offscreen(gpu, state, engine, context, depsgraph):
             framebuffer.clear(color=(0.0, 0.0, 0.0, 0.0))
             with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
                 gpu.matrix.load_identity()
-                projection = Matrix.Identity(4)
-                projection[0][0], projection[1][1] = 2.0 / width, 2.0 / height
-                projection[0][3] = projection[1][3] = -1.0
                 gpu.matrix.load_projection_matrix(projection)
-                busy = state.draw(engine, context, depsgraph)
+                result = draw()
             pixels = framebuffer.read_color(0, 0, width, height, 4, 0, "FLOAT")
-            return busy, np.array(pixels.to_list(), np.float32).reshape(height, width, 4)
+            return result, np.array(pixels.to_list(), np.float32).reshape(height, width, 4)
     finally:
         offscreen.free()
+
+
+def gpu_draws(gpu):
+    """Whether a draw call reaches an offscreen here: a quad of one colour drawn and read
+    back. bpy 4.2.0's background GPU context on Mesa's llvmpipe (EGL) clears and reads
+    framebuffers but draws nothing (it prints EGL_BAD_MATCH); bpy 5.0.1's draws."""
+    from gpu_extras.batch import batch_for_shader
+    from mathutils import Matrix
+
+    shader = gpu.shader.from_builtin("UNIFORM_COLOR")
+    quad = batch_for_shader(shader, "TRI_FAN", {"pos": ((-1, -1), (1, -1), (1, 1), (-1, 1))})
+
+    def draw():
+        shader.uniform_float("color", (0.25, 0.5, 0.75, 1.0))
+        quad.draw(shader)
+
+    _, pixels = drawn_offscreen(gpu, 4, 4, Matrix.Identity(4), draw)
+    return np.allclose(pixels.reshape(-1, 4), (0.25, 0.5, 0.75, 1.0))
+
+
+def draw_offscreen(gpu, state, engine, context, depsgraph):
+    """ViewportState.draw into an offscreen of the region's size with the region's pixel
+    projection (what Blender sets up before view_draw); (busy, the pixels (h, w, 4))."""
+    from mathutils import Matrix
+
+    width, height = context.region.width, context.region.height
+    projection = Matrix.Identity(4)
+    projection[0][0], projection[1][1] = 2.0 / width, 2.0 / height
+    projection[0][3] = projection[1][3] = -1.0
+    return drawn_offscreen(gpu, width, height, projection,
+                           lambda: state.draw(engine, context, depsgraph))
 
 
 def test_view_update_and_draw_show_the_f12_image(tmp_path):
