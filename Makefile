@@ -1,8 +1,14 @@
-# Lumina's commands. `make demo` and `make test` build .venv (Python 3.11) first if needed.
+# Lumina's commands. `make demo` and `make test` build .venv (Python 3.11) first if needed;
+# `make test` and `make test-blender42` build .venv42 (bpy 4.2.0) too.
 PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cksum < requirements-dev.txt | cut -d' ' -f1)
+# bpy 4.2.0 (Blender 4.2 LTS, the oldest the manifest accepts): make test's 4.2 smoke
+# subset and make test-blender42.
+VENV42 := .venv42
+PY42 := $(VENV42)/bin/python
+STAMP42 := $(VENV42)/.installed-$(shell cksum < requirements-blender42.txt | cut -d' ' -f1)
 
 .PHONY: demo test test-fast test-blender42 lint bench bench-quick fuzz venv clean extension gallery
 
@@ -19,9 +25,11 @@ $(STAMP): requirements-dev.txt
 demo: $(STAMP)
 	$(PY) -m scripts.demo --output out/showcase.png
 
-# Every test (pure tracer, real Blender, Cycles parity, packaging); a skip fails the run.
-test: $(STAMP)
+# Every test (pure tracer, real Blender, Cycles parity, packaging), then a smoke subset on
+# bpy 4.2.0 (SMOKE42, in .venv42: docs/compatibility.md); a skip fails the run.
+test: $(STAMP) $(STAMP42)
 	$(PY) -m pytest tests -q -ra --durations=10
+	$(PY42) -m tests.support.pytest_main $(SMOKE42) -m "not cycles" -q -ra
 
 # The pure tracer tests only (no Blender), for the edit loop.
 test-fast: $(STAMP)
@@ -29,10 +37,6 @@ test-fast: $(STAMP)
 
 # The Blender-side tests (tests/blender, tests/cycles) on bpy 4.2.0, the oldest Blender the
 # manifest accepts, in a second venv, .venv42 (requirements-blender42.txt; docs/compatibility.md).
-VENV42 := .venv42
-PY42 := $(VENV42)/bin/python
-STAMP42 := $(VENV42)/.installed-$(shell cksum < requirements-blender42.txt | cut -d' ' -f1)
-
 $(STAMP42): requirements-blender42.txt
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found: bpy 4.2.0 needs exactly Python 3.11; install python3.11 (or set PYTHON=/path/to/python3.11)"; exit 1; }
 	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || { echo "make: $(PYTHON) is not Python 3.11, which bpy 4.2.0 needs; set PYTHON=/path/to/python3.11"; exit 1; }
@@ -40,6 +44,14 @@ $(STAMP42): requirements-blender42.txt
 	$(PY42) -m pip install --quiet --disable-pip-version-check -r requirements-blender42.txt
 	@rm -f $(VENV42)/.installed-*
 	@touch $@
+
+# Blender 4.2's smoke subset in `make test` (about 30 s): registering, F12 of the showcase,
+# the export of every material node kind, surface attributes (tangents), colour spaces.
+SMOKE42 := tests/blender/test_blender42.py \
+	tests/blender/test_blender_e2e.py::test_unregister_and_register_twice_then_render \
+	tests/blender/test_stages.py::test_showcase_lists_every_stage \
+	tests/blender/test_materials_blender.py tests/blender/test_shader_graph_blender.py \
+	tests/blender/test_attributes_blender.py tests/blender/test_colour_spaces_blender.py
 
 test-blender42: $(STAMP42)
 	$(PY42) -m tests.support.pytest_main tests/blender tests/cycles -q -ra --durations=10
