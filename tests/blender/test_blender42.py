@@ -113,3 +113,14 @@ def test_make_test_blender42_s_pytest_exits_with_pytest_s_status(tmp_path):
         run = run_python(["-m", "tests.support.pytest_main", str(tmp_path / "test_probe.py"),
                           "-q", "-p", "no:cacheprovider"], timeout=120)
         assert run.returncode == expected, run.stdout[-2000:] + run.stderr[-2000:]
+
+
+def test_a_module_child_keeps_its_exit_status(tmp_path):
+    """run_python(["-m", ...]) on a bpy whose teardown crashes runs the module through
+    runpy and exits with the status the module exits with (a plain run elsewhere)."""
+    package = tmp_path / "probe_package"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "probe.py").write_text(UPDATE_CALLBACK + "\nimport sys\nsys.exit(3)\n")
+    run = run_python(["-m", "probe_package.probe"], cwd=tmp_path, timeout=120)
+    assert run.returncode == 3 and "REGISTERED" in run.stdout, run.stderr[-2000:]

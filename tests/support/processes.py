@@ -24,13 +24,22 @@ def repository_environment(env=None):
 # a static SpaceType destructor calls bpy_class_free, which takes the GIL of a finished
 # interpreter. Blender itself exits through WM_exit first; bpy 5.0.1 does not crash.
 # tests/blender/test_blender42.py reproduces it without Lumina. A "-c" child of such a bpy
-# ends with this: Python's exit handlers, the streams flushed, then _exit(0).
+# ends with this: Python's exit handlers, the streams flushed, then _exit(0); a "-m" child
+# runs its module through runpy first (RUN_MODULE), keeping the status it exits with.
 EXIT_BEFORE_BPY_TEARDOWN = """
 import atexit as _atexit, os as _os, sys as _sys
 _atexit._run_exitfuncs()
 _sys.stdout.flush()
 _sys.stderr.flush()
-_os._exit(0)
+_os._exit(globals().get("_status", 0))
+"""
+RUN_MODULE = """
+import runpy as _runpy
+try:
+    _runpy.run_module({module!r}, run_name="__main__", alter_sys=True)
+    _status = 0
+except SystemExit as _exit:
+    _status = _exit.code if isinstance(_exit.code, int) else int(_exit.code is not None)
 """
 
 
@@ -48,12 +57,14 @@ def bpy_crashes_at_exit():
 def run_python(arguments, env=None, **kwargs):
     """subprocess.run of this interpreter with `arguments` ("-c", code or "-m", module, ...),
     from the repository root (or kwargs' cwd, which then comes first on the path for "-c");
-    output captured as text unless kwargs say otherwise. A "-c" child of a bpy whose
-    teardown crashes ends before it (EXIT_BEFORE_BPY_TEARDOWN)."""
+    output captured as text unless kwargs say otherwise. A "-c" or "-m" child of a bpy
+    whose teardown crashes ends before it (EXIT_BEFORE_BPY_TEARDOWN)."""
     kwargs.setdefault("capture_output", True)
     kwargs.setdefault("text", True)
     kwargs.setdefault("cwd", REPO_ROOT)
     arguments = list(arguments)
+    if arguments[:1] == ["-m"] and bpy_crashes_at_exit():
+        arguments[:2] = ["-c", RUN_MODULE.format(module=arguments[1])]
     if arguments[:1] == ["-c"] and bpy_crashes_at_exit():
         arguments[1] += EXIT_BEFORE_BPY_TEARDOWN
     return subprocess.run([sys.executable, *arguments], env=repository_environment(env),
