@@ -435,7 +435,8 @@ def triangle_tangents(scratch, local, uvs):
     scratch.loops.foreach_set("vertex_index", faces.astype(np.int32).ravel())
     scratch.polygons.foreach_set("loop_start", np.arange(0, 3 * nt, 3, dtype=np.int32))
     # No edges: MikkTSpace reads corners only (measured on 1M triangles, update(calc_edges)
-    # would add 1.8 s). The attribute added last keeps its RNA pointer valid.
+    # would add 1.8 s; only Blender 4.2 needs them, set_custom_normals). The attribute
+    # added last keeps its RNA pointer valid.
     set_custom_normals(scratch, corner_normals_of(local).astype(np.float32).ravel())
     scratch.uv_layers.new(name=SCRATCH_UV)
     out = {}
