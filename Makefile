@@ -45,7 +45,7 @@ $(STAMP42): requirements-blender42.txt
 	@rm -f $(VENV42)/.installed-*
 	@touch $@
 
-# Blender 4.2's smoke subset in `make test` (about 30 s): registering, F12 of the showcase,
+# Blender 4.2's smoke subset in `make test` (10-30 s): registering, F12 of the showcase,
 # the export of every material node kind, surface attributes (tangents), colour spaces.
 SMOKE42 := tests/blender/test_blender42.py \
 	tests/blender/test_blender_e2e.py::test_unregister_and_register_twice_then_render \
