@@ -5,6 +5,7 @@ The export modules read Blender data only through the objects they are handed (t
 and its datablocks), so none of them imports bpy.
 """
 
+import struct
 import time
 
 import numpy as np
@@ -77,7 +78,7 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
         kind, entry = plan
         if kind == "mesh":
             entries.append(entry)
-            matrices.append(memoryview(instance.matrix_world).tobytes())
+            matrices.append(matrix_bytes(instance.matrix_world))
             if keys:
                 instance_keys.append(instance_key(instance))
         elif kind == "sphere":
@@ -90,6 +91,21 @@ def gather_instances(depsgraph, geometry, report, honour_hide_render=True, skip=
                 light_rows.append(row)
     place_run(geometry, entries, matrices, instance_keys)
     return light_rows
+
+
+# 16 float32 in row-major order: the layout of a 4x4 mathutils.Matrix's buffer.
+MATRIX_ROWS = struct.Struct("16f")
+
+
+def matrix_bytes(matrix):
+    """A mathutils.Matrix as float32 row-major bytes: its buffer where Matrix has one
+    (Blender 5.0; the cheapest read of a matrix), else its rows packed (Blender 4.2, whose
+    Matrix has no buffer protocol: memoryview raises TypeError; struct is 5x faster than
+    np.array of a Matrix there). Same bytes either way."""
+    try:
+        return memoryview(matrix).tobytes()
+    except TypeError:
+        return MATRIX_ROWS.pack(*matrix[0], *matrix[1], *matrix[2], *matrix[3])
 
 
 def shown(obj, parent, honour_hide_render, skip):

@@ -122,3 +122,31 @@ def draw_panel(panel, **context):
 def drawn_properties(panel, **context):
     """The property names a panel class's draw() shows in `context`."""
     return [entry[1] for entry in draw_panel(panel, **context)[1] if entry[0] == "prop"]
+
+
+def custom_normals_are_floats():
+    """Whether this Blender keeps custom normals as float corner vectors (a "custom_normal"
+    FLOAT_VECTOR attribute: Blender 5.0), rather than encoded in 16 bits per corner fan
+    (Blender 4.2), which moves a normal by up to about 1e-5."""
+    import bpy
+
+    mesh = bpy.data.meshes.new("custom normals probe")
+    try:
+        mesh.attributes.new("custom_normal", "FLOAT_VECTOR", "CORNER")
+        return bool(mesh.has_custom_normals)
+    finally:
+        bpy.data.meshes.remove(mesh)
+
+
+def blender_has(rna_type, name):
+    """Whether this Blender's `rna_type` (a bpy.types class) has the property `name`. A test
+    of a setting newer than Blender 4.2 (light Normalize, light temperature, ...) branches
+    on it and, where it is missing, says so on the output (BLENDER 4.2 | ...) and checks
+    what that Blender does instead: nothing is skipped (docs/compatibility.md)."""
+    present = name in rna_type.bl_rna.properties
+    if not present:
+        import bpy
+
+        print(f"\nBLENDER {bpy.app.version_string} | {rna_type.__name__}.{name} does not "
+              "exist here: the test checks this Blender's behaviour without it")
+    return present
