@@ -14,7 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..tracer.scene import Materials
-from ..tracer.shader_program import Instruction, ShaderProgram, constant_value
+from ..tracer.shader_program import (
+    Instruction,
+    ShaderProgram,
+    constant_value,
+    footprint_gradient_key,
+)
 from .shader_closures import CLOSURE_NODES
 from .shader_surface import SURFACE_NODES
 from .shader_values import VALUE_NODES
@@ -316,13 +321,17 @@ class GraphCompiler:
         kept = [Instruction(i.op, i.args, i.out, (remap[i.params[0]],) + i.params[1:])
                 if i.op == "image" else i for i in kept]
         attributes = {i.params[0] for i in kept if i.op == "attribute"}
+        # The program's own images measure their footprint on its own UV maps, not on a
+        # map only a Bump's height reads (the height program has its own key).
+        uv_gradient = footprint_gradient_key(attributes) if textures else None
         for i in kept:
             if i.op == "bump":
                 attributes |= i.params[0].attributes
         return ShaderProgram(
             name=self.material.name, constants=list(b.constants), instructions=kept,
             outputs=outputs, normal=normal, attributes=frozenset(attributes),
-            textures=tuple(b.textures[t] for t in textures), needs=frozenset(b.needs))
+            textures=tuple(b.textures[t] for t in textures), needs=frozenset(b.needs),
+            uv_gradient=uv_gradient)
 
 
 def is_varying(program):

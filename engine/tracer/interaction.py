@@ -173,7 +173,8 @@ def surface_interaction(scene, accel, hits, rows, origins, directions):
     if placed.any():
         from .instances import instance_interaction  # instances imports this module
         return instance_interaction(scene, accel, hits, rows, origins, directions, placed)
-    # rows passed the bounds check of the fancy index above: the gathers skip theirs.
+    # rows are hit rows (flatnonzero of the hits, or a subset), in [0, N) by construction
+    # (the fancy index above would accept a negative one): the gathers skip their check.
     prim = gather_unchecked(hits.prim, rows)
     tri = prim >= 0
     if tri.all():

@@ -122,8 +122,12 @@ def offset_inputs(program, scene, sub, dp, hits):
     with the hits' own footprint: the offset stays on the hit's face, so its UV Jacobian,
     wo and ng are the hit's; with level-0 lookups there, a distant bump would difference a
     mip-filtered height against raw texels and sparkle."""
-    moved = inputs_at(program, scene, shifted(scene, sub, dp))
+    moved_sub = shifted(scene, sub, dp)
+    moved = inputs_at(program, scene, moved_sub)
     moved.cone_width, moved.shared = hits.cone_width, hits.shared
+    # A Bump inside the height of a Bump offsets again from the moved point.
+    moved.bump_offset = hits.bump_offset
+    moved.shift = lambda dp2: offset_inputs(program, scene, moved_sub, dp2, hits)
     return moved
 
 

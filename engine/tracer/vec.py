@@ -70,10 +70,16 @@ def as_index(rows):
 
 def gather(a, rows):
     """a[..., rows] for (N,) or (k, N) arrays and an index array, a boolean mask or a slice;
-    an index outside [-N, N) raises IndexError (numpy's bounds check). np.take, not fancy
+    an index outside [0, N) raises IndexError (numpy's bounds check, and a negative index,
+    which numpy would read from the end: a -1 "no hit" sentinel). np.take, not fancy
     indexing: in numpy 1.26 `a[:, index]` costs four times `np.take(a, index, axis=1)`
     (measured on (3, 65536) float32), a mask twice its indices. The hot sites whose
     indices are in range by construction take gather_unchecked."""
+    if not isinstance(rows, slice):
+        rows = as_index(rows)
+        if rows.size and rows.min() < 0:
+            raise IndexError(f"gather: index {rows.min()} is negative (a 'no hit' -1 "
+                             "passed where only hit rows belong)")
     return _take(a, rows, "raise")
 
 

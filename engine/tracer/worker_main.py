@@ -148,7 +148,8 @@ class Inbox:
             return self.messages.popleft()
 
     def queued(self):
-        return len(self.messages)
+        """Work items queued (choices and control messages are not items)."""
+        return sum(1 for message in self.messages if message[0] in WORK)
 
     def listen(self):
         while True:

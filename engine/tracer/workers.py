@@ -51,8 +51,8 @@ DEPTH = 2
 # 1-5 s).
 PIPELINE_SECONDS = 0.25
 # Whether a span's refinement choice goes before the items its worker has queued (it
-# releases the span's refinements; its rows are written): else after them (the A / B of
-# scripts/bench_workers.py).
+# releases the span's refinements; its rows are written): else after them (measured by
+# setting it False: docs/benchmarks.md "Issue 17: where two workers' extra CPU goes").
 CHOICE_AHEAD = True
 # Name the tracer package is imported under in a worker.
 WORKER_PACKAGE = "lumina_tracer"

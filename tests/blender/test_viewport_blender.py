@@ -464,7 +464,7 @@ def gpu_draws(gpu):
     from mathutils import Matrix
 
     shader = gpu.shader.from_builtin("UNIFORM_COLOR")
-    quad = batch_for_shader(shader, "TRI_FAN", {"pos": ((-1, -1), (1, -1), (1, 1), (-1, 1))})
+    quad = batch_for_shader(shader, "TRI_STRIP", {"pos": ((-1, -1), (1, -1), (-1, 1), (1, 1))})
 
     def draw():
         shader.uniform_float("color", (0.25, 0.5, 0.75, 1.0))

@@ -108,12 +108,14 @@ def test_gather_and_scatter_match_fancy_indexing():
     a = rng.random((3, 40), dtype=np.float32)
     index = rng.permutation(40)[:17]
     mask = rng.random(40) < 0.5
-    # gather's np.take(mode="wrap") against fancy indexing: repeated, int32 and negative
-    # indices (-N <= i < 0 counts from the end in both), and a (21, F) table as the
-    # triangle hits gather it.
-    repeated = rng.integers(-40, 40, 300)
-    for rows in (index, mask, slice(3, 30), repeated, repeated.astype(np.int32)):
-        for take in (gather, gather_unchecked):
+    # gather and gather_unchecked's np.take against fancy indexing: repeated and int32
+    # indices, and for the unchecked one negative ones (-N <= i < 0 counts from the end in
+    # both; the checked gather refuses them), and a (21, F) table as the triangle hits
+    # gather it.
+    repeated = rng.integers(0, 40, 300)
+    negative = rng.integers(-40, 40, 300)
+    for rows in (index, mask, slice(3, 30), repeated, repeated.astype(np.int32), negative):
+        for take in (gather, gather_unchecked) if rows is not negative else (gather_unchecked,):
             np.testing.assert_array_equal(take(a, rows), a[:, rows])
             np.testing.assert_array_equal(take(a[0], rows), a[0][rows])
     table = rng.random((21, 500), dtype=np.float32)
@@ -133,7 +135,7 @@ def test_gather_raises_on_an_index_out_of_range():
     from engine.tracer.integrate import world_radiance
 
     a = np.arange(12, dtype=np.float32).reshape(3, 4)
-    for rows in ([4], [-5], np.array([0, 7], np.int32)):
+    for rows in ([4], [-5], [-1], np.array([0, 7], np.int32)):
         with pytest.raises(IndexError):
             gather(a, rows)
         with pytest.raises(IndexError):

@@ -146,9 +146,66 @@ def test_a_bump_s_offset_lookups_use_the_hit_s_footprint():
         plane.scene.materials.programs[0] = bumped_checker_program(plane.texture,
                                                                    colour_image)
         si = copy.copy(plane.si)
+        si.ns = plane.si.ns.copy()  # material_rows_at_hits writes the normals in place
         material_rows_at_hits(ShadingPlan(plane.scene), plane.scene, si)
         normals.append(si.ns)
     np.testing.assert_array_equal(normals[0], normals[1])
     tilt = np.degrees(np.arccos(np.clip(normals[0][2], -1.0, 1.0)))
     far = plane.si.t > np.quantile(plane.si.t, 0.7)
     assert tilt[far].mean() < 1.0 and tilt[~far].mean() > 5.0
+
+
+def image_height(material, texture, uv_map):
+    """A Bump's height program: the red of `texture` at the UV map `uv_map`."""
+    height = GraphCompiler(material, ExportReport())
+    hb = height.builder
+    uv = hb.emit("attribute", (), params=("uv:" + uv_map, 0, 3))[0]
+    colour = hb.emit("image", (uv,), n_out=2, params=(
+        hb.texture(texture), "Linear", "REPEAT", "STRAIGHT", False))[0]
+    return height, hb, hb.emit("separate", (colour,), n_out=3, params=("RGB",))[0]
+
+
+def emit_bump(compiler, sub):
+    b = compiler.builder
+    b.attributes |= sub.attributes
+    b.needs |= sub.needs | {"ns", "p"}
+    return b.emit("bump", (b.const(1.0), b.const(0.05), b.emit(
+        "geometry", (), params=("ns",))[0]), params=(sub, False))[0]
+
+
+def test_a_material_s_images_measure_their_footprint_on_their_own_uv_map():
+    """The material's image reads "UVMap", its Bump's height "Alt" (which sorts first):
+    each program's footprint is measured on the Jacobian of its own map."""
+    material, texture = SimpleNamespace(name="two maps"), CheckerPlane().texture
+    height, _, red = image_height(material, texture, "Alt")
+    sub = height.value_program(red)
+    outer = GraphCompiler(material, ExportReport())
+    normal = emit_bump(outer, sub)
+    b = outer.builder
+    colour = b.emit("image", (b.emit("attribute", (), params=("uv:UVMap", 0, 3))[0],),
+                    n_out=2, params=(b.texture(texture), "Linear", "REPEAT", "STRAIGHT",
+                                     False))[0]
+    program = outer.finish({"diffuse": colour}, normal)
+    assert program.uv_gradient == "uvgradient:UVMap"
+    assert sub.uv_gradient == "uvgradient:Alt"
+    assert {"uvgradient:UVMap", "uvgradient:Alt"} <= program.attributes
+
+
+def test_a_bump_in_a_bump_s_height_offsets_from_the_moved_point():
+    """Bump(height = x of Bump(image height)): the inner Bump is evaluated at the outer
+    one's offsets too, each with its own offsets from there; normals finite and unit."""
+    plane = CheckerPlane(repeat=8.0)
+    material = SimpleNamespace(name="nested bump")
+    inner_height, _, red = image_height(material, plane.texture, "")
+    middle = GraphCompiler(material, ExportReport())
+    tilted = emit_bump(middle, inner_height.value_program(red))
+    x = middle.builder.emit("separate", (tilted,), n_out=3, params=("RGB",))[0]
+    outer = GraphCompiler(material, ExportReport())
+    program = outer.finish({}, emit_bump(outer, middle.value_program(x)))
+    plane.scene.materials.programs[0] = program
+    si = copy.copy(plane.si)
+    si.ns = plane.si.ns.copy()  # material_rows_at_hits writes the normals in place
+    material_rows_at_hits(ShadingPlan(plane.scene), plane.scene, si)
+    assert np.isfinite(si.ns).all()
+    np.testing.assert_allclose(np.linalg.norm(si.ns, axis=0), 1.0, atol=1e-5)
+    assert not np.array_equal(si.ns, plane.si.ns)
