@@ -17,7 +17,7 @@ import numpy as np
 
 from .sampling import hash_uniform, mix64
 from .scene import LIGHT_AREA, LIGHT_SPOT, LIGHT_SUN
-from .vec import dot
+from .vec import dot, matrix_times_rows
 
 # Hash dimensions of light samples start here (camera jitter uses 0 and 1), two per light.
 LIGHT_DIMENSION = 16
@@ -133,7 +133,9 @@ def spot_attenuation(cos_angle, cos_half, smooth):
 def spot_cone(lights, index, from_light):
     """Cycles' spot cone along float32 unit directions from the light (or its sampled
     point) to the shaded points, taken in the light's scaled frame (kernel/light/spot.h)."""
-    local = lights.spot_frame[index].astype(np.float32) @ from_light
+    # Row arithmetic, not matmul: numpy hands a (3, 3) @ (3, N) product to OpenBLAS, whose
+    # helper thread then spins in Blender's process (vec.matrix_times_rows).
+    local = matrix_times_rows(lights.spot_frame[index], from_light.T)
     cos_angle = local[2] / np.maximum(np.sqrt(dot(local, local)), np.float32(1e-30))
     return spot_attenuation(cos_angle, np.float32(lights.spot_cos_half[index]),
                             np.float32(lights.spot_smooth[index]))

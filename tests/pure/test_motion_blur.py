@@ -189,9 +189,11 @@ BEFORE_MOTION_BLUR = {
     ('boxes_point_lights', 'NONE'): "aefc6e7c58c1ddfa",
     ('boxes_point_lights', 'ADAPTIVE'): "a9382e9ca5144d9e",
     ('boxes_point_lights', 'UNIFORM'): "9c18f2b330b0967e",
-    ('spots_and_sun', 'NONE'): "9501ea0161b12fc1",
-    ('spots_and_sun', 'ADAPTIVE'): "3e5beda4117bb58b",
-    ('spots_and_sun', 'UNIFORM'): "d4d68e380c0f1c1d",
+    # Re-hashed in session 8: spot_cone's product by row arithmetic instead of an OpenBLAS
+    # matmul moved 36-141 of 1728 pixels by at most 2.3e-6 (relative 1e-5).
+    ('spots_and_sun', 'NONE'): "8dd6e68ed1d0d059",
+    ('spots_and_sun', 'ADAPTIVE'): "c3ec2a13101f0c9c",
+    ('spots_and_sun', 'UNIFORM'): "5d4f5d9dcf6cdab4",
     ('smooth_spheres', 'NONE'): "0ad111020c69dd58",
     ('smooth_spheres', 'ADAPTIVE'): "3943db8600d7bc87",
     ('smooth_spheres', 'UNIFORM'): "b0177301a13b4d45",

@@ -824,3 +824,36 @@ def test_a_nan_shadow_ray_does_not_hide_the_others_from_the_aimed_cull():
     expected = exact_any_hit(spheres, origins, to_sun, far)
     assert expected.sum() > 100
     np.testing.assert_array_equal(blocked, expected)
+
+
+class NoMatmul(np.ndarray):
+    """An array that refuses numpy's matmul: OpenBLAS runs a (3, 3) @ (3, N) product on a
+    helper thread that then spins in Blender's process (1.1-1.4x a threads render's CPU
+    with a spot light, measured; gdb counted 30 threaded sgemm calls from spot_cone)."""
+
+    def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
+        assert ufunc is not np.matmul, "matmul reached OpenBLAS"
+        inputs = [np.asarray(x) if isinstance(x, NoMatmul) else x for x in inputs]
+        return getattr(ufunc, method)(*inputs, **kwargs)
+
+
+def test_the_spot_cone_takes_no_blas_product():
+    """lights.spot_cone in the light's scaled frame by row arithmetic: the matmul's value
+    to float32 rounding, without handing the product to OpenBLAS."""
+    from engine.tracer.lights import spot_attenuation, spot_cone
+    from engine.tracer.scene import Lights
+    from tests.support.scenes_pure import spot_light
+
+    lights = Lights.from_list([spot_light((0.0, 0.0, 3.0), (0.3, 0.1, 0.0), (1.0, 1.0, 1.0),
+                                          500.0, 60.0, 0.3, scale=(1.0, 0.5, 1.0))])
+    rng = np.random.default_rng(2)
+    from_light = rng.normal(size=(3, 5000)).astype(np.float32)
+    from_light /= np.sqrt((from_light ** 2).sum(axis=0))
+    cone = spot_cone(lights, 0, from_light.view(NoMatmul))
+    local = lights.spot_frame[0].astype(np.float32) @ from_light
+    cos_angle = local[2] / np.maximum(np.sqrt((local * local).sum(axis=0)), np.float32(1e-30))
+    expected = spot_attenuation(cos_angle, np.float32(lights.spot_cos_half[0]),
+                                np.float32(lights.spot_smooth[0]))
+    # The blend's smoothstep steepens float32 rounding near the cone's edge.
+    np.testing.assert_allclose(np.asarray(cone), expected, atol=1e-5)
+    assert 0.0 < np.asarray(cone).max() and np.asarray(cone).min() == 0.0
