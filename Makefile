@@ -14,13 +14,19 @@ STAMP42 := $(VENV42)/.installed-$(shell cksum < requirements-blender42.txt | cut
 
 venv: $(STAMP)
 
+# $(call venv_recipe,venv,bpy version,requirements): a Python 3.11 venv with the pinned
+# requirements, stamped with the requirements' checksum.
+define venv_recipe
+@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found: bpy $(2) needs exactly Python 3.11; install python3.11 (or set PYTHON=/path/to/python3.11)"; exit 1; }
+@$(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || { echo "make: $(PYTHON) is not Python 3.11, which bpy $(2) needs; set PYTHON=/path/to/python3.11"; exit 1; }
+@test -x $(1)/bin/python || $(PYTHON) -m venv $(1)
+$(1)/bin/python -m pip install --quiet --disable-pip-version-check -r $(3)
+@rm -f $(1)/.installed-*
+@touch $@
+endef
+
 $(STAMP): requirements-dev.txt
-	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found: bpy 5.0.1 needs exactly Python 3.11; install python3.11 (or set PYTHON=/path/to/python3.11)"; exit 1; }
-	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || { echo "make: $(PYTHON) is not Python 3.11, which bpy 5.0.1 needs; set PYTHON=/path/to/python3.11"; exit 1; }
-	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements-dev.txt
-	@rm -f $(VENV)/.installed-*
-	@touch $@
+	$(call venv_recipe,$(VENV),5.0.1,requirements-dev.txt)
 
 demo: $(STAMP)
 	$(PY) -m scripts.demo --output out/showcase.png
@@ -38,12 +44,7 @@ test-fast: $(STAMP)
 # The Blender-side tests (tests/blender, tests/cycles) on bpy 4.2.0, the oldest Blender the
 # manifest accepts, in a second venv, .venv42 (requirements-blender42.txt; docs/compatibility.md).
 $(STAMP42): requirements-blender42.txt
-	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found: bpy 4.2.0 needs exactly Python 3.11; install python3.11 (or set PYTHON=/path/to/python3.11)"; exit 1; }
-	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || { echo "make: $(PYTHON) is not Python 3.11, which bpy 4.2.0 needs; set PYTHON=/path/to/python3.11"; exit 1; }
-	@test -x $(PY42) || $(PYTHON) -m venv $(VENV42)
-	$(PY42) -m pip install --quiet --disable-pip-version-check -r requirements-blender42.txt
-	@rm -f $(VENV42)/.installed-*
-	@touch $@
+	$(call venv_recipe,$(VENV42),4.2.0,requirements-blender42.txt)
 
 # Blender 4.2's smoke subset in `make test` (10-30 s): registering, F12 of the showcase,
 # the export of every material node kind, surface attributes (tangents), colour spaces.
